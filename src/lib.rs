@@ -1,0 +1,18 @@
+//! # rsnet — the RS-Net engine
+//!
+//! From RGB terrain patches, RS-Net predicts 1550-band spectral signatures, and from those
+//! terrain classes and friction coefficients; the planner turns terrain into a cost map and
+//! plans over it with Smooth MPPI. See the README for the CLI and `examples/` for the library.
+//!
+//! Layout: [`model`] (graph, shapes, parameters) · [`weights`] (file readers and writers) ·
+//! [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (wgpu device and WGSL backend) ·
+//! [`engine`] (the API robot code calls) · [`planner`] (cost maps and MPPI) · [`cli`].
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod error;
+pub mod gpu;
+pub mod planner;
+pub mod rng;
+
+pub use error::{Error, Result};

@@ -1,0 +1,1 @@
+//! Terrain-aware cost maps and the Smooth MPPI planner (CPU and WGSL).
