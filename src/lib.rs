@@ -10,8 +10,10 @@
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod cpu;
 pub mod error;
 pub mod gpu;
+pub mod model;
 pub mod planner;
 pub mod rng;
 

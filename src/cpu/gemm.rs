@@ -1,0 +1,423 @@
+//! The CPU path's one micro-kernel and its driver.
+//!
+//! Every layer of RS-Net is a GEMM `C[m, n] = Σ_k A[m, k] · B[k, n]` over channels-last
+//! (NHWC) activations: rows are pixels, columns output channels. A tile of `MR` rows by
+//! `NR` columns is kept in registers (28 of the 32 AVX-512 registers) while k runs.
+//!
+//! A is read in place wherever it already exists in memory (3×3 convolutions read the input
+//! rows of each tap directly — an implicit GEMM, no im2col), or is produced per chunk of
+//! rows into a scratch buffer by a `fill` closure (BN+ReLU pre-activation, pooling, im2col
+//! of the stem). Either way the kernel sees rows at a fixed stride `lda`; the common strides
+//! are compile-time constants so every row address is a constant displacement.
+//!
+//! B (weights) is packed once at load into column panels of `NR`, k-major, zero-padded.
+//! The epilogue fuses the bias and the ReLU and writes each row to wherever its caller
+//! wants it (a channel slice of a dense block, the interior of a padded buffer), or drops it.
+
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Rows per register tile.
+pub const MR: usize = 14;
+/// Columns per register tile (two 16-lane vectors).
+pub const NR: usize = 32;
+/// Row tiles per unit of parallel work.
+const TILES_PER_CHUNK: usize = 8;
+/// Rows of slack every activation buffer carries so full tiles may read past its end.
+pub const ROW_SLACK: usize = MR + 1;
+
+/// Weights packed for the kernel: `panels` column panels of `NR`, each `k × NR`, k-major.
+#[derive(Clone, Debug)]
+pub struct PackedB {
+    /// Reduction length.
+    pub k: usize,
+    /// Output columns.
+    pub n: usize,
+    data: Vec<f32>,
+    /// Bias per column, zero-padded to `panels·NR`.
+    bias: Vec<f32>,
+}
+
+impl PackedB {
+    /// Packs `B[k][n] = f(k, n)` and a bias per column.
+    pub fn new(k: usize, n: usize, bias: &[f32], f: impl Fn(usize, usize) -> f32) -> PackedB {
+        assert_eq!(bias.len(), n);
+        let panels = n.div_ceil(NR);
+        let mut data = vec![0.0f32; panels * k * NR];
+        for p in 0..panels {
+            for kk in 0..k {
+                for j in 0..NR.min(n - p * NR) {
+                    data[(p * k + kk) * NR + j] = f(kk, p * NR + j);
+                }
+            }
+        }
+        let mut b = vec![0.0; panels * NR];
+        b[..n].copy_from_slice(bias);
+        PackedB {
+            k,
+            n,
+            data,
+            bias: b,
+        }
+    }
+
+    /// Number of column panels.
+    pub fn panels(&self) -> usize {
+        self.n.div_ceil(NR)
+    }
+
+    fn panel(&self, p: usize) -> &[f32] {
+        &self.data[p * self.k * NR..(p + 1) * self.k * NR]
+    }
+}
+
+/// A contiguous run of k: rows are read at `a_row + off .. a_row + off + len`.
+/// The segments of a GEMM, in order, make up its whole reduction (B's k rows follow them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Seg {
+    /// Offset from the start of the row (in floats).
+    pub off: usize,
+    /// Length.
+    pub len: usize,
+}
+
+/// A raw pointer that may cross threads: every row a tile writes is written by that tile alone.
+#[derive(Clone, Copy)]
+pub struct SendPtr<T>(pub *mut T);
+unsafe impl<T> Send for SendPtr<T> {}
+unsafe impl<T> Sync for SendPtr<T> {}
+
+thread_local! {
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Where a GEMM's A rows come from.
+pub enum ASource<'a> {
+    /// Rows already in memory: row r starts at `data[r·lda]` (reads may go `ROW_SLACK` rows
+    /// past `m`; the buffer must hold them).
+    InPlace {
+        /// The rows.
+        data: &'a [f32],
+        /// Row stride.
+        lda: usize,
+    },
+    /// Rows made per chunk: `fill(row0, rows, dst)` writes rows `row0..row0+rows` at stride
+    /// `lda` into `dst` (of length `(rows + ROW_SLACK)·lda`, not cleared between calls).
+    Fill {
+        /// Row stride of the scratch rows.
+        lda: usize,
+        /// The producer.
+        fill: &'a (dyn Fn(usize, usize, &mut [f32]) + Sync),
+    },
+}
+
+/// Runs `C = act(A·B + bias)` for rows `0..m`. `out(r)` gives the pointer where row r's
+/// `n` outputs go (null: drop the row). Work is split over rows, and over column panels
+/// when there are few rows.
+///
+/// # Safety
+/// `out` must return pointers valid for `n` writes, distinct rows never overlapping.
+pub unsafe fn gemm(
+    m: usize,
+    segs: &[Seg],
+    a: ASource<'_>,
+    b: &PackedB,
+    relu: bool,
+    out: &(dyn Fn(usize) -> *mut f32 + Sync),
+) {
+    debug_assert_eq!(segs.iter().map(|s| s.len).sum::<usize>(), b.k);
+    let lda = match &a {
+        ASource::InPlace { lda, .. } | ASource::Fill { lda, .. } => *lda,
+    };
+    if let ASource::InPlace { data, lda } = &a {
+        let need =
+            (m.div_ceil(MR) * MR - 1) * lda + segs.iter().map(|s| s.off + s.len).max().unwrap_or(0);
+        assert!(
+            data.len() >= need,
+            "A buffer too short: {} < {need}",
+            data.len()
+        );
+    }
+    let chunk_rows = MR * TILES_PER_CHUNK;
+    let chunks = m.div_ceil(chunk_rows);
+    let panels = b.panels();
+    let threads = rayon::current_num_threads();
+    // Few rows (FC layers, tiny images): also split the columns so every thread has work.
+    let groups = if chunks >= 4 * threads {
+        1
+    } else {
+        panels.min(4 * threads).max(1)
+    };
+    let per_group = panels.div_ceil(groups);
+    (0..chunks * groups).into_par_iter().for_each(|w| {
+        let (c, g) = (w / groups, w % groups);
+        let row0 = c * chunk_rows;
+        let rows = chunk_rows.min(m - row0);
+        let run = |a_ptr: *const f32| {
+            for p in g * per_group..((g + 1) * per_group).min(panels) {
+                let bp = b.panel(p);
+                let ncols = NR.min(b.n - p * NR);
+                let bias = &b.bias[p * NR..(p + 1) * NR];
+                for t in (0..rows).step_by(MR) {
+                    let mt = MR.min(rows - t);
+                    let mut c_rows = [std::ptr::null_mut(); MR];
+                    for (i, c) in c_rows.iter_mut().enumerate().take(mt) {
+                        let ptr = out(row0 + t + i);
+                        *c = if ptr.is_null() { ptr } else { ptr.add(p * NR) };
+                    }
+                    tile(
+                        a_ptr.add(t * lda),
+                        lda,
+                        segs,
+                        bp,
+                        bias,
+                        relu,
+                        &c_rows,
+                        ncols,
+                    );
+                }
+            }
+        };
+        match &a {
+            ASource::InPlace { data, lda } => run(data.as_ptr().add(row0 * lda)),
+            ASource::Fill { lda, fill } => SCRATCH.with(|s| {
+                let mut s = s.borrow_mut();
+                let need = (rows + ROW_SLACK) * lda;
+                if s.len() < need {
+                    s.resize(need, 0.0);
+                }
+                fill(row0, rows, &mut s[..need]);
+                run(s.as_ptr());
+            }),
+        }
+    });
+}
+
+/// One MR×NR tile. Dispatches to a kernel specialised for the row stride when it is one
+/// of the network's strides.
+#[inline]
+unsafe fn tile(
+    a: *const f32,
+    lda: usize,
+    segs: &[Seg],
+    b: &[f32],
+    bias: &[f32],
+    relu: bool,
+    c: &[*mut f32; MR],
+    ncols: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx512() {
+            return match lda {
+                64 => avx512::tile::<64>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
+                128 => avx512::tile::<128>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
+                160 => avx512::tile::<160>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
+                256 => avx512::tile::<256>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
+                512 => avx512::tile::<512>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
+                _ => avx512::tile::<0>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
+            };
+        }
+    }
+    portable_tile(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols)
+}
+
+/// Whether the AVX-512 kernel can run here (checked once).
+pub fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::sync::OnceLock;
+        static HAS: OnceLock<bool> = OnceLock::new();
+        *HAS.get_or_init(|| {
+            std::env::var_os("RSNET_NO_AVX512").is_none()
+                && std::arch::is_x86_feature_detected!("avx512f")
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// The same tile in plain Rust (any CPU); the compiler vectorises the column loop.
+#[allow(clippy::too_many_arguments)]
+unsafe fn portable_tile(
+    a: *const f32,
+    lda: usize,
+    segs: &[Seg],
+    b: *const f32,
+    bias: *const f32,
+    relu: bool,
+    c: &[*mut f32; MR],
+    ncols: usize,
+) {
+    let mut acc = [[0.0f32; NR]; MR];
+    let mut bp = b;
+    for s in segs {
+        for kk in 0..s.len {
+            let brow = std::slice::from_raw_parts(bp, NR);
+            for (i, row) in acc.iter_mut().enumerate() {
+                let av = *a.add(i * lda + s.off + kk);
+                for j in 0..NR {
+                    row[j] += av * brow[j];
+                }
+            }
+            bp = bp.add(NR);
+        }
+    }
+    for (i, row) in acc.iter().enumerate() {
+        if c[i].is_null() {
+            continue;
+        }
+        for j in 0..ncols {
+            let mut v = row[j] + *bias.add(j);
+            if relu {
+                v = v.max(0.0);
+            }
+            *c[i].add(j) = v;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{Seg, MR, NR};
+    use std::arch::x86_64::*;
+
+    /// `LDA == 0` means "use the runtime `lda`".
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn tile<const LDA: usize>(
+        a: *const f32,
+        lda: usize,
+        segs: &[Seg],
+        b: *const f32,
+        bias: *const f32,
+        relu: bool,
+        c: &[*mut f32; MR],
+        ncols: usize,
+    ) {
+        let lda = if LDA != 0 { LDA } else { lda };
+        let mut acc0 = [_mm512_setzero_ps(); MR];
+        let mut acc1 = [_mm512_setzero_ps(); MR];
+        let mut bp = b;
+        for s in segs {
+            let mut ap = a.add(s.off);
+            for _ in 0..s.len {
+                let b0 = _mm512_loadu_ps(bp);
+                let b1 = _mm512_loadu_ps(bp.add(16));
+                for i in 0..MR {
+                    let av = _mm512_set1_ps(*ap.add(i * lda));
+                    acc0[i] = _mm512_fmadd_ps(av, b0, acc0[i]);
+                    acc1[i] = _mm512_fmadd_ps(av, b1, acc1[i]);
+                }
+                ap = ap.add(1);
+                bp = bp.add(NR);
+            }
+        }
+        let bias0 = _mm512_loadu_ps(bias);
+        let bias1 = _mm512_loadu_ps(bias.add(16));
+        let zero = _mm512_setzero_ps();
+        let m0: __mmask16 = if ncols >= 16 {
+            0xffff
+        } else {
+            ((1u32 << ncols) - 1) as u16
+        };
+        let m1: __mmask16 = if ncols >= 32 {
+            0xffff
+        } else if ncols > 16 {
+            ((1u32 << (ncols - 16)) - 1) as u16
+        } else {
+            0
+        };
+        for i in 0..MR {
+            let dst = c[i];
+            if dst.is_null() {
+                continue;
+            }
+            let mut v0 = _mm512_add_ps(acc0[i], bias0);
+            let mut v1 = _mm512_add_ps(acc1[i], bias1);
+            if relu {
+                v0 = _mm512_max_ps(v0, zero);
+                v1 = _mm512_max_ps(v1, zero);
+            }
+            _mm512_mask_storeu_ps(dst, m0, v0);
+            _mm512_mask_storeu_ps(dst.add(16), m1, v1);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u32) -> f32 {
+        *seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+        (*seed >> 8) as f32 / 16_777_216.0 - 0.5
+    }
+
+    /// Random GEMMs of odd sizes (rows and columns that do not fill tiles, two segments)
+    /// against a plain triple loop, for every specialised stride and the runtime one.
+    #[test]
+    fn gemm_matches_naive_on_odd_shapes() {
+        let mut s = 42u32;
+        for &(m, n, lda, k1, k2, relu) in &[
+            (1usize, 1usize, 64usize, 7usize, 0usize, false),
+            (13, 9, 64, 40, 24, true),
+            (29, 33, 128, 100, 28, true),
+            (200, 64, 512, 128, 32, false),
+            (45, 70, 77, 50, 20, true),
+            (15, 1550, 160, 147, 0, true),
+        ] {
+            let rows = m + ROW_SLACK;
+            let a: Vec<f32> = (0..rows * lda).map(|_| lcg(&mut s)).collect();
+            let segs: Vec<Seg> = [
+                Seg { off: 0, len: k1 },
+                Seg {
+                    off: lda - k2,
+                    len: k2,
+                },
+            ]
+            .into_iter()
+            .filter(|g| g.len > 0)
+            .collect();
+            let k = k1 + k2;
+            let w: Vec<f32> = (0..k * n).map(|_| lcg(&mut s)).collect();
+            let bias: Vec<f32> = (0..n).map(|_| lcg(&mut s)).collect();
+            let pb = PackedB::new(k, n, &bias, |kk, j| w[kk * n + j]);
+            let mut c = vec![f32::NAN; m * n];
+            let cp = SendPtr(c.as_mut_ptr());
+            unsafe {
+                gemm(
+                    m,
+                    &segs,
+                    ASource::InPlace { data: &a, lda },
+                    &pb,
+                    relu,
+                    &|r| {
+                        let _ = &cp;
+                        cp.0.add(r * n)
+                    },
+                );
+            }
+            for r in 0..m {
+                for j in 0..n {
+                    let mut want = bias[j];
+                    let mut kk = 0;
+                    for g in &segs {
+                        for t in 0..g.len {
+                            want += a[r * lda + g.off + t] * w[kk * n + j];
+                            kk += 1;
+                        }
+                    }
+                    if relu {
+                        want = want.max(0.0);
+                    }
+                    let got = c[r * n + j];
+                    assert!(
+                        (want - got).abs() <= 1e-4 * (1.0 + want.abs()),
+                        "m{m} n{n} lda{lda} r{r} j{j}: {want} vs {got}"
+                    );
+                }
+            }
+        }
+    }
+}

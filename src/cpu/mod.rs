@@ -1,0 +1,7 @@
+//! The CPU path: multi-threaded f32 kernels (AVX-512 when present, portable otherwise).
+//! It is the fallback when no GPU is usable and the oracle the GPU path is tested against.
+
+pub mod gemm;
+pub mod net;
+
+pub use net::{CpuNet, Outputs, Taps, Workspace};

@@ -1,0 +1,579 @@
+//! The RS-Net forward pass on the CPU: weights packed once for [`super::gemm`], activations
+//! channels-last, one image's backbone at a time (its buffers stay in cache and are reused),
+//! then the fully connected layers over the whole batch (fc1's weights are read once a batch).
+//!
+//! Dense blocks grow in place: each layer's 32 outputs are written into their channel slice
+//! of one block buffer, so concatenation costs nothing. The 3×3 convolutions read a
+//! zero-bordered bottleneck buffer through flattened padded rows (an implicit GEMM; the two
+//! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
+
+use super::gemm::{gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use crate::model::config::*;
+use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
+use crate::model::params::Linear;
+
+/// Stem im2col row stride (7·7·3 = 147 values, padded to a specialised stride).
+const STEM_LDA: usize = 160;
+
+struct PackedDense {
+    cin: usize,
+    pre: Affine,
+    conv1: PackedB,
+    conv2: PackedB,
+}
+
+struct PackedHead {
+    layers: [PackedB; 3],
+}
+
+/// RS-Net's weights packed for the CPU kernels.
+pub struct CpuNet {
+    shapes: Shapes,
+    stem: PackedB,
+    block1: Vec<PackedDense>,
+    trans_pre: Affine,
+    trans: PackedB,
+    block2: Vec<PackedDense>,
+    reduce1: PackedB,
+    reduce2: PackedB,
+    fc1: PackedB,
+    fc2: PackedB,
+    terrain: Option<PackedHead>,
+    friction: Option<PackedHead>,
+}
+
+/// Intermediate tensors of one image, NCHW like PyTorch's, for parity tests.
+#[derive(Default, Debug, Clone)]
+pub struct Taps {
+    /// After the stem (64 × s × s).
+    pub stem: Vec<f32>,
+    /// x_8 (128 × s × s).
+    pub x8: Vec<f32>,
+    /// x_f (160 × s × s).
+    pub xf: Vec<f32>,
+}
+
+/// Outputs of a batch.
+#[derive(Debug, Clone, Default)]
+pub struct Outputs {
+    /// Patches in the batch.
+    pub batch: usize,
+    /// `batch × 1550` spectra.
+    pub spectrum: Vec<f32>,
+    /// `batch × K` terrain probabilities (softmax), when the weights have a terrain head.
+    pub terrain_probs: Option<Vec<f32>>,
+    /// `batch` friction coefficients, when the weights have a friction head.
+    pub friction: Option<Vec<f32>>,
+}
+
+/// Buffers of one forward pass, kept between calls (allocated for the largest batch seen).
+#[derive(Default)]
+pub struct Workspace {
+    conv0: Vec<f32>,
+    input_nhwc: Vec<f32>,
+    block1: Vec<f32>,
+    bott1: Vec<f32>,
+    block2: Vec<f32>,
+    bott2: Vec<f32>,
+    r1: Vec<f32>,
+    feats: Vec<f32>,
+    h1: Vec<f32>,
+    head_a: Vec<f32>,
+    head_b: Vec<f32>,
+    head_out: Vec<f32>,
+    batch_cap: usize,
+    input: usize,
+}
+
+fn grow(v: &mut Vec<f32>, n: usize) {
+    if v.len() < n {
+        *v = vec![0.0; n];
+    }
+}
+
+impl Workspace {
+    fn ensure(&mut self, s: &Shapes, batch: usize) {
+        if self.input != s.input {
+            *self = Workspace {
+                input: s.input,
+                ..Default::default()
+            };
+        }
+        let pad = |side: usize| (side + 2) * (side + 2) + 2 * (side + 2) + 2 * ROW_SLACK;
+        let sp = s.input + 6;
+        grow(&mut self.input_nhwc, sp * sp * 3);
+        grow(&mut self.conv0, s.conv0 * s.conv0 * STEM_CH);
+        grow(
+            &mut self.block1,
+            (s.stem * s.stem + 2 * ROW_SLACK) * BLOCK1_CH,
+        );
+        grow(&mut self.bott1, pad(s.stem) * BOTTLENECK);
+        grow(
+            &mut self.block2,
+            (s.x8 * s.x8 + 2 * s.x8 + 2 + 2 * ROW_SLACK) * BLOCK2_CH,
+        );
+        grow(&mut self.bott2, pad(s.x8) * BOTTLENECK);
+        grow(
+            &mut self.r1,
+            (s.reduce1 * s.reduce1 + 2 * s.reduce1 + 2 + 2 * ROW_SLACK) * REDUCE1_CH,
+        );
+        if batch > self.batch_cap {
+            self.batch_cap = batch;
+            let rows = batch + ROW_SLACK;
+            self.feats = vec![0.0; rows * s.flatten()];
+            self.h1 = vec![0.0; rows * BANDS];
+            self.head_a = vec![0.0; rows * HEAD_HIDDEN[0]];
+            self.head_b = vec![0.0; rows * HEAD_HIDDEN[1]];
+            self.head_out = vec![0.0; rows * 8];
+        }
+    }
+}
+
+fn pack_conv3x3(c: &FoldedConv, in_segs: &[(usize, usize)]) -> PackedB {
+    // k runs tap-major, then over the input channels in segment order.
+    let cin: usize = in_segs.iter().map(|s| s.1).sum();
+    assert_eq!(cin, c.shape[1]);
+    PackedB::new(9 * cin, c.shape[0], &c.bias, |k, o| {
+        c.at(o, k % cin, (k / cin) / 3, (k / cin) % 3)
+    })
+}
+
+fn pack_linear(l: &Linear) -> PackedB {
+    PackedB::new(l.inp, l.out, &l.bias, |k, o| l.weight[o * l.inp + k])
+}
+
+fn pack_dense(d: &FoldedDense) -> PackedDense {
+    let cin = d.conv1.shape[1];
+    PackedDense {
+        cin,
+        pre: d.pre.clone(),
+        conv1: PackedB::new(cin, BOTTLENECK, &d.conv1.bias, |k, o| {
+            d.conv1.at(o, k, 0, 0)
+        }),
+        conv2: pack_conv3x3(&d.conv2, &[(0, BOTTLENECK)]),
+    }
+}
+
+/// The nine taps of a 3×3 conv over rows of width `w` (flattened), as segments of
+/// `len` channels starting at channel `c0`, with row stride `lda`.
+fn tap_segs(w: usize, lda: usize, chans: &[(usize, usize)]) -> Vec<Seg> {
+    let mut v = Vec::new();
+    for dy in 0..3 {
+        for dx in 0..3 {
+            for &(c0, len) in chans {
+                v.push(Seg {
+                    off: (dy * w + dx) * lda + c0,
+                    len,
+                });
+            }
+        }
+    }
+    v
+}
+
+impl CpuNet {
+    /// Packs folded weights for the CPU kernels (once, at load).
+    pub fn new(f: &Folded) -> CpuNet {
+        let s = f.shapes;
+        let stem = PackedB::new(49 * 3, STEM_CH, &f.stem.bias, |k, o| {
+            f.stem.at(o, k % 3, k / 21, (k / 3) % 7)
+        });
+        let trans = PackedB::new(BLOCK1_CH, TRANS1_CH, &f.trans_conv.bias, |k, o| {
+            f.trans_conv.at(o, k, 0, 0)
+        });
+        let r2 = s.reduce2;
+        // fc1 consumes reduce2's output in H,W,C order here; PyTorch flattens C,H,W.
+        let fc1 = PackedB::new(f.fc1.inp, BANDS, &f.fc1.bias, |k, o| {
+            let (pix, c) = (k / REDUCE2_CH, k % REDUCE2_CH);
+            f.fc1.weight[o * f.fc1.inp + c * r2 * r2 + pix]
+        });
+        let head = |h: &crate::model::params::Head| PackedHead {
+            layers: [0, 1, 2].map(|i| pack_linear(&h.layers[i])),
+        };
+        CpuNet {
+            shapes: s,
+            stem,
+            block1: f.block1.iter().map(pack_dense).collect(),
+            trans_pre: f.trans_pre.clone(),
+            trans,
+            block2: f.block2.iter().map(pack_dense).collect(),
+            reduce1: pack_conv3x3(&f.reduce1, &[(0, TRANS1_CH), (BLOCK2_CH - GROWTH, GROWTH)]),
+            reduce2: pack_conv3x3(&f.reduce2, &[(0, REDUCE1_CH)]),
+            fc1,
+            fc2: pack_linear(&f.fc2),
+            terrain: f.terrain.as_ref().map(head),
+            friction: f.friction.as_ref().map(head),
+        }
+    }
+
+    /// Stage sizes.
+    pub fn shapes(&self) -> Shapes {
+        self.shapes
+    }
+
+    /// Runs a batch. `input` is `batch × 3 × s × s`, normalised, NCHW (PyTorch's layout).
+    /// With `taps`, image 0's intermediate tensors are copied out.
+    pub fn forward(
+        &self,
+        ws: &mut Workspace,
+        input: &[f32],
+        batch: usize,
+        mut taps: Option<&mut Taps>,
+    ) -> Outputs {
+        let s = self.shapes;
+        let img = 3 * s.input * s.input;
+        assert_eq!(
+            input.len(),
+            batch * img,
+            "input length does not match batch × 3 × {0} × {0}",
+            s.input
+        );
+        ws.ensure(&s, batch);
+        for n in 0..batch {
+            self.backbone(
+                ws,
+                &input[n * img..(n + 1) * img],
+                n,
+                if n == 0 { taps.as_deref_mut() } else { None },
+            );
+        }
+        self.fully_connected(ws, batch)
+    }
+
+    fn backbone(&self, ws: &mut Workspace, x: &[f32], n: usize, taps: Option<&mut Taps>) {
+        let s = self.shapes;
+        // Stem: the input, zero-padded by 3 and channels-last, so each im2col row is 7 copies
+        // of 21 contiguous values.
+        let sp = s.input + 6;
+        let hw = s.input * s.input;
+        ws.input_nhwc[..sp * sp * 3].fill(0.0);
+        for y in 0..s.input {
+            for xx in 0..s.input {
+                let d = ((y + 3) * sp + xx + 3) * 3;
+                for c in 0..3 {
+                    ws.input_nhwc[d + c] = x[c * hw + y * s.input + xx];
+                }
+            }
+        }
+        let inp = &ws.input_nhwc;
+        let c0 = s.conv0;
+        let fill_stem = |row0: usize, rows: usize, dst: &mut [f32]| {
+            for r in 0..rows {
+                let (oy, ox) = ((row0 + r) / c0, (row0 + r) % c0);
+                for kh in 0..7 {
+                    let src = ((oy * 2 + kh) * sp + ox * 2) * 3;
+                    dst[r * STEM_LDA + kh * 21..r * STEM_LDA + kh * 21 + 21]
+                        .copy_from_slice(&inp[src..src + 21]);
+                }
+            }
+        };
+        let conv0 = SendPtr(ws.conv0.as_mut_ptr());
+        unsafe {
+            gemm(
+                c0 * c0,
+                &[Seg { off: 0, len: 147 }],
+                ASource::Fill {
+                    lda: STEM_LDA,
+                    fill: &fill_stem,
+                },
+                &self.stem,
+                true,
+                &|r| {
+                    let _ = &conv0;
+                    conv0.0.add(r * STEM_CH)
+                },
+            );
+        }
+        max_pool_3x3_s2(&ws.conv0, c0, &mut ws.block1, s.stem, BLOCK1_CH);
+
+        for d in &self.block1 {
+            dense_layer(d, s.stem, BLOCK1_CH, &mut ws.block1, &mut ws.bott1);
+        }
+        let stem_tap = taps
+            .as_ref()
+            .map(|_| nchw(&ws.block1, s.stem, BLOCK1_CH, &[(0, STEM_CH)]));
+
+        // Transition: BN+ReLU, 2×2 average pool, then the 1×1 conv (pool and 1×1 conv commute).
+        let (sb, xs) = (s.stem, s.x8);
+        let b1 = &ws.block1;
+        let pre = &self.trans_pre;
+        let fill_trans = |row0: usize, rows: usize, dst: &mut [f32]| {
+            for r in 0..rows {
+                let (y, xx) = ((row0 + r) / xs, (row0 + r) % xs);
+                let out = &mut dst[r * BLOCK1_CH..(r + 1) * BLOCK1_CH];
+                out.fill(0.0);
+                for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    let src = &b1[((2 * y + dy) * sb + 2 * xx + dx) * BLOCK1_CH..][..BLOCK1_CH];
+                    for c in 0..BLOCK1_CH {
+                        out[c] += (src[c] * pre.scale[c] + pre.shift[c]).max(0.0);
+                    }
+                }
+                out.iter_mut().for_each(|v| *v *= 0.25);
+            }
+        };
+        let b2 = SendPtr(ws.block2.as_mut_ptr());
+        unsafe {
+            gemm(
+                xs * xs,
+                &[Seg {
+                    off: 0,
+                    len: BLOCK1_CH,
+                }],
+                ASource::Fill {
+                    lda: BLOCK1_CH,
+                    fill: &fill_trans,
+                },
+                &self.trans,
+                false,
+                &|r| {
+                    let _ = &b2;
+                    b2.0.add(r * BLOCK2_CH)
+                },
+            );
+        }
+        for d in &self.block2 {
+            dense_layer(d, s.x8, BLOCK2_CH, &mut ws.block2, &mut ws.bott2);
+        }
+        if let Some(t) = taps {
+            t.stem = stem_tap.unwrap_or_default();
+            t.x8 = nchw(&ws.block2, xs, BLOCK2_CH, &[(0, TRANS1_CH)]);
+            t.xf = nchw(
+                &ws.block2,
+                xs,
+                BLOCK2_CH,
+                &[(0, TRANS1_CH), (BLOCK2_CH - GROWTH, GROWTH)],
+            );
+        }
+
+        // reduce1 reads x_f = channels 0..128 and 480..512 of the block-2 buffer in place.
+        let r1 = SendPtr(ws.r1.as_mut_ptr());
+        let w1 = s.reduce1;
+        unsafe {
+            gemm(
+                w1 * xs,
+                &tap_segs(
+                    xs,
+                    BLOCK2_CH,
+                    &[(0, TRANS1_CH), (BLOCK2_CH - GROWTH, GROWTH)],
+                ),
+                ASource::InPlace {
+                    data: &ws.block2,
+                    lda: BLOCK2_CH,
+                },
+                &self.reduce1,
+                true,
+                &|q| {
+                    let _ = &r1;
+                    let (y, xx) = (q / xs, q % xs);
+                    if xx < w1 {
+                        r1.0.add((y * w1 + xx) * REDUCE1_CH)
+                    } else {
+                        std::ptr::null_mut()
+                    }
+                },
+            );
+        }
+        let w2 = s.reduce2;
+        let feats = SendPtr(ws.feats[n * s.flatten()..].as_mut_ptr());
+        unsafe {
+            gemm(
+                w2 * w1,
+                &tap_segs(w1, REDUCE1_CH, &[(0, REDUCE1_CH)]),
+                ASource::InPlace {
+                    data: &ws.r1,
+                    lda: REDUCE1_CH,
+                },
+                &self.reduce2,
+                true,
+                &|q| {
+                    let _ = &feats;
+                    let (y, xx) = (q / w1, q % w1);
+                    if xx < w2 {
+                        feats.0.add((y * w2 + xx) * REDUCE2_CH)
+                    } else {
+                        std::ptr::null_mut()
+                    }
+                },
+            );
+        }
+    }
+
+    fn fully_connected(&self, ws: &mut Workspace, batch: usize) -> Outputs {
+        let s = self.shapes;
+        linear(&ws.feats, s.flatten(), &self.fc1, true, &mut ws.h1, batch);
+        let mut spectrum = vec![0.0f32; (batch + ROW_SLACK) * BANDS];
+        linear(&ws.h1, BANDS, &self.fc2, true, &mut spectrum, batch);
+        let mut run_head = |h: &PackedHead| -> Vec<f32> {
+            linear(&spectrum, BANDS, &h.layers[0], false, &mut ws.head_a, batch);
+            gelu(&mut ws.head_a[..batch * HEAD_HIDDEN[0]]);
+            linear(
+                &ws.head_a,
+                HEAD_HIDDEN[0],
+                &h.layers[1],
+                false,
+                &mut ws.head_b,
+                batch,
+            );
+            gelu(&mut ws.head_b[..batch * HEAD_HIDDEN[1]]);
+            let k = h.layers[2].n;
+            let mut out = vec![0.0; (batch + ROW_SLACK) * k];
+            linear(
+                &ws.head_b,
+                HEAD_HIDDEN[1],
+                &h.layers[2],
+                false,
+                &mut out,
+                batch,
+            );
+            out.truncate(batch * k);
+            out
+        };
+        let terrain_probs = self.terrain.as_ref().map(|h| {
+            let mut logits = run_head(h);
+            let k = h.layers[2].n;
+            logits.chunks_mut(k).for_each(softmax);
+            logits
+        });
+        let friction = self.friction.as_ref().map(&mut run_head);
+        spectrum.truncate(batch * BANDS);
+        Outputs {
+            batch,
+            spectrum,
+            terrain_probs,
+            friction,
+        }
+    }
+}
+
+/// `out[r] = act(a[r]·W + b)` for `rows` rows of width `k` (buffers carry `ROW_SLACK` rows).
+fn linear(a: &[f32], k: usize, w: &PackedB, relu: bool, out: &mut [f32], rows: usize) {
+    assert_eq!(w.k, k);
+    let n = w.n;
+    let o = SendPtr(out.as_mut_ptr());
+    unsafe {
+        gemm(
+            rows,
+            &[Seg { off: 0, len: k }],
+            ASource::InPlace { data: a, lda: k },
+            w,
+            relu,
+            &|r| {
+                let _ = &o;
+                o.0.add(r * n)
+            },
+        );
+    }
+}
+
+/// One dense layer on a block buffer of side `w` and row stride `ldb`:
+/// conv1 (pre-activated input, norm2 folded, ReLU) into the zero-bordered bottleneck,
+/// then conv2 (3×3) into the layer's 32-channel slice of the block buffer.
+fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &mut [f32]) {
+    let cin = d.cin;
+    let lda = if cin <= 256 { 256 } else { 512 };
+    let blk = &*block;
+    let fill = |row0: usize, rows: usize, dst: &mut [f32]| {
+        for r in 0..rows {
+            let src = &blk[(row0 + r) * ldb..][..cin];
+            let out = &mut dst[r * lda..][..cin];
+            for c in 0..cin {
+                out[c] = (src[c] * d.pre.scale[c] + d.pre.shift[c]).max(0.0);
+            }
+        }
+    };
+    let wp = w + 2;
+    let bp = SendPtr(bott.as_mut_ptr());
+    unsafe {
+        gemm(
+            w * w,
+            &[Seg { off: 0, len: cin }],
+            ASource::Fill { lda, fill: &fill },
+            &d.conv1,
+            true,
+            &|r| {
+                let _ = &bp;
+                bp.0.add(((r / w + 1) * wp + r % w + 1) * BOTTLENECK)
+            },
+        );
+    }
+    let out = SendPtr(block.as_mut_ptr());
+    unsafe {
+        gemm(
+            w * wp,
+            &tap_segs(wp, BOTTLENECK, &[(0, BOTTLENECK)]),
+            ASource::InPlace {
+                data: bott,
+                lda: BOTTLENECK,
+            },
+            &d.conv2,
+            false,
+            &|q| {
+                let _ = &out;
+                let (y, x) = (q / wp, q % wp);
+                if x < w {
+                    out.0.add((y * w + x) * ldb + cin)
+                } else {
+                    std::ptr::null_mut()
+                }
+            },
+        );
+    }
+}
+
+/// 3×3, stride 2, pad 1 max pool of `src` (side `w`, 64 channels) into channels 0..64 of
+/// `dst` (side `wo`, stride `ldd`). Inputs are post-ReLU (≥ 0), and every window holds at
+/// least one real pixel, so skipping the padding equals padding with −∞.
+fn max_pool_3x3_s2(src: &[f32], w: usize, dst: &mut [f32], wo: usize, ldd: usize) {
+    use rayon::prelude::*;
+    dst.par_chunks_mut(wo * ldd)
+        .take(wo)
+        .enumerate()
+        .for_each(|(oy, row)| {
+            for ox in 0..wo {
+                let o = &mut row[ox * ldd..ox * ldd + STEM_CH];
+                o.fill(f32::NEG_INFINITY);
+                for iy in (2 * oy).saturating_sub(1)..(2 * oy + 2).min(w) {
+                    for ix in (2 * ox).saturating_sub(1)..(2 * ox + 2).min(w) {
+                        let s = &src[(iy * w + ix) * STEM_CH..][..STEM_CH];
+                        for c in 0..STEM_CH {
+                            o[c] = o[c].max(s[c]);
+                        }
+                    }
+                }
+            }
+        });
+}
+
+/// Copies channel segments of a channels-last buffer (side `w`, stride `ld`) out as CHW.
+fn nchw(buf: &[f32], w: usize, ld: usize, segs: &[(usize, usize)]) -> Vec<f32> {
+    let c_total: usize = segs.iter().map(|s| s.1).sum();
+    let mut out = vec![0.0; c_total * w * w];
+    let mut c_out = 0;
+    for &(c0, len) in segs {
+        for c in 0..len {
+            for p in 0..w * w {
+                out[(c_out + c) * w * w + p] = buf[p * ld + c0 + c];
+            }
+        }
+        c_out += len;
+    }
+    out
+}
+
+/// Exact (erf) GELU, PyTorch's default.
+pub fn gelu(v: &mut [f32]) {
+    for x in v {
+        *x = 0.5 * *x * (1.0 + libm::erff(*x * std::f32::consts::FRAC_1_SQRT_2));
+    }
+}
+
+/// In-place softmax.
+pub fn softmax(v: &mut [f32]) {
+    let m = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for x in v.iter_mut() {
+        *x = (*x - m).exp();
+        sum += *x;
+    }
+    v.iter_mut().for_each(|x| *x /= sum);
+}
