@@ -11,10 +11,15 @@
 
 pub mod cli;
 pub mod cpu;
+pub mod engine;
 pub mod error;
 pub mod gpu;
+pub mod io;
 pub mod model;
 pub mod planner;
+pub mod plot;
+pub mod preprocess;
 pub mod rng;
+pub mod weights;
 
 pub use error::{Error, Result};

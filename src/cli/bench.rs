@@ -5,6 +5,8 @@ use clap::Subcommand;
 /// Which benchmark to run.
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
+    /// The spectral network: patches per second at a batch size.
+    Network(crate::cli::bench_network::Args),
     /// One Smooth-MPPI planning cycle (K samples × T steps).
     Planner(crate::cli::plan::BenchArgs),
 }
@@ -12,6 +14,7 @@ pub enum BenchCommand {
 /// Runs the chosen benchmark.
 pub fn run(cmd: BenchCommand) -> crate::Result<()> {
     match cmd {
+        BenchCommand::Network(a) => crate::cli::bench_network::run(a),
         BenchCommand::Planner(a) => crate::cli::plan::bench(a),
     }
 }

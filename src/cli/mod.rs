@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod bench_network;
+pub mod common;
+pub mod convert;
 pub mod gridworld;
+pub mod infer;
 pub mod plan;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
@@ -16,6 +20,10 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Predict spectra (and terrain class, friction) for image patches: one JSON line each.
+    Infer(infer::Args),
+    /// Convert a PyTorch checkpoint or reference safetensors into the engine's weights file.
+    Convert(convert::Args),
     /// Plan a trajectory over a cost map with Smooth MPPI.
     Plan(plan::Args),
     /// The paper's grid world: geometry-only vs terrain-aware MPPI.
@@ -29,6 +37,8 @@ enum Command {
 pub fn main() -> i32 {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Infer(a) => infer::run(a),
+        Command::Convert(a) => convert::run(a),
         Command::Plan(a) => plan::run(a),
         Command::Gridworld(a) => gridworld::run(a),
         Command::Bench(b) => bench::run(b),
@@ -54,28 +64,4 @@ pub enum BackendArg {
     Gpu,
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename, so a
-/// reader never sees a half-written file and a failure leaves the old file intact.
-pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> crate::Result<()> {
-    use std::io::Write;
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(std::path::Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let res = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(crate::Error::io(path, e));
-    }
-    Ok(())
-}
+pub use crate::io::write_atomic;

@@ -7,7 +7,7 @@
 //! zero-bordered bottleneck buffer through flattened padded rows (an implicit GEMM; the two
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
 
-use super::gemm::{gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use super::gemm::{affine_relu, affine_relu_add, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
 use crate::model::config::*;
 use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
 use crate::model::params::Linear;
@@ -304,9 +304,7 @@ impl CpuNet {
                 out.fill(0.0);
                 for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
                     let src = &b1[((2 * y + dy) * sb + 2 * xx + dx) * BLOCK1_CH..][..BLOCK1_CH];
-                    for c in 0..BLOCK1_CH {
-                        out[c] += (src[c] * pre.scale[c] + pre.shift[c]).max(0.0);
-                    }
+                    affine_relu_add(src, &pre.scale, &pre.shift, out);
                 }
                 out.iter_mut().for_each(|v| *v *= 0.25);
             }
@@ -474,11 +472,12 @@ fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &
     let blk = &*block;
     let fill = |row0: usize, rows: usize, dst: &mut [f32]| {
         for r in 0..rows {
-            let src = &blk[(row0 + r) * ldb..][..cin];
-            let out = &mut dst[r * lda..][..cin];
-            for c in 0..cin {
-                out[c] = (src[c] * d.pre.scale[c] + d.pre.shift[c]).max(0.0);
-            }
+            affine_relu(
+                &blk[(row0 + r) * ldb..],
+                &d.pre.scale,
+                &d.pre.shift,
+                &mut dst[r * lda..][..cin],
+            );
         }
     };
     let wp = w + 2;

@@ -39,6 +39,17 @@ pub const MIN_INPUT: usize = 37;
 /// Largest input side accepted (keeps buffers within reason).
 pub const MAX_INPUT: usize = 1024;
 
+/// Wavelength of the first band (nm): StellarNet BlueWave pixel 250 on the VAST unit's
+/// calibration (SPEC §1).
+pub const WAVELENGTH_FIRST_NM: f32 = 427.6;
+/// Wavelength of the last band (nm), pixel 1799.
+pub const WAVELENGTH_LAST_NM: f32 = 1061.6;
+
+/// Wavelength of band `i` (0-based), linear between the calibrated ends.
+pub fn wavelength_nm(i: usize) -> f32 {
+    WAVELENGTH_FIRST_NM + (WAVELENGTH_LAST_NM - WAVELENGTH_FIRST_NM) * i as f32 / (BANDS - 1) as f32
+}
+
 /// Input channels of dense layer `l` (0-based) of a block whose input has `c0` channels.
 pub const fn dense_in_ch(c0: usize, l: usize) -> usize {
     c0 + l * GROWTH

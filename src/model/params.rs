@@ -149,33 +149,27 @@ pub struct HeadSpec {
     pub friction: bool,
 }
 
-/// What a tensor is, which decides its seeded initial values.
-fn seeded_value(key: &str, shape: &[usize], u: f32) -> f32 {
+/// The seeded initialisation "seeded-v1" of one named tensor (identical to
+/// `python/seeded.py`): element i of `key` is a function of (seed, fnv1a32(key), i), mapped
+/// by what the tensor is (BN statistics and affine, conv/linear weight, bias).
+pub fn seeded_tensor(seed: u32, key: &str, shape: &[usize]) -> Vec<f32> {
     let mut parts = key.rsplit('.');
     let leaf = parts.next().unwrap_or("");
-    let parent = parts.next().unwrap_or("");
-    let is_norm = parent.starts_with("norm");
-    match leaf {
-        "running_var" => 0.5 + u,
-        "running_mean" => 0.2f32 * u - 0.1f32,
-        "weight" if is_norm => 0.5 + u,
-        "bias" if is_norm => 0.2f32 * u - 0.1f32,
-        "weight" => {
-            let fan_in: usize = shape[1..].iter().product();
-            let bound = (6.0f32 / fan_in as f32).sqrt();
-            (2.0f32 * u - 1.0f32) * bound
-        }
-        _ => 0.1f32 * u - 0.05f32,
-    }
-}
-
-/// The seeded initialisation "seeded-v1" of one named tensor (identical to
-/// `python/seeded.py`): element i of `key` is a function of (seed, fnv1a32(key), i).
-pub fn seeded_tensor(seed: u32, key: &str, shape: &[usize]) -> Vec<f32> {
+    let is_norm = parts.next().unwrap_or("").starts_with("norm");
+    let fan_in: usize = shape.get(1..).map(|s| s.iter().product()).unwrap_or(1);
+    let bound = (6.0f32 / fan_in as f32).sqrt();
+    let map: fn(f32, f32) -> f32 = match leaf {
+        "running_var" => |u, _| 0.5 + u,
+        "running_mean" => |u, _| 0.2f32 * u - 0.1f32,
+        "weight" if is_norm => |u, _| 0.5 + u,
+        "bias" if is_norm => |u, _| 0.2f32 * u - 0.1f32,
+        "weight" => |u, bound| (2.0f32 * u - 1.0f32) * bound,
+        _ => |u, _| 0.1f32 * u - 0.05f32,
+    };
     let id = fnv1a32(key);
     let n: usize = shape.iter().product();
     (0..n)
-        .map(|i| seeded_value(key, shape, unit_f32(hash4(seed, id, i as u32, 0))))
+        .map(|i| map(unit_f32(hash4(seed, id, i as u32, 0)), bound))
         .collect()
 }
 

@@ -1,0 +1,66 @@
+//! Pieces several subcommands share: loading weights, opening the engine, messages.
+
+use crate::engine::{BackendChoice, Engine};
+use crate::error::Result;
+use crate::weights::{self, Weights};
+use std::path::PathBuf;
+
+/// `--weights` and `--labels`, shared by the subcommands that run the network.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WeightsArgs {
+    /// Weights: an engine .safetensors, a reference-layout .safetensors or a torch.save
+    /// .pth/.pt. Default: the bundled weights/rsnet-default.safetensors, or, while none is
+    /// bundled, a seeded untrained initialisation (outputs say "trained": false).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Terrain class names, comma-separated, overriding those stored with the weights.
+    #[arg(long, value_name = "A,B,C", value_delimiter = ',')]
+    pub labels: Option<Vec<String>>,
+}
+
+impl WeightsArgs {
+    /// Loads the chosen weights and tells stderr what they are.
+    pub fn load(&self) -> Result<Weights> {
+        let w = match &self.weights {
+            Some(p) => weights::load(p, self.labels.clone())?,
+            None => {
+                let mut w = weights::load_default()?;
+                if let Some(l) = &self.labels {
+                    // Re-check the override against the default's head.
+                    let p = std::path::Path::new(&w.origin).to_path_buf();
+                    if w.params.terrain.as_ref().map(|h| h.outputs()) != Some(l.len()) {
+                        return Err(crate::Error::weights(p, format!("{} labels given but the default weights' terrain head does not have {} classes", l.len(), l.len())));
+                    }
+                    w.meta.labels = Some(l.clone());
+                }
+                w
+            }
+        };
+        if !w.meta.trained {
+            eprintln!(
+                "rsnet: weights {}: {} — outputs are not meaningful",
+                w.origin, w.meta.source
+            );
+        }
+        Ok(w)
+    }
+}
+
+/// Converts the CLI's backend flag.
+pub fn choice(b: super::BackendArg) -> BackendChoice {
+    match b {
+        super::BackendArg::Auto => BackendChoice::Auto,
+        super::BackendArg::Cpu => BackendChoice::Cpu,
+        super::BackendArg::Gpu => BackendChoice::Gpu,
+    }
+}
+
+/// Opens the engine and prints which backend runs (and why, when `auto` fell back).
+pub fn open_engine(w: Weights, b: super::BackendArg) -> Result<Engine> {
+    let e = Engine::new(w, choice(b))?;
+    match e.note() {
+        Some(n) => eprintln!("rsnet: backend {} ({n})", e.backend().name()),
+        None => eprintln!("rsnet: backend {}", e.backend().name()),
+    }
+    Ok(e)
+}

@@ -1,0 +1,195 @@
+//! The API robot code calls: load weights once, then run batches of RGB patches (images or
+//! raw normalised tensors) to spectra, terrain classes and friction. Buffers and packed
+//! weights are kept inside the [`Engine`] and reused across calls.
+//!
+//! ```no_run
+//! use rsnet::engine::{Engine, BackendChoice};
+//! let weights = rsnet::weights::load_default()?;
+//! let mut engine = Engine::new(weights, BackendChoice::Auto)?;
+//! let patch = rsnet::preprocess::load_image("patch.png".as_ref())?;
+//! let out = engine.run_images(&[patch])?;
+//! println!("{} bands, friction {:?}", out.spectrum(0).len(), out.friction(0));
+//! # Ok::<(), rsnet::Error>(())
+//! ```
+
+use crate::cpu::{CpuNet, Outputs, Taps, Workspace};
+use crate::error::{Error, Result};
+use crate::model::config::BANDS;
+use crate::model::fold::Folded;
+use crate::preprocess::{to_input, Rgb8};
+use crate::weights::Weights;
+
+/// Which backend to use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    /// The GPU when an adapter is usable, else the CPU.
+    #[default]
+    Auto,
+    /// The CPU path.
+    Cpu,
+    /// The GPU path; an error when there is no usable adapter.
+    Gpu,
+}
+
+/// The backend an engine runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// Multi-threaded CPU kernels.
+    Cpu,
+    /// wgpu/WGSL kernels.
+    Gpu,
+}
+
+impl Backend {
+    /// "cpu" or "gpu", as the JSON outputs spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Cpu => "cpu",
+            Backend::Gpu => "gpu",
+        }
+    }
+}
+
+/// A loaded network, ready to run batches.
+pub struct Engine {
+    weights: Weights,
+    cpu: CpuNet,
+    ws: Workspace,
+    backend: Backend,
+    /// Why the engine runs on the CPU when the GPU was acceptable (for the user's stderr).
+    note: Option<String>,
+}
+
+/// Outputs of one batch with per-patch accessors.
+#[derive(Debug, Clone)]
+pub struct BatchOutputs {
+    /// The raw outputs.
+    pub raw: Outputs,
+    /// Which backend computed them.
+    pub backend: Backend,
+}
+
+impl BatchOutputs {
+    /// Patches in the batch.
+    pub fn len(&self) -> usize {
+        self.raw.batch
+    }
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.raw.batch == 0
+    }
+    /// Patch `i`'s 1550-band spectrum.
+    pub fn spectrum(&self, i: usize) -> &[f32] {
+        &self.raw.spectrum[i * BANDS..(i + 1) * BANDS]
+    }
+    /// Patch `i`'s terrain probabilities (one per label), if the weights have a terrain head.
+    pub fn terrain_probs(&self, i: usize) -> Option<&[f32]> {
+        let p = self.raw.terrain_probs.as_ref()?;
+        let k = p.len() / self.raw.batch.max(1);
+        Some(&p[i * k..(i + 1) * k])
+    }
+    /// Patch `i`'s most probable terrain class index.
+    pub fn terrain_class(&self, i: usize) -> Option<usize> {
+        let p = self.terrain_probs(i)?;
+        (0..p.len()).max_by(|&a, &b| p[a].total_cmp(&p[b]))
+    }
+    /// Patch `i`'s friction coefficient, if the weights have a friction head.
+    pub fn friction(&self, i: usize) -> Option<f32> {
+        self.raw.friction.as_ref().map(|f| f[i])
+    }
+}
+
+impl Engine {
+    /// Packs the weights for the chosen backend. With [`BackendChoice::Gpu`] and no usable
+    /// adapter this is an error; with `Auto` it falls back to the CPU and records why
+    /// ([`Engine::note`]).
+    pub fn new(weights: Weights, choice: BackendChoice) -> Result<Engine> {
+        let folded = Folded::new(&weights.params);
+        let cpu = CpuNet::new(&folded);
+        let (backend, note) = match choice {
+            BackendChoice::Cpu => (Backend::Cpu, None),
+            BackendChoice::Gpu => {
+                return Err(Error::Gpu(
+                    "the GPU network backend is not available in this build; use --backend cpu"
+                        .into(),
+                ))
+            }
+            BackendChoice::Auto => (
+                Backend::Cpu,
+                Some("GPU network backend not available in this build; using the CPU".into()),
+            ),
+        };
+        Ok(Engine {
+            weights,
+            cpu,
+            ws: Workspace::default(),
+            backend,
+            note,
+        })
+    }
+
+    /// The backend in use.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Why `Auto` chose the CPU, if it did.
+    pub fn note(&self) -> Option<&str> {
+        self.note.as_deref()
+    }
+
+    /// The weights (metadata: labels, trained flag, source).
+    pub fn weights(&self) -> &Weights {
+        &self.weights
+    }
+
+    /// Network input side.
+    pub fn input_size(&self) -> usize {
+        self.weights.params.input_size
+    }
+
+    /// Runs a batch of normalised CHW tensors (`batch × 3 × s × s`, s = [`Engine::input_size`]).
+    /// Wrong lengths and non-finite values are errors.
+    pub fn run_tensor(&mut self, input: &[f32], batch: usize) -> Result<BatchOutputs> {
+        let s = self.input_size();
+        let want = batch * 3 * s * s;
+        if batch == 0 {
+            return Err(Error::Input("batch of 0 patches".into()));
+        }
+        if input.len() != want {
+            return Err(Error::Input(format!(
+                "input has {} values; a batch of {batch} needs {batch}×3×{s}×{s} = {want}",
+                input.len()
+            )));
+        }
+        if let Some(i) = input.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Input(format!(
+                "input value {i} (patch {}) is {}",
+                i / (3 * s * s),
+                input[i]
+            )));
+        }
+        let raw = self.cpu.forward(&mut self.ws, input, batch, None);
+        Ok(BatchOutputs {
+            raw,
+            backend: self.backend,
+        })
+    }
+
+    /// Runs a batch of RGB images (any sizes; each is resized to the input size).
+    pub fn run_images(&mut self, images: &[Rgb8]) -> Result<BatchOutputs> {
+        let s = self.input_size();
+        let mut input = Vec::with_capacity(images.len() * 3 * s * s);
+        for img in images {
+            to_input(img, s, &mut input);
+        }
+        self.run_tensor(&input, images.len())
+    }
+
+    /// Runs one patch on the CPU and returns its intermediate tensors (parity checks).
+    pub fn cpu_taps(&mut self, input: &[f32]) -> (Outputs, Taps) {
+        let mut t = Taps::default();
+        let o = self.cpu.forward(&mut self.ws, input, 1, Some(&mut t));
+        (o, t)
+    }
+}
