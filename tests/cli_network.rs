@@ -1,0 +1,219 @@
+//! The `rsnet` binary as a user runs it: infer, convert, bench network, and bad inputs
+//! (clear message, non-zero exit, never a panic).
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn rsnet() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rsnet"));
+    // Never pick up a bundled default or the GPU by accident: tests say what they want.
+    c.env("RSNET_WEIGHTS_DIR", "/nonexistent");
+    c
+}
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+fn run(c: &mut Command) -> (i32, String, String) {
+    let o = c.output().unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
+}
+
+fn tiny_engine_file(dir: &Path) -> PathBuf {
+    let mut gz =
+        flate2::read::GzDecoder::new(std::fs::File::open(data("tiny_checkpoint.pth.gz")).unwrap());
+    let mut bytes = Vec::new();
+    gz.read_to_end(&mut bytes).unwrap();
+    let pth = dir.join("tiny.pth");
+    std::fs::write(&pth, bytes).unwrap();
+    let out = dir.join("tiny.safetensors");
+    let (code, stdout, stderr) = run(rsnet()
+        .args(["convert"])
+        .arg(&pth)
+        .arg("-o")
+        .arg(&out)
+        .args(["--labels", "asphalt,grass,sand,tile", "--f16"]));
+    assert_eq!(code, 0, "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(summary["input_size"], 64);
+    assert_eq!(summary["terrain_classes"], 4);
+    assert_eq!(summary["trained"], true);
+    out
+}
+
+#[test]
+fn infer_with_the_builtin_default_prints_an_untrained_spectrum() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, stdout, stderr) = run(rsnet()
+        .args(["infer", "--backend", "cpu", "--plot"])
+        .arg(dir.path())
+        .arg(data("preprocess_src.png"))
+        .arg(data("preprocess_small_src.png")));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("untrained"), "{stderr}");
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 2);
+    for l in &lines {
+        assert_eq!(l["backend"], "cpu");
+        assert_eq!(l["trained"], false);
+        let s = l["spectrum"].as_array().unwrap();
+        assert_eq!(s.len(), 1550);
+        assert!(s.iter().all(|v| v.as_f64().unwrap() >= 0.0), "final ReLU");
+        assert!(s.iter().any(|v| v.as_f64().unwrap() > 0.0));
+        assert!(l.get("terrain").is_none() && l.get("friction").is_none());
+    }
+    let pngs = std::fs::read_dir(dir.path()).unwrap().count();
+    assert_eq!(pngs, 2);
+}
+
+#[test]
+fn converted_checkpoint_runs_with_heads_and_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = tiny_engine_file(dir.path());
+    let (code, stdout, stderr) = run(rsnet()
+        .args(["infer", "--backend", "cpu", "--batch", "1", "--weights"])
+        .arg(&w)
+        .arg(data("preprocess_src.png")));
+    assert_eq!(code, 0, "{stderr}");
+    let l: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let label = l["terrain"]["label"].as_str().unwrap();
+    assert!(["asphalt", "grass", "sand", "tile"].contains(&label));
+    let probs = l["terrain"]["probabilities"].as_object().unwrap();
+    let sum: f64 = probs.values().map(|v| v.as_f64().unwrap()).sum();
+    assert!((sum - 1.0).abs() < 1e-5);
+    assert!(
+        probs[label].as_f64().unwrap()
+            >= probs
+                .values()
+                .map(|v| v.as_f64().unwrap())
+                .fold(0.0, f64::max)
+                - 1e-12
+    );
+    assert!(l["friction"].as_f64().unwrap().is_finite());
+    // The .pth itself is accepted directly too.
+    let (code, stdout2, _) = run(rsnet()
+        .args([
+            "infer",
+            "--backend",
+            "cpu",
+            "--labels",
+            "asphalt,grass,sand,tile",
+            "--weights",
+        ])
+        .arg(dir.path().join("tiny.pth"))
+        .arg(data("preprocess_src.png")));
+    assert_eq!(code, 0);
+    let l2: serde_json::Value = serde_json::from_str(stdout2.trim()).unwrap();
+    assert_eq!(l2["terrain"]["label"], l["terrain"]["label"]);
+}
+
+#[test]
+fn bad_images_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("notes.png"), b"this is not an image").unwrap();
+    // A PNG header that declares 100000 x 100000 pixels (a decompression bomb).
+    let mut bomb = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend(100_000u32.to_be_bytes());
+    ihdr.extend(100_000u32.to_be_bytes());
+    ihdr.extend([8, 2, 0, 0, 0]);
+    bomb.extend(13u32.to_be_bytes());
+    let crc = crc32(&ihdr);
+    bomb.extend(&ihdr);
+    bomb.extend(crc.to_be_bytes());
+    std::fs::write(d.join("bomb.png"), &bomb).unwrap();
+    let good = data("preprocess_src.png");
+    for (file, expect) in [
+        ("notes.png", "cannot read"),
+        ("bomb.png", "refusing to decode"),
+        ("missing.png", "No such file"),
+    ] {
+        let (code, stdout, stderr) = run(rsnet()
+            .args(["infer", "--backend", "cpu"])
+            .arg(d.join(file))
+            .arg(&good));
+        assert_eq!(code, 1, "{file}: {stderr}");
+        assert!(
+            stderr.contains(expect) && stderr.contains(file),
+            "{file}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        // The good image in the same run is still processed.
+        assert_eq!(stdout.lines().count(), 1, "{file}");
+    }
+}
+
+#[test]
+fn bad_weights_exit_nonzero_without_panicking() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.safetensors");
+    std::fs::write(&bad, b"\x10\x00\x00\x00\x00\x00\x00\x00{\"a\":").unwrap();
+    let (code, _, stderr) = run(rsnet()
+        .args(["infer", "--weights"])
+        .arg(&bad)
+        .arg(data("preprocess_src.png")));
+    assert_eq!(code, 1);
+    assert!(
+        stderr.contains("bad.safetensors") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = run(rsnet()
+        .args(["convert"])
+        .arg(&bad)
+        .args(["-o"])
+        .arg(dir.path().join("o.safetensors")));
+    assert_eq!(code, 1);
+    assert!(
+        !dir.path().join("o.safetensors").exists(),
+        "no output on failure"
+    );
+    assert!(stderr.contains("error"), "{stderr}");
+}
+
+#[test]
+fn bench_network_ends_with_a_json_line() {
+    let (code, stdout, stderr) = run(rsnet().args([
+        "bench",
+        "network",
+        "--backend",
+        "cpu",
+        "--batch",
+        "2",
+        "--iters",
+        "1",
+    ]));
+    assert_eq!(code, 0, "{stderr}");
+    let last: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(last["what"], "network");
+    assert_eq!(last["backend"], "cpu");
+    assert_eq!(last["batch"], 2);
+    assert!(last["patches_per_s"].as_f64().unwrap() > 0.0);
+    assert!(last["ms_per_batch"].as_f64().unwrap() > 0.0);
+}
+
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xedb8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
