@@ -133,6 +133,13 @@ fn bad_images_are_clear_errors() {
     let crc = crc32(&ihdr);
     bomb.extend(&ihdr);
     bomb.extend(crc.to_be_bytes());
+    for (kind, body) in [(&b"IDAT"[..], &[0x78u8, 0x9c][..]), (&b"IEND"[..], &[][..])] {
+        let mut chunk = kind.to_vec();
+        chunk.extend(body);
+        bomb.extend((body.len() as u32).to_be_bytes());
+        bomb.extend(&chunk);
+        bomb.extend(crc32(&chunk).to_be_bytes());
+    }
     std::fs::write(d.join("bomb.png"), &bomb).unwrap();
     let good = data("preprocess_src.png");
     for (file, expect) in [
