@@ -196,6 +196,7 @@ pub unsafe fn gemm(
 /// One MR×NR tile. Dispatches to a kernel specialised for the row stride when it is one
 /// of the network's strides.
 #[inline]
+#[allow(clippy::too_many_arguments)]
 unsafe fn tile(
     a: *const f32,
     lda: usize,
@@ -270,7 +271,7 @@ pub fn affine_relu_add(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [f32
 }
 
 /// The same tile in plain Rust (any CPU); the compiler vectorises the column loop.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 unsafe fn portable_tile(
     a: *const f32,
     lda: usize,

@@ -100,10 +100,10 @@ fn check_limits(l: &wgpu::Limits, info: &wgpu::AdapterInfo) -> Result<()> {
             info.name
         ))
     };
-    if (l.max_storage_buffer_binding_size as u64) < MIN_STORAGE_BINDING {
+    if l.max_storage_buffer_binding_size < MIN_STORAGE_BINDING {
         return Err(short(
             "max_storage_buffer_binding_size",
-            l.max_storage_buffer_binding_size as u64,
+            l.max_storage_buffer_binding_size,
             MIN_STORAGE_BINDING,
         ));
     }

@@ -105,7 +105,7 @@ impl Shapes {
     /// (224 for 5184). An impossible size is an error saying why.
     pub fn input_for_flatten(fc1_in: usize) -> Result<usize> {
         let why = |m: String| Error::Input(m);
-        if fc1_in == 0 || fc1_in % REDUCE2_CH != 0 {
+        if fc1_in == 0 || !fc1_in.is_multiple_of(REDUCE2_CH) {
             return Err(why(format!(
                 "fc1 takes {fc1_in} inputs, which is not 9·s² for any side s (reduce2 has 9 channels)"
             )));
