@@ -1,6 +1,9 @@
 //! Weights files: a real torch.save checkpoint (wrapped, prefixed, f16, with unused keys),
 //! conversion to the engine's file and back, and every kind of bad file.
 
+mod common;
+
+use common::{data, golden_bytes, max_rel_err, tensor as t};
 use rsnet::cpu::{CpuNet, Workspace};
 use rsnet::model::fold::Folded;
 use rsnet::model::params::{expected_tensors, seeded_tensor};
@@ -12,12 +15,6 @@ use std::path::{Path, PathBuf};
 
 const LABELS: [&str; 4] = ["asphalt", "grass", "sand", "tile"];
 
-fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
-}
-
 /// The committed checkpoint is gzipped; unpack it into `dir`.
 fn tiny_pth(dir: &Path) -> PathBuf {
     let mut gz =
@@ -27,22 +24,6 @@ fn tiny_pth(dir: &Path) -> PathBuf {
     let p = dir.join("tiny_checkpoint.pth");
     std::fs::write(&p, bytes).unwrap();
     p
-}
-
-fn golden(name: &str) -> (Vec<u8>,) {
-    (std::fs::read(data(name)).unwrap(),)
-}
-
-fn t(st: &SafeTensors, n: &str) -> Vec<f32> {
-    bytemuck::pod_collect_to_vec::<u8, f32>(st.tensor(n).unwrap().data())
-}
-
-fn max_rel_err(got: &[f32], want: &[f32]) -> f32 {
-    let m = want.iter().fold(0f32, |a, b| a.max(b.abs()));
-    got.iter()
-        .zip(want)
-        .fold(0f32, |a, (x, y)| a.max((x - y).abs()))
-        / m
 }
 
 fn labels() -> Vec<String> {
@@ -75,7 +56,7 @@ fn torch_checkpoint_loads_with_exact_values_and_matches_pytorch() {
         expected_tensors(64, w.params.heads()).unwrap().len()
     );
     // And the network output matches PyTorch's on those weights.
-    let (bytes,) = golden("golden_tiny_pth.safetensors");
+    let bytes = golden_bytes("golden_tiny_pth.safetensors");
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let net = CpuNet::new(&Folded::new(&w.params));
     let out = net.forward(&mut Workspace::default(), &t(&st, "input"), 2, None);

@@ -238,35 +238,21 @@ pub fn has_avx512() -> bool {
     false
 }
 
-/// `dst[c] = max(src[c]·scale[c] + shift[c], 0)`: a BatchNorm+ReLU pre-activation.
-pub fn affine_relu(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [f32]) {
+/// A BatchNorm+ReLU pre-activation: `dst[c] = max(src[c]·scale[c] + shift[c], 0)`, or with
+/// `ADD` accumulated into `dst` (for pooling pre-activations).
+pub fn affine_relu<const ADD: bool>(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [f32]) {
     let n = dst.len();
     let (src, scale, shift) = (&src[..n], &scale[..n], &shift[..n]);
     #[cfg(target_arch = "x86_64")]
     {
         if has_avx512() {
-            unsafe { avx512::affine_relu(src, scale, shift, dst) };
+            unsafe { avx512::affine_relu::<ADD>(src, scale, shift, dst) };
             return;
         }
     }
     for c in 0..n {
-        dst[c] = (src[c] * scale[c] + shift[c]).max(0.0);
-    }
-}
-
-/// `dst[c] += max(src[c]·scale[c] + shift[c], 0)` (pooling of pre-activations).
-pub fn affine_relu_add(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [f32]) {
-    let n = dst.len();
-    let (src, scale, shift) = (&src[..n], &scale[..n], &shift[..n]);
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_avx512() {
-            unsafe { avx512::affine_relu_add(src, scale, shift, dst) };
-            return;
-        }
-    }
-    for c in 0..n {
-        dst[c] += (src[c] * scale[c] + shift[c]).max(0.0);
+        let v = (src[c] * scale[c] + shift[c]).max(0.0);
+        dst[c] = if ADD { dst[c] + v } else { v };
     }
 }
 
@@ -316,41 +302,35 @@ mod avx512 {
     use std::arch::x86_64::*;
 
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn affine_relu(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [f32]) {
+    pub unsafe fn affine_relu<const ADD: bool>(
+        src: &[f32],
+        scale: &[f32],
+        shift: &[f32],
+        dst: &mut [f32],
+    ) {
         let n = dst.len();
         let mut c = 0;
         let zero = _mm512_setzero_ps();
         while c + 16 <= n {
-            let v = _mm512_fmadd_ps(
-                _mm512_loadu_ps(src.as_ptr().add(c)),
-                _mm512_loadu_ps(scale.as_ptr().add(c)),
-                _mm512_loadu_ps(shift.as_ptr().add(c)),
-            );
-            _mm512_storeu_ps(dst.as_mut_ptr().add(c), _mm512_max_ps(v, zero));
-            c += 16;
-        }
-        for c in c..n {
-            dst[c] = (src[c] * scale[c] + shift[c]).max(0.0);
-        }
-    }
-
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn affine_relu_add(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [f32]) {
-        let n = dst.len();
-        let mut c = 0;
-        let zero = _mm512_setzero_ps();
-        while c + 16 <= n {
-            let v = _mm512_fmadd_ps(
-                _mm512_loadu_ps(src.as_ptr().add(c)),
-                _mm512_loadu_ps(scale.as_ptr().add(c)),
-                _mm512_loadu_ps(shift.as_ptr().add(c)),
+            let x = _mm512_loadu_ps(src.as_ptr().add(c));
+            let mut v = _mm512_max_ps(
+                _mm512_fmadd_ps(
+                    x,
+                    _mm512_loadu_ps(scale.as_ptr().add(c)),
+                    _mm512_loadu_ps(shift.as_ptr().add(c)),
+                ),
+                zero,
             );
             let d = dst.as_mut_ptr().add(c);
-            _mm512_storeu_ps(d, _mm512_add_ps(_mm512_loadu_ps(d), _mm512_max_ps(v, zero)));
+            if ADD {
+                v = _mm512_add_ps(_mm512_loadu_ps(d), v);
+            }
+            _mm512_storeu_ps(d, v);
             c += 16;
         }
         for c in c..n {
-            dst[c] += (src[c] * scale[c] + shift[c]).max(0.0);
+            let v = (src[c] * scale[c] + shift[c]).max(0.0);
+            dst[c] = if ADD { dst[c] + v } else { v };
         }
     }
 

@@ -7,7 +7,7 @@
 //! zero-bordered bottleneck buffer through flattened padded rows (an implicit GEMM; the two
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
 
-use super::gemm::{affine_relu, affine_relu_add, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
 use crate::model::config::*;
 use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
 use crate::model::params::Linear;
@@ -304,7 +304,7 @@ impl CpuNet {
                 out.fill(0.0);
                 for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
                     let src = &b1[((2 * y + dy) * sb + 2 * xx + dx) * BLOCK1_CH..][..BLOCK1_CH];
-                    affine_relu_add(src, &pre.scale, &pre.shift, out);
+                    affine_relu::<true>(src, &pre.scale, &pre.shift, out);
                 }
                 out.iter_mut().for_each(|v| *v *= 0.25);
             }
@@ -472,7 +472,7 @@ fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &
     let blk = &*block;
     let fill = |row0: usize, rows: usize, dst: &mut [f32]| {
         for r in 0..rows {
-            affine_relu(
+            affine_relu::<false>(
                 &blk[(row0 + r) * ldb..],
                 &d.pre.scale,
                 &d.pre.shift,

@@ -21,3 +21,41 @@ pub fn gpu() -> Option<Arc<GpuContext>> {
         }
     }
 }
+
+/// A file under tests/data.
+pub fn data(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+/// The bytes of a golden safetensors file (parse with `SafeTensors::deserialize`).
+pub fn golden_bytes(name: &str) -> Vec<u8> {
+    std::fs::read(data(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// An f32 tensor of a golden file.
+pub fn tensor(st: &safetensors::SafeTensors, name: &str) -> Vec<f32> {
+    bytemuck::pod_collect_to_vec::<u8, f32>(
+        st.tensor(name)
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .data(),
+    )
+}
+
+/// Largest absolute error relative to the largest reference magnitude.
+pub fn max_rel_err(got: &[f32], want: &[f32]) -> f32 {
+    assert_eq!(got.len(), want.len(), "lengths differ");
+    let m = want.iter().fold(0f32, |a, b| a.max(b.abs()));
+    got.iter()
+        .zip(want)
+        .fold(0f32, |a, (x, y)| a.max((x - y).abs()))
+        / m
+}
+
+/// Asserts `max|got − want| ≤ tol · max|want|`, printing the figure.
+pub fn check(name: &str, got: &[f32], want: &[f32], tol: f32) {
+    let e = max_rel_err(got, want);
+    eprintln!("{name}: max abs error {e:.2e} × max|ref|");
+    assert!(e <= tol, "{name}: max abs error {e} × max|ref| > {tol}");
+}
