@@ -1,12 +1,161 @@
-//! `rsnet gridworld` (stub: the planner issue replaces this file).
+//! `rsnet gridworld`: the paper's grid world (Fig. 10). A square material patch is placed at
+//! random between a fixed start and goal; geometry-only MPPI (its map has no patch) and
+//! terrain-aware MPPI (its map has the patch) drive in closed loop on the same seeds.
+
+use crate::cli::BackendArg;
+use crate::planner::gridworld::{self as gw, Episode, Summary};
+use crate::planner::{self, plot, CostMap, CpuPlanner, Planner, PlannerConfig, Variant};
+use crate::{Error, Result};
+use std::path::PathBuf;
 
 /// Arguments of `rsnet gridworld`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Episodes (each runs both planners).
+    #[arg(long, default_value_t = 20)]
+    pub episodes: u32,
+    /// Seed of the patch placement and the planners' noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u32,
+    /// Where the planners run.
+    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
+    pub backend: BackendArg,
+    /// Samples K per cycle.
+    #[arg(long, default_value_t = 1024)]
+    pub samples: usize,
+    /// Vanilla MPPI instead of Smooth MPPI.
+    #[arg(long)]
+    pub vanilla: bool,
+    /// Temperature λ (default: the library's).
+    #[arg(long)]
+    pub lambda: Option<f32>,
+    /// Noise std on v (m/s² for Smooth MPPI, m/s for vanilla).
+    #[arg(long)]
+    pub sigma_v: Option<f32>,
+    /// Noise std on ω (rad/s² for Smooth MPPI, rad/s for vanilla).
+    #[arg(long)]
+    pub sigma_w: Option<f32>,
+    /// Terrain weight (cost per metre on a cell of cost 252).
+    #[arg(long)]
+    pub w_terrain: Option<f32>,
+    /// Write a PNG of the last episode: map, a sample of rollouts, both paths.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Print `{"baseline": {...}, "terrain_aware": {...}}` instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// Runs the grid world.
-pub fn run(_a: Args) -> crate::Result<()> {
-    Err(crate::Error::Other(
-        "rsnet gridworld is not implemented yet".into(),
-    ))
+pub fn run(a: Args) -> Result<()> {
+    if a.episodes == 0 {
+        return Err(Error::Planner("--episodes must be at least 1".into()));
+    }
+    let d = PlannerConfig::default();
+    let cfg = PlannerConfig {
+        samples: a.samples,
+        seed: a.seed,
+        variant: if a.vanilla {
+            Variant::Vanilla
+        } else {
+            Variant::Smooth
+        },
+        lambda: a.lambda.unwrap_or(d.lambda),
+        sigma_v: a.sigma_v.unwrap_or(d.sigma_v),
+        sigma_w: a.sigma_w.unwrap_or(d.sigma_w),
+        w_terrain: a.w_terrain.unwrap_or(d.w_terrain),
+        ..d
+    };
+    let free = CostMap::new(gw::WORLD_W, gw::WORLD_H, gw::WORLD_RES, [0.0, 0.0])?;
+    let mut base = planner::new_planner(a.backend, cfg.clone(), &free)?;
+    let mut aware = planner::new_planner(a.backend, cfg.clone(), &free)?;
+    eprintln!(
+        "rsnet gridworld: {} episodes on {}",
+        a.episodes,
+        base.backend()
+    );
+    let bar = indicatif::ProgressBar::new(2 * a.episodes as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {elapsed} (eta {eta})")
+            .expect("static template"),
+    );
+    let (start, goal) = (gw::world_start(), gw::world_goal());
+    let (mut eb, mut ea): (Vec<Episode>, Vec<Episode>) = (Vec::new(), Vec::new());
+    let mut last_map = free.clone();
+    for ep in 0..a.episodes {
+        let truth = gw::world_map(gw::patch_center(a.seed, ep));
+        eb.push(gw::run_episode(
+            base.as_mut(),
+            &truth,
+            start,
+            goal,
+            gw::TIME_LIMIT_S,
+        )?);
+        bar.inc(1);
+        aware.set_costmap(&truth)?;
+        ea.push(gw::run_episode(
+            aware.as_mut(),
+            &truth,
+            start,
+            goal,
+            gw::TIME_LIMIT_S,
+        )?);
+        bar.inc(1);
+        last_map = truth;
+    }
+    bar.finish_and_clear();
+    if let Some(out) = &a.plot {
+        // A sample of one cycle's rollouts from the start (CPU planner: same samples).
+        let mut cp = CpuPlanner::new(cfg.clone(), &last_map)?;
+        let mut plan_start = start;
+        for _ in 0..20 {
+            let p = cp.plan(plan_start, goal)?;
+            plan_start = p.trajectory[1];
+        }
+        let rollouts: Vec<_> = (0..cfg.samples.min(60))
+            .map(|i| cp.sample_trajectory(i * (cfg.samples / 60).max(1), plan_start))
+            .collect();
+        let (pb, pa) = (&eb.last().unwrap().path, &ea.last().unwrap().path);
+        plot::render(
+            &last_map,
+            &rollouts,
+            &[
+                plot::PathSpec {
+                    poses: pb,
+                    rgb: [40, 80, 230],
+                },
+                plot::PathSpec {
+                    poses: pa,
+                    rgb: [230, 40, 40],
+                },
+            ],
+            Some(start),
+            Some(goal),
+            960,
+            out,
+        )?;
+    }
+    let (sb, sa) = (Summary::of(&eb), Summary::of(&ea));
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"baseline": sb, "terrain_aware": sa})
+        );
+    } else {
+        println!(
+            "{:<16} {:>8} {:>14} {:>16} {:>10}",
+            "planner", "success", "time to goal s", "patch distance m", "path cost"
+        );
+        for (name, s) in [("geometry-only", &sb), ("terrain-aware", &sa)] {
+            println!(
+                "{:<16} {:>7.0}% {:>14.2} {:>16.2} {:>10.2}",
+                name,
+                100.0 * s.success_rate,
+                s.mean_time_to_goal_s,
+                s.mean_patch_distance_m,
+                s.mean_cost
+            );
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,213 @@
+//! Planner configuration, its validation, and the two things derived from it that the CPU
+//! and GPU paths share bit for bit: the per-cell cost table and the GPU uniform block.
+
+use crate::{Error, Result};
+
+/// Which MPPI variant samples the controls.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum Variant {
+    /// Smooth MPPI (Kim et al. 2022): noise on the action *derivative*, integrated into the
+    /// command, so every sampled control sequence is smooth.
+    #[default]
+    Smooth,
+    /// Vanilla MPPI: independent noise on each action.
+    Vanilla,
+}
+
+/// Everything that shapes a planning cycle. `Default` is the paper's setting
+/// (K = 1024, T = 100, dt = 0.05 s, |v| ≤ 2 m/s, |ω| ≤ 3 rad/s).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlannerConfig {
+    /// Number of sampled trajectories K per cycle.
+    pub samples: usize,
+    /// Horizon T in steps.
+    pub horizon: usize,
+    /// Step length (s).
+    pub dt: f32,
+    /// Speed limit |v| ≤ v_max (m/s).
+    pub v_max: f32,
+    /// Yaw-rate limit |ω| ≤ w_max (rad/s).
+    pub w_max: f32,
+    /// Temperature λ of the weights softmax(−(c − min c)/λ).
+    pub lambda: f32,
+    /// Noise std on v: on dv/dt (m/s²) for [`Variant::Smooth`], on v (m/s) for Vanilla.
+    pub sigma_v: f32,
+    /// Noise std on ω: on dω/dt (rad/s²) for Smooth, on ω (rad/s) for Vanilla.
+    pub sigma_w: f32,
+    /// Smooth or vanilla MPPI.
+    pub variant: Variant,
+    /// Weight of the running distance to the goal (per metre per second).
+    pub w_goal: f32,
+    /// Weight of the distance to the goal at the end of the horizon (per metre).
+    pub w_terminal: f32,
+    /// Weight of terrain cost: a cell of cost 252 costs this much per metre driven over it
+    /// (cell costs 1…252 scale linearly).
+    pub w_terrain: f32,
+    /// Cost of one step spent in a lethal (254) or inscribed (253) cell, or outside the map.
+    pub w_lethal: f32,
+    /// Cost of one step spent in an unknown (255) cell.
+    pub w_unknown: f32,
+    /// Weight of the action smoothness Σ‖a_{t} − a_{t−1}‖² (a_{−1} is the last command).
+    pub w_smooth: f32,
+    /// Seed of the noise; with the cycle counter, the sample and the step it keys the hash.
+    pub seed: u32,
+    /// Whether [`Plan::best_trajectory`](super::Plan::best_trajectory) is filled in (the GPU
+    /// then reads back the lowest-cost sample too).
+    pub best_trajectory: bool,
+    /// Warm start by shifting (the robot is assumed to have applied the first command for
+    /// `dt`). `false` re-optimises the same sequence, for offline planning from one pose.
+    pub shift: bool,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            samples: 1024,
+            horizon: 100,
+            dt: 0.05,
+            v_max: 2.0,
+            w_max: 3.0,
+            lambda: 1.0,
+            sigma_v: 2.0,
+            sigma_w: 3.0,
+            variant: Variant::Smooth,
+            w_goal: 1.0,
+            w_terminal: 4.0,
+            w_terrain: 8.0,
+            w_lethal: 1000.0,
+            w_unknown: 20.0,
+            w_smooth: 1.0,
+            seed: 0,
+            best_trajectory: false,
+            shift: true,
+        }
+    }
+}
+
+/// Largest K and T accepted (buffers are K·T·2 floats; the hash counter holds 2T).
+pub const MAX_SAMPLES: usize = 1 << 20;
+/// Largest horizon accepted.
+pub const MAX_HORIZON: usize = 1 << 16;
+
+impl PlannerConfig {
+    /// Checks every field; the message names the field and the value.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Planner(m));
+        if self.samples == 0 {
+            return bad("samples must be at least 1 (got 0)".into());
+        }
+        if self.samples > MAX_SAMPLES {
+            return bad(format!("samples {} exceeds {MAX_SAMPLES}", self.samples));
+        }
+        if self.horizon == 0 {
+            return bad("horizon must be at least 1 step (got 0)".into());
+        }
+        if self.horizon > MAX_HORIZON {
+            return bad(format!("horizon {} exceeds {MAX_HORIZON}", self.horizon));
+        }
+        let positive = [
+            ("dt", self.dt),
+            ("v_max", self.v_max),
+            ("w_max", self.w_max),
+            ("lambda", self.lambda),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} must be finite and > 0 (got {v})"));
+            }
+        }
+        let nonneg = [
+            ("sigma_v", self.sigma_v),
+            ("sigma_w", self.sigma_w),
+            ("w_goal", self.w_goal),
+            ("w_terminal", self.w_terminal),
+            ("w_terrain", self.w_terrain),
+            ("w_lethal", self.w_lethal),
+            ("w_unknown", self.w_unknown),
+            ("w_smooth", self.w_smooth),
+        ];
+        for (name, v) in nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} must be finite and >= 0 (got {v})"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The per-cell cost table, indexed by the u8 cell value: entry `c` is the cost per metre
+    /// driven (terrain), entry `256 + c` the cost per step (lethal, inscribed, unknown).
+    /// Out-of-map positions use entry 254 (lethal). Both paths read this same table.
+    pub fn cell_cost_table(&self) -> [f32; 512] {
+        let mut t = [0.0f32; 512];
+        for c in 0..=252usize {
+            t[c] = self.w_terrain * (c as f32 / 252.0);
+        }
+        t[256 + 253] = self.w_lethal;
+        t[256 + 254] = self.w_lethal;
+        t[256 + 255] = self.w_unknown;
+        t
+    }
+}
+
+/// The uniform block of the WGSL kernels (`Params` in `shaders/mppi_rollout.wgsl`); all
+/// scalars, 16-byte multiple, field order shared with the shaders.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuParams {
+    /// K.
+    pub samples: u32,
+    /// T.
+    pub horizon: u32,
+    /// Noise seed.
+    pub seed: u32,
+    /// Planning cycle counter (noise key).
+    pub cycle: u32,
+    /// 1 for Smooth MPPI, 0 for vanilla.
+    pub smooth: u32,
+    /// Map width (cells).
+    pub map_w: u32,
+    /// Map height (cells).
+    pub map_h: u32,
+    /// 1: the update writes the shifted sequence as the next nominal; 0: unshifted.
+    pub shift: u32,
+    /// Step (s).
+    pub dt: f32,
+    /// Speed limit.
+    pub v_max: f32,
+    /// Yaw-rate limit.
+    pub w_max: f32,
+    /// 1/λ.
+    pub inv_lambda: f32,
+    /// Noise std (v channel).
+    pub sigma_v: f32,
+    /// Noise std (ω channel).
+    pub sigma_w: f32,
+    /// 1/resolution.
+    pub inv_res: f32,
+    /// Map origin x.
+    pub origin_x: f32,
+    /// Map origin y.
+    pub origin_y: f32,
+    /// Start x.
+    pub x0: f32,
+    /// Start y.
+    pub y0: f32,
+    /// Start θ.
+    pub th0: f32,
+    /// Goal x.
+    pub gx: f32,
+    /// Goal y.
+    pub gy: f32,
+    /// Last command v.
+    pub a_prev_v: f32,
+    /// Last command ω.
+    pub a_prev_w: f32,
+    /// Running goal weight.
+    pub w_goal: f32,
+    /// Terminal goal weight.
+    pub w_terminal: f32,
+    /// Smoothness weight.
+    pub w_smooth: f32,
+    /// Padding.
+    pub _pad1: f32,
+}

@@ -1,0 +1,517 @@
+//! The 2-D cost grid: ROS `OccupancyGrid` layout (row-major from the origin cell, +x along a
+//! row, +y from row to row) with ROS `costmap_2d` u8 values, and PNG + YAML files in the
+//! ROS `map_server` style.
+//!
+//! File format (YAML keys; `image`, `resolution`, `origin` are required):
+//! ```yaml
+//! image: map.png          # relative to the YAML file
+//! resolution: 0.05        # metres per cell
+//! origin: [-5.0, -5.0, 0.0]  # pose of the lower-left cell's corner (yaw must be 0)
+//! mode: raw               # raw | trinary | scale | labels
+//! negate: 0
+//! occupied_thresh: 0.65   # trinary/scale: p > this is lethal
+//! free_thresh: 0.196      # trinary/scale: p < this is free
+//! terrain_costs: [0, 40, 200]  # labels: cost of each class id (pixel value)
+//! width: 200              # optional (rsnet writes them): checked against the image
+//! height: 100
+//! ```
+//! As in `map_server`, the image's top row is the map's highest y. `raw` stores the
+//! cost byte itself (what [`CostMap::save`] writes); `trinary`/`scale` read an occupancy
+//! image with p = (255 − pixel)/255 (or pixel/255 when `negate: 1`); `labels` reads class
+//! ids and maps them through `terrain_costs` ([`TerrainCostTable`]).
+
+use crate::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// costmap_2d: free space.
+pub const FREE: u8 = 0;
+/// costmap_2d: the highest non-obstacle cost.
+pub const MAX_NON_OBSTACLE: u8 = 252;
+/// costmap_2d: the robot's inscribed radius touches an obstacle (treated as lethal).
+pub const INSCRIBED: u8 = 253;
+/// costmap_2d: an obstacle.
+pub const LETHAL: u8 = 254;
+/// costmap_2d: no information.
+pub const UNKNOWN: u8 = 255;
+
+/// A cost per terrain class, for maps of class labels (e.g. RS-Net's label map projected to
+/// the ground). Costs must be non-obstacle values (≤ 252) or one of 253, 254, 255.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct TerrainCostTable {
+    /// `costs[class]` is the cell cost of that class.
+    pub costs: Vec<u8>,
+}
+
+impl TerrainCostTable {
+    /// The cost of `class`, or an error naming the class when the table has none.
+    pub fn cost(&self, class: u8) -> Result<u8> {
+        self.costs.get(class as usize).copied().ok_or_else(|| {
+            Error::Planner(format!(
+                "terrain class {class} has no entry in the cost table ({} classes)",
+                self.costs.len()
+            ))
+        })
+    }
+}
+
+/// A 2-D grid of u8 costs with its placement in the world.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CostMap {
+    width: usize,
+    height: usize,
+    resolution: f32,
+    origin: [f32; 2],
+    data: Vec<u8>,
+}
+
+impl CostMap {
+    /// A map of `width × height` cells of `resolution` metres, all `FREE`, whose cell (0, 0)
+    /// has its lower-left corner at `origin` (world metres).
+    pub fn new(width: usize, height: usize, resolution: f32, origin: [f32; 2]) -> Result<Self> {
+        Self::filled(width, height, resolution, origin, FREE)
+    }
+
+    /// Like [`CostMap::new`] with every cell set to `value`.
+    pub fn filled(
+        width: usize,
+        height: usize,
+        resolution: f32,
+        origin: [f32; 2],
+        value: u8,
+    ) -> Result<Self> {
+        if width == 0 || height == 0 {
+            return Err(Error::Planner(format!(
+                "cost map must have at least one cell (got {width} x {height})"
+            )));
+        }
+        if width.checked_mul(height).is_none_or(|n| n > (1 << 30)) {
+            return Err(Error::Planner(format!(
+                "cost map of {width} x {height} cells is too large"
+            )));
+        }
+        if !(resolution.is_finite() && resolution > 0.0) {
+            return Err(Error::Planner(format!(
+                "cost map resolution must be finite and > 0 (got {resolution})"
+            )));
+        }
+        if !(origin[0].is_finite() && origin[1].is_finite()) {
+            return Err(Error::Planner(format!(
+                "cost map origin must be finite (got {origin:?})"
+            )));
+        }
+        Ok(CostMap {
+            width,
+            height,
+            resolution,
+            origin,
+            data: vec![value; width * height],
+        })
+    }
+
+    /// A map from class labels (row-major from the origin cell) through `table`.
+    pub fn from_labels(
+        width: usize,
+        height: usize,
+        resolution: f32,
+        origin: [f32; 2],
+        labels: &[u8],
+        table: &TerrainCostTable,
+    ) -> Result<Self> {
+        let mut m = Self::new(width, height, resolution, origin)?;
+        if labels.len() != width * height {
+            return Err(Error::Planner(format!(
+                "label map has {} cells, expected {width} x {height} = {}",
+                labels.len(),
+                width * height
+            )));
+        }
+        for (d, &l) in m.data.iter_mut().zip(labels) {
+            *d = table.cost(l)?;
+        }
+        Ok(m)
+    }
+
+    /// Cells along x.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Cells along y.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// Metres per cell.
+    pub fn resolution(&self) -> f32 {
+        self.resolution
+    }
+    /// World position of the lower-left corner of cell (0, 0).
+    pub fn origin(&self) -> [f32; 2] {
+        self.origin
+    }
+    /// The cells, row-major from the origin cell (`data[iy * width + ix]`).
+    pub fn data(&self) -> &[u8] {
+        &self.data
+    }
+    /// Mutable cells (same layout).
+    pub fn data_mut(&mut self) -> &mut [u8] {
+        &mut self.data
+    }
+    /// Cost of cell (ix, iy). Panics when out of range (a programming error).
+    pub fn get(&self, ix: usize, iy: usize) -> u8 {
+        self.data[iy * self.width + ix]
+    }
+    /// Sets cell (ix, iy).
+    pub fn set(&mut self, ix: usize, iy: usize, c: u8) {
+        self.data[iy * self.width + ix] = c;
+    }
+    /// The cell containing world point (x, y), if it is on the map.
+    pub fn world_to_cell(&self, x: f32, y: f32) -> Option<(usize, usize)> {
+        let fx = ((x - self.origin[0]) * (1.0 / self.resolution)).floor();
+        let fy = ((y - self.origin[1]) * (1.0 / self.resolution)).floor();
+        if fx >= 0.0 && fy >= 0.0 && fx < self.width as f32 && fy < self.height as f32 {
+            Some((fx as usize, fy as usize))
+        } else {
+            None
+        }
+    }
+    /// World position of the centre of cell (ix, iy).
+    pub fn cell_center(&self, ix: usize, iy: usize) -> (f32, f32) {
+        (
+            self.origin[0] + (ix as f32 + 0.5) * self.resolution,
+            self.origin[1] + (iy as f32 + 0.5) * self.resolution,
+        )
+    }
+    /// Whether (x, y) lies on the map.
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        self.world_to_cell(x, y).is_some()
+    }
+    /// The cost at world point (x, y) as the planner sees it: off the map is `LETHAL`.
+    pub fn cost_at(&self, x: f32, y: f32) -> u8 {
+        self.world_to_cell(x, y)
+            .map_or(LETHAL, |(ix, iy)| self.get(ix, iy))
+    }
+    /// World extent `[x_min, x_max, y_min, y_max]`.
+    pub fn extent(&self) -> [f32; 4] {
+        [
+            self.origin[0],
+            self.origin[0] + self.width as f32 * self.resolution,
+            self.origin[1],
+            self.origin[1] + self.height as f32 * self.resolution,
+        ]
+    }
+    /// Sets every cell whose centre lies in the world rectangle [x0, x1] × [y0, y1].
+    pub fn fill_rect(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, c: u8) {
+        for iy in 0..self.height {
+            for ix in 0..self.width {
+                let (cx, cy) = self.cell_center(ix, iy);
+                if cx >= x0 && cx <= x1 && cy >= y0 && cy <= y1 {
+                    self.set(ix, iy, c);
+                }
+            }
+        }
+    }
+
+    /// Loads a map from a `map_server`-style YAML file and the image it names.
+    pub fn load(yaml_path: impl AsRef<Path>) -> Result<Self> {
+        let yaml_path = yaml_path.as_ref();
+        let text = std::fs::read_to_string(yaml_path).map_err(|e| Error::io(yaml_path, e))?;
+        let err = |m: String| Error::Planner(format!("map {}: {m}", yaml_path.display()));
+        let doc = parse_flat_yaml(&text).map_err(err)?;
+        let image = doc.scalar("image").map_err(err)?;
+        let resolution = doc.number("resolution").map_err(err)?;
+        if !(resolution.is_finite() && resolution > 0.0) {
+            return Err(err(format!(
+                "resolution must be a finite number > 0 (got {resolution})"
+            )));
+        }
+        let origin = doc.numbers("origin").map_err(err)?;
+        if origin.len() != 3 || origin.iter().any(|v| !v.is_finite()) {
+            return Err(err(format!(
+                "origin must be [x, y, yaw] with finite numbers (got {origin:?})"
+            )));
+        }
+        if origin[2] != 0.0 {
+            return Err(err(format!(
+                "rotated maps are not supported (origin yaw {} != 0)",
+                origin[2]
+            )));
+        }
+        let mode = doc.get_scalar("mode").unwrap_or("trinary").to_string();
+        let negate = doc
+            .get_scalar("negate")
+            .map_or(Ok(0.0), |_| doc.number("negate"));
+        let negate = negate.map_err(err)? != 0.0;
+        let img_path: PathBuf = {
+            let p = Path::new(image);
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                yaml_path.parent().unwrap_or(Path::new(".")).join(p)
+            }
+        };
+        let bytes = std::fs::read(&img_path).map_err(|e| Error::io(&img_path, e))?;
+        let img = image::load_from_memory(&bytes)
+            .map_err(|e| Error::Image {
+                path: img_path.clone(),
+                msg: e.to_string(),
+            })?
+            .into_luma8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        for (key, have) in [("width", w), ("height", h)] {
+            if doc.get_scalar(key).is_some() {
+                let want = doc.number(key).map_err(err)?;
+                if want != have as f64 {
+                    return Err(err(format!(
+                        "{key} is {want} but image {} is {w} x {h}",
+                        img_path.display()
+                    )));
+                }
+            }
+        }
+        let mut map = CostMap::new(
+            w,
+            h,
+            resolution as f32,
+            [origin[0] as f32, origin[1] as f32],
+        )
+        .map_err(|e| err(e.to_string()))?;
+        let thresholds = || -> Result<(f64, f64)> {
+            let occ = doc.number("occupied_thresh").map_err(err)?;
+            let free = doc.number("free_thresh").map_err(err)?;
+            if !(0.0..=1.0).contains(&occ) || !(0.0..=1.0).contains(&free) || free >= occ {
+                return Err(err(format!(
+                    "thresholds need 0 <= free_thresh < occupied_thresh <= 1 (got {free}, {occ})"
+                )));
+            }
+            Ok((occ, free))
+        };
+        let convert: Box<dyn Fn(u8) -> Result<u8>> = match mode.as_str() {
+            "raw" => Box::new(Ok),
+            "labels" => {
+                let costs = doc.numbers("terrain_costs").map_err(err)?;
+                let mut table = Vec::with_capacity(costs.len());
+                for c in costs {
+                    if !(0.0..=255.0).contains(&c) || c.fract() != 0.0 {
+                        return Err(err(format!("terrain_costs entry {c} is not a u8")));
+                    }
+                    table.push(c as u8);
+                }
+                let table = TerrainCostTable { costs: table };
+                Box::new(move |p| table.cost(p).map_err(|e| err(e.to_string())))
+            }
+            "trinary" | "scale" => {
+                let (occ, free) = thresholds()?;
+                let scale = mode == "scale";
+                Box::new(move |px| {
+                    let p = if negate {
+                        px as f64 / 255.0
+                    } else {
+                        (255 - px) as f64 / 255.0
+                    };
+                    Ok(if p > occ {
+                        LETHAL
+                    } else if p < free {
+                        FREE
+                    } else if scale {
+                        (1.0 + (p - free) / (occ - free) * 251.0).round().min(252.0) as u8
+                    } else {
+                        UNKNOWN
+                    })
+                })
+            }
+            other => {
+                return Err(err(format!(
+                    "mode must be raw, trinary, scale or labels (got {other:?})"
+                )))
+            }
+        };
+        for iy in 0..h {
+            // Image row 0 is the top of the map (highest y), as in map_server.
+            let row = h - 1 - iy;
+            for ix in 0..w {
+                let c = convert(img.get_pixel(ix as u32, row as u32).0[0])?;
+                map.set(ix, iy, c);
+            }
+        }
+        Ok(map)
+    }
+
+    /// Saves as `yaml_path` plus a PNG beside it (same stem), `mode: raw`, both atomically.
+    pub fn save(&self, yaml_path: impl AsRef<Path>) -> Result<()> {
+        let yaml_path = yaml_path.as_ref();
+        let stem = yaml_path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "map".into());
+        let png_name = format!("{stem}.png");
+        let png_path = yaml_path.parent().unwrap_or(Path::new("")).join(&png_name);
+        let mut img = image::GrayImage::new(self.width as u32, self.height as u32);
+        for iy in 0..self.height {
+            for ix in 0..self.width {
+                let row = self.height - 1 - iy;
+                img.put_pixel(ix as u32, row as u32, image::Luma([self.get(ix, iy)]));
+            }
+        }
+        let mut png = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| Error::Image {
+                path: png_path.clone(),
+                msg: e.to_string(),
+            })?;
+        crate::cli::write_atomic(&png_path, &png)?;
+        let yaml = format!(
+            "image: {png_name}\nresolution: {}\norigin: [{}, {}, 0.0]\nmode: raw\nnegate: 0\n\
+             occupied_thresh: 0.65\nfree_thresh: 0.196\nwidth: {}\nheight: {}\n",
+            self.resolution, self.origin[0], self.origin[1], self.width, self.height
+        );
+        crate::cli::write_atomic(yaml_path, yaml.as_bytes())
+    }
+}
+
+/// A YAML value of the flat subset map files use: a scalar or a flow list of scalars.
+#[derive(Debug)]
+enum Value {
+    Scalar(String),
+    List(Vec<String>),
+}
+
+/// Top-level `key: value` pairs.
+struct Doc(BTreeMap<String, Value>);
+
+impl Doc {
+    fn get_scalar(&self, key: &str) -> Option<&str> {
+        match self.0.get(key) {
+            Some(Value::Scalar(s)) => Some(s),
+            _ => None,
+        }
+    }
+    fn scalar(&self, key: &str) -> std::result::Result<&str, String> {
+        match self.0.get(key) {
+            Some(Value::Scalar(s)) if !s.is_empty() => Ok(s),
+            Some(_) => Err(format!("field `{key}` must be a single value")),
+            None => Err(format!("missing field `{key}`")),
+        }
+    }
+    fn number(&self, key: &str) -> std::result::Result<f64, String> {
+        let s = self.scalar(key)?;
+        parse_number(s).ok_or_else(|| format!("field `{key}` is not a number: {s:?}"))
+    }
+    fn numbers(&self, key: &str) -> std::result::Result<Vec<f64>, String> {
+        match self.0.get(key) {
+            Some(Value::List(items)) => items
+                .iter()
+                .map(|s| {
+                    parse_number(s)
+                        .ok_or_else(|| format!("field `{key}` has a non-number entry {s:?}"))
+                })
+                .collect(),
+            Some(_) => Err(format!("field `{key}` must be a list like [1, 2, 3]")),
+            None => Err(format!("missing field `{key}`")),
+        }
+    }
+}
+
+fn parse_number(s: &str) -> Option<f64> {
+    match s.to_ascii_lowercase().as_str() {
+        ".nan" | "nan" => Some(f64::NAN),
+        ".inf" | "+.inf" | "inf" => Some(f64::INFINITY),
+        "-.inf" | "-inf" => Some(f64::NEG_INFINITY),
+        t => t.parse().ok(),
+    }
+}
+
+fn unquote(s: &str) -> String {
+    let s = s.trim();
+    if s.len() >= 2
+        && ((s.starts_with('"') && s.ends_with('"')) || (s.starts_with('\'') && s.ends_with('\'')))
+    {
+        s[1..s.len() - 1].to_string()
+    } else {
+        s.to_string()
+    }
+}
+
+/// Parses the flat YAML of `map_server` files (top-level `key: value`, flow lists, `#`
+/// comments). Map files need nothing more, and a full YAML crate would be one more
+/// dependency for six keys; anything outside the subset is a clear error, not a guess.
+fn parse_flat_yaml(text: &str) -> std::result::Result<Doc, String> {
+    let mut out = BTreeMap::new();
+    for (n, raw) in text.lines().enumerate() {
+        // Strip a comment that is not inside quotes.
+        let mut line = String::new();
+        let mut quote: Option<char> = None;
+        for ch in raw.chars() {
+            match (quote, ch) {
+                (None, '#') => break,
+                (None, '"') | (None, '\'') => quote = Some(ch),
+                (Some(q), c) if c == q => quote = None,
+                _ => {}
+            }
+            line.push(ch);
+        }
+        let line = line.trim_end();
+        if line.trim().is_empty() || line.trim() == "---" {
+            continue;
+        }
+        if line.starts_with(' ') || line.starts_with('\t') {
+            return Err(format!(
+                "line {}: nested YAML is not supported in map files: {raw:?}",
+                n + 1
+            ));
+        }
+        let (k, v) = line
+            .split_once(':')
+            .ok_or_else(|| format!("line {}: expected `key: value`, got {raw:?}", n + 1))?;
+        let v = v.trim();
+        let value = if let Some(inner) = v.strip_prefix('[') {
+            let inner = inner
+                .strip_suffix(']')
+                .ok_or_else(|| format!("line {}: unterminated list {v:?}", n + 1))?;
+            Value::List(
+                inner
+                    .split(',')
+                    .map(unquote)
+                    .filter(|s| !s.is_empty())
+                    .collect(),
+            )
+        } else {
+            Value::Scalar(unquote(v))
+        };
+        out.insert(k.trim().to_string(), value);
+    }
+    Ok(Doc(out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yaml_subset() {
+        let d = parse_flat_yaml(
+            "image: \"a#b.png\"  # the image\nresolution: 0.05\norigin: [-1.5, 2, 0.0]\n",
+        )
+        .unwrap();
+        assert_eq!(d.scalar("image").unwrap(), "a#b.png");
+        assert_eq!(d.number("resolution").unwrap(), 0.05);
+        assert_eq!(d.numbers("origin").unwrap(), vec![-1.5, 2.0, 0.0]);
+        assert!(d.number("resolution").is_ok());
+        assert!(d.scalar("missing").unwrap_err().contains("missing field"));
+        assert!(parse_flat_yaml("origin:\n  - 1\n").is_err());
+        assert!(d.number("origin").is_err());
+    }
+
+    #[test]
+    fn world_cell_convention() {
+        let mut m = CostMap::new(4, 3, 0.5, [-1.0, 2.0]).unwrap();
+        assert_eq!(m.world_to_cell(-1.0, 2.0), Some((0, 0)));
+        assert_eq!(m.world_to_cell(0.74, 3.2), Some((3, 2)));
+        assert_eq!(m.world_to_cell(1.0, 2.0), None);
+        assert_eq!(m.world_to_cell(-1.01, 2.0), None);
+        m.set(3, 0, 7);
+        // Row-major from the origin cell, +x along a row.
+        assert_eq!(m.data()[3], 7);
+        assert_eq!(m.cost_at(0.9, 2.1), 7);
+        assert_eq!(m.cost_at(5.0, 2.1), LETHAL);
+    }
+}

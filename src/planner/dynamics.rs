@@ -1,0 +1,127 @@
+//! Unicycle / skid-steer kinematics and the polynomial sine/cosine that the CPU planner and
+//! `shaders/mppi_rollout.wgsl` both use, so that both paths integrate the same trajectories.
+//!
+//! A skid-steer base is modelled by the same kinematics (its wheel speeds map one-to-one to
+//! (v, ω)); the limits |v| ≤ v_max, |ω| ≤ ω_max bound the command.
+//!
+//! Every function here is written with explicit f32 operations in a fixed order; the WGSL
+//! mirrors it line by line (`sincos_poly`, `unicycle_step`). Changing one means changing both.
+
+/// π in f32.
+pub const PI: f32 = std::f32::consts::PI;
+/// π/2 in f32.
+pub const HALF_PI: f32 = std::f32::consts::FRAC_PI_2;
+/// 2π in f32.
+pub const TAU: f32 = std::f32::consts::TAU;
+/// 1/(2π) in f32.
+pub const INV_TAU: f32 = 1.0 / std::f32::consts::TAU;
+
+/// A robot pose in the map frame: position (m) and heading (rad, counter-clockwise from +x).
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct State {
+    /// x (m).
+    pub x: f32,
+    /// y (m).
+    pub y: f32,
+    /// Heading θ (rad).
+    pub theta: f32,
+}
+
+/// A velocity command: forward speed v (m/s) and yaw rate ω (rad/s).
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Control {
+    /// Forward speed (m/s).
+    pub v: f32,
+    /// Yaw rate (rad/s).
+    pub w: f32,
+}
+
+/// sin(x) and cos(x) for any finite x, to about 5e-7 absolute.
+///
+/// Reduction to [-π, π] with `floor(x/2π + 0.5)`, a fold to [-π/2, π/2] (sin(π−r) = sin r,
+/// cos(π−r) = −cos r), then Taylor polynomials of degree 11 (sin) and 12 (cos). Written with
+/// selects so that the lane loops vectorise; no libm call (WGSL's sin/cos differ per driver).
+#[inline(always)]
+pub fn sincos(x: f32) -> (f32, f32) {
+    let k = (x * INV_TAU + 0.5).floor();
+    let r = x - k * TAU;
+    let hi = r > HALF_PI;
+    let lo = r < -HALF_PI;
+    let rf = if hi {
+        PI - r
+    } else if lo {
+        -PI - r
+    } else {
+        r
+    };
+    let sgn = if hi || lo { -1.0f32 } else { 1.0f32 };
+    let r2 = rf * rf;
+    let s = rf
+        * (1.0
+            + r2 * (-1.666_666_7e-1
+                + r2 * (8.333_333_3e-3
+                    + r2 * (-1.984_127e-4 + r2 * (2.755_732e-6 + r2 * (-2.505_210_8e-8))))));
+    let c = 1.0
+        + r2 * (-0.5
+            + r2 * (4.166_666_8e-2
+                + r2 * (-1.388_888_9e-3
+                    + r2 * (2.480_158_7e-5 + r2 * (-2.755_732e-7 + r2 * 2.087_675_7e-9)))));
+    (s, sgn * c)
+}
+
+/// One explicit-Euler step of the unicycle: the heading at the start of the step is used
+/// for the translation (as the WGSL does).
+#[inline(always)]
+pub fn step(x: f32, y: f32, th: f32, v: f32, w: f32, dt: f32) -> (f32, f32, f32) {
+    let (s, c) = sincos(th);
+    (x + v * c * dt, y + v * s * dt, th + w * dt)
+}
+
+/// Integrates `controls` from `start`: returns `controls.len() + 1` poses (start included).
+pub fn integrate(start: State, controls: &[Control], dt: f32) -> Vec<State> {
+    let mut out = Vec::with_capacity(controls.len() + 1);
+    let (mut x, mut y, mut th) = (start.x, start.y, start.theta);
+    out.push(start);
+    for u in controls {
+        (x, y, th) = step(x, y, th, u.v, u.w, dt);
+        out.push(State { x, y, theta: th });
+    }
+    out
+}
+
+/// Wraps an angle into [-π, π).
+pub fn wrap_angle(a: f32) -> f32 {
+    let k = (a * INV_TAU + 0.5).floor();
+    a - k * TAU
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sincos_matches_libm() {
+        let mut worst = 0.0f32;
+        for i in -20000..=20000 {
+            let x = i as f32 * 1.0e-3;
+            let (s, c) = sincos(x);
+            worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
+        }
+        assert!(worst < 2e-6, "worst error {worst}");
+    }
+
+    #[test]
+    fn straight_line_and_turn() {
+        let p = integrate(State::default(), &[Control { v: 1.0, w: 0.0 }; 10], 0.1);
+        assert!((p[10].x - 1.0).abs() < 1e-5 && p[10].y.abs() < 1e-6);
+        // A full circle at v = 1, ω = 1 comes back near the start (Euler error is O(dt)).
+        let n = (TAU / 0.001).round() as usize;
+        let p = integrate(
+            State::default(),
+            &vec![Control { v: 1.0, w: 1.0 }; n],
+            0.001,
+        );
+        let e = p[n];
+        assert!(e.x.abs() < 0.01 && e.y.abs() < 0.01, "{e:?}");
+    }
+}
