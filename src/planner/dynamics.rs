@@ -14,7 +14,8 @@ pub const HALF_PI: f32 = std::f32::consts::FRAC_PI_2;
 /// 2π in f32.
 pub const TAU: f32 = std::f32::consts::TAU;
 /// 1/(2π) in f32.
-pub const INV_TAU: f32 = 1.0 / std::f32::consts::TAU;
+#[allow(clippy::excessive_precision)]
+pub const INV_TAU: f32 = 0.159_154_943_091_895; // the same decimal as the WGSL constant
 
 /// A robot pose in the map frame: position (m) and heading (rad, counter-clockwise from +x).
 #[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]

@@ -1,0 +1,40 @@
+// Shared by the MPPI kernels (prepended to each): the uniform block and the math that the
+// CPU planner mirrors (src/planner/config.rs GpuParams, noise.rs, dynamics.rs).
+
+struct Params {
+    samples: u32,
+    horizon: u32,
+    seed: u32,
+    cycle: u32,
+    smooth_mode: u32,
+    map_w: u32,
+    map_h: u32,
+    shift: u32,
+    dt: f32,
+    v_max: f32,
+    w_max: f32,
+    inv_lambda: f32,
+    sigma_v: f32,
+    sigma_w: f32,
+    inv_res: f32,
+    origin_x: f32,
+    origin_y: f32,
+    x0: f32,
+    y0: f32,
+    th0: f32,
+    gx: f32,
+    gy: f32,
+    a_prev_v: f32,
+    a_prev_w: f32,
+    w_goal: f32,
+    w_terminal: f32,
+    w_smooth: f32,
+    _pad1: f32,
+}
+
+@group(0) @binding(0) var<uniform> P: Params;
+
+// Layout of the `out` buffer the host reads back: [0, 2T) the new control sequence
+// (t*2 + channel), then 4 stats words (min cost, best sample as bits, weight sum, 0), then
+// [2T + 4, 4T + 4) the best sample's actions.
+const STATS_WORDS: u32 = 4u;

@@ -1,0 +1,146 @@
+// One invocation per sample k: draws its noise, integrates it into the command (Smooth MPPI)
+// or adds it (vanilla), clamps, rolls the unicycle out over T steps and sums the cost.
+// Mirrors `rollout_block_impl` in src/planner/cpu.rs operation for operation.
+
+@group(0) @binding(1) var<storage, read> nominal: array<f32>;      // [t*2 + ch]
+@group(0) @binding(2) var<storage, read> map_cells: array<u32>;    // u8 costs, 4 per word
+@group(0) @binding(3) var<storage, read> lut: array<f32, 512>;     // PlannerConfig::cell_cost_table
+@group(0) @binding(4) var<storage, read_write> actions: array<f32>;// [(ch*T + t)*K + k]
+@group(0) @binding(5) var<storage, read_write> costs: array<f32>;  // [k]
+
+const PI: f32 = 3.14159265358979;
+const HALF_PI: f32 = 1.57079632679490;
+const TAU: f32 = 6.28318530717959;
+const INV_TAU: f32 = 0.159154943091895;
+const LN2: f32 = 0.693147180559945;
+const SQRT2: f32 = 1.41421356237310;
+
+fn mix32(x0: u32) -> u32 {
+    var x = x0;
+    x = x ^ (x >> 16u);
+    x = x * 0x7feb352du;
+    x = x ^ (x >> 15u);
+    x = x * 0x846ca68bu;
+    x = x ^ (x >> 16u);
+    return x;
+}
+
+// dynamics::sincos: reduction, fold, Taylor polynomials. Returns (sin, cos).
+fn sincos_poly(x: f32) -> vec2<f32> {
+    let k = floor(x * INV_TAU + 0.5);
+    let r = x - k * TAU;
+    let hi = r > HALF_PI;
+    let lo = r < -HALF_PI;
+    let rf = select(select(r, -PI - r, lo), PI - r, hi);
+    let sgn = select(1.0, -1.0, hi || lo);
+    let r2 = rf * rf;
+    let s = rf * (1.0 + r2 * (-1.6666667e-1 + r2 * (8.3333333e-3 + r2 * (-1.984127e-4
+        + r2 * (2.755732e-6 + r2 * (-2.5052108e-8))))));
+    let c = 1.0 + r2 * (-0.5 + r2 * (4.1666668e-2 + r2 * (-1.3888889e-3
+        + r2 * (2.4801587e-5 + r2 * (-2.755732e-7 + r2 * 2.0876757e-9)))));
+    return vec2<f32>(s, sgn * c);
+}
+
+// noise::ln_poly.
+fn ln_poly(x: f32) -> f32 {
+    let bits = bitcast<u32>(x);
+    var e = i32((bits >> 23u) & 0xffu) - 127;
+    var m = bitcast<f32>((bits & 0x007fffffu) | 0x3f800000u);
+    let big = m > SQRT2;
+    m = select(m, m * 0.5, big);
+    e = select(e, e + 1, big);
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let lm = 2.0 * s * (1.0 + s2 * (0.33333334 + s2 * (0.2 + s2 * 0.14285715)));
+    return f32(e) * LN2 + lm;
+}
+
+// noise::normal_pair: Box–Muller from hash4(seed, cycle, k, 2t) and hash4(…, 2t + 1).
+fn normal_pair(prefix: u32, t: u32) -> vec2<f32> {
+    let h1 = mix32(prefix ^ (2u * t));
+    let h2 = mix32(prefix ^ (2u * t + 1u));
+    let u1 = (f32(i32(h1 >> 8u)) + 1.0) * (1.0 / 16777216.0);
+    let u2 = f32(i32(h2 >> 8u)) * (1.0 / 16777216.0);
+    let r = sqrt(-2.0 * ln_poly(u1));
+    let sc = sincos_poly(TAU * u2);
+    return vec2<f32>(r * sc.y, r * sc.x);
+}
+
+fn cell_at(idx: u32) -> u32 {
+    return (map_cells[idx >> 2u] >> ((idx & 3u) * 8u)) & 0xffu;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let k = gid.x;
+    // No barriers in this kernel, so the early return is safe.
+    if (k >= P.samples) {
+        return;
+    }
+    let T = P.horizon;
+    let K = P.samples;
+    let prefix = mix32(mix32(mix32(P.seed ^ 0x9e3779b9u) ^ P.cycle) ^ k);
+    // Sample 0 is the noise-free nominal sequence.
+    let scale = select(1.0, 0.0, k == 0u);
+    let sv = scale * P.sigma_v;
+    let sw = scale * P.sigma_w;
+    var x = P.x0;
+    var y = P.y0;
+    var th = P.th0;
+    var pv = P.a_prev_v;
+    var pw = P.a_prev_w;
+    var c = 0.0;
+    var d = 0.0;
+    var nprev_v = P.a_prev_v;
+    var nprev_w = P.a_prev_w;
+    let fw = f32(P.map_w);
+    let fh = f32(P.map_h);
+    let dt = P.dt;
+    for (var t = 0u; t < T; t = t + 1u) {
+        let nv = nominal[2u * t];
+        let nw = nominal[2u * t + 1u];
+        let dnv = nv - nprev_v;
+        let dnw = nw - nprev_w;
+        nprev_v = nv;
+        nprev_w = nw;
+        let z = normal_pair(prefix, t);
+        let ev = sv * z.x;
+        let ew = sw * z.y;
+        var v: f32;
+        var w: f32;
+        if (P.smooth_mode != 0u) {
+            v = pv + dnv + dt * ev;
+            w = pw + dnw + dt * ew;
+        } else {
+            v = nv + ev;
+            w = nw + ew;
+        }
+        v = clamp(v, -P.v_max, P.v_max);
+        w = clamp(w, -P.w_max, P.w_max);
+        actions[t * K + k] = v;
+        actions[(T + t) * K + k] = w;
+        let dv = v - pv;
+        let dw = w - pw;
+        c = c + P.w_smooth * (dv * dv + dw * dw);
+        pv = v;
+        pw = w;
+        let sc = sincos_poly(th);
+        x = x + v * sc.y * dt;
+        y = y + v * sc.x * dt;
+        th = th + w * dt;
+        let dx = x - P.gx;
+        let dy = y - P.gy;
+        d = sqrt(dx * dx + dy * dy);
+        c = c + P.w_goal * d * dt;
+        let fx = floor((x - P.origin_x) * P.inv_res);
+        let fy = floor((y - P.origin_y) * P.inv_res);
+        let inside = fx >= 0.0 && fy >= 0.0 && fx < fw && fy < fh;
+        var cell = 254u; // off the map is lethal
+        if (inside) {
+            cell = cell_at(u32(i32(fy)) * P.map_w + u32(i32(fx)));
+        }
+        let dist = abs(v) * dt;
+        c = c + (lut[cell] * dist + lut[256u + cell]);
+    }
+    costs[k] = c + P.w_terminal * d;
+}

@@ -1,0 +1,67 @@
+// One workgroup: min cost (and its sample, lowest index on ties), then the weights
+// w_k = exp(-(c_k - min)/λ) / Σ. Tree reductions in workgroup memory; every barrier is in
+// uniform control flow (loop bounds depend only on the uniform block and constants), and no
+// subgroup size is assumed.
+
+@group(0) @binding(1) var<storage, read> costs: array<f32>;
+@group(0) @binding(2) var<storage, read_write> weights: array<f32>;
+@group(0) @binding(3) var<storage, read_write> stats: array<f32>; // min, best (bits), sum, 0
+
+const WG: u32 = 256u;
+var<workgroup> s_min: array<f32, 256>;
+var<workgroup> s_idx: array<u32, 256>;
+var<workgroup> s_sum: array<f32, 256>;
+
+@compute @workgroup_size(256)
+fn main(@builtin(local_invocation_index) li: u32) {
+    var m = 3.4028235e38;
+    var mi = 0xffffffffu;
+    for (var k = li; k < P.samples; k = k + WG) {
+        let c = costs[k];
+        if (c < m) {
+            m = c;
+            mi = k;
+        }
+    }
+    s_min[li] = m;
+    s_idx[li] = mi;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s = s >> 1u) {
+        if (li < s) {
+            let o = s_min[li + s];
+            let oi = s_idx[li + s];
+            if (o < s_min[li] || (o == s_min[li] && oi < s_idx[li])) {
+                s_min[li] = o;
+                s_idx[li] = oi;
+            }
+        }
+        workgroupBarrier();
+    }
+    let cmin = s_min[0];
+    var acc = 0.0;
+    for (var k = li; k < P.samples; k = k + WG) {
+        let w = exp(-(costs[k] - cmin) * P.inv_lambda);
+        weights[k] = w;
+        acc = acc + w;
+    }
+    s_sum[li] = acc;
+    workgroupBarrier();
+    for (var s = WG / 2u; s > 0u; s = s >> 1u) {
+        if (li < s) {
+            s_sum[li] = s_sum[li] + s_sum[li + s];
+        }
+        workgroupBarrier();
+    }
+    let total = s_sum[0];
+    let inv = 1.0 / total;
+    // Each invocation rescales only the entries it wrote, so no barrier is needed.
+    for (var k = li; k < P.samples; k = k + WG) {
+        weights[k] = weights[k] * inv;
+    }
+    if (li == 0u) {
+        stats[0] = cmin;
+        stats[1] = bitcast<f32>(s_idx[0]);
+        stats[2] = total;
+        stats[3] = 0.0;
+    }
+}
