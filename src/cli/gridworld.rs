@@ -4,7 +4,7 @@
 
 use crate::cli::BackendArg;
 use crate::planner::gridworld::{self as gw, Episode, Summary};
-use crate::planner::{self, plot, CostMap, CpuPlanner, Planner, PlannerConfig, Variant};
+use crate::planner::{self, plot, CostMap, CpuPlanner, Planner, PlannerConfig};
 use crate::{Error, Result};
 use std::path::PathBuf;
 
@@ -51,15 +51,14 @@ pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         return Err(Error::Planner("--episodes must be at least 1".into()));
     }
-    let d = PlannerConfig::default();
+    let d = if a.vanilla {
+        PlannerConfig::vanilla()
+    } else {
+        PlannerConfig::default()
+    };
     let cfg = PlannerConfig {
         samples: a.samples,
         seed: a.seed,
-        variant: if a.vanilla {
-            Variant::Vanilla
-        } else {
-            Variant::Smooth
-        },
         lambda: a.lambda.unwrap_or(d.lambda),
         sigma_v: a.sigma_v.unwrap_or(d.sigma_v),
         sigma_w: a.sigma_w.unwrap_or(d.sigma_w),

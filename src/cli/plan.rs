@@ -1,7 +1,7 @@
 //! `rsnet plan` (one planning problem → trajectory JSON) and `rsnet bench planner`.
 
 use crate::cli::BackendArg;
-use crate::planner::{self, CostMap, PlannerConfig, State, Variant};
+use crate::planner::{self, CostMap, PlannerConfig, State};
 use crate::{Error, Result};
 use std::path::PathBuf;
 
@@ -86,14 +86,13 @@ pub fn run(a: Args) -> Result<()> {
         samples: a.samples,
         horizon: a.horizon,
         seed: a.seed,
-        variant: if a.vanilla {
-            Variant::Vanilla
-        } else {
-            Variant::Smooth
-        },
         best_trajectory: true,
         shift: false,
-        ..PlannerConfig::default()
+        ..if a.vanilla {
+            PlannerConfig::vanilla()
+        } else {
+            PlannerConfig::default()
+        }
     };
     let mut p = planner::new_planner(a.backend, cfg.clone(), &map)?;
     eprintln!(

@@ -84,6 +84,20 @@ impl Default for PlannerConfig {
     }
 }
 
+impl PlannerConfig {
+    /// Vanilla MPPI with noise on the actions themselves (0.8 m/s, 1 rad/s) and no
+    /// smoothness cost: with independent per-step noise Σ‖Δa‖² would mostly score the noise.
+    pub fn vanilla() -> Self {
+        PlannerConfig {
+            variant: Variant::Vanilla,
+            sigma_v: 0.8,
+            sigma_w: 1.0,
+            w_smooth: 0.0,
+            ..PlannerConfig::default()
+        }
+    }
+}
+
 /// Largest K and T accepted (buffers are K·T·2 floats; the hash counter holds 2T).
 pub const MAX_SAMPLES: usize = 1 << 20;
 /// Largest horizon accepted.
