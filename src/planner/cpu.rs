@@ -293,7 +293,11 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
             .and(fy.ge(sp(0.0)))
             .and(fx.lt(fw))
             .and(fy.lt(fh));
-        let lin = fy.to_u32().wmul(p.map_w).wadd(fx.to_u32());
+        // Clamped indices equal the plain ones for inside lanes; outside lanes are masked.
+        let lin = fy
+            .clamp_to_u32(fh.0[0] - 1.0)
+            .wmul(p.map_w)
+            .wadd(fx.clamp_to_u32(fw.0[0] - 1.0));
         let idx = inside.select_u(lin, U::splat(u32::MAX));
         let dist = v.abs() * dt;
         // The map lookup is a gather; done lane by lane.

@@ -117,10 +117,17 @@ impl F {
     pub fn from_bits(u: U) -> F {
         F(map1!(u.0, |a| f32::from_bits(a)))
     }
-    /// Truncation to u32 of non-negative values below 2³¹ (via i32, as cheap SIMD).
+    /// Truncation to u32 of values first clamped to [0, hi] (hi < 2³¹). The clamp makes
+    /// the unchecked conversion sound (f32::max maps NaN to 0) and lets it compile to one
+    /// SIMD convert instead of Rust's saturating, NaN-checking scalar casts.
     #[inline(always)]
-    pub fn to_u32(self) -> U {
-        U(map1!(self.0, |a| (a as i32) as u32))
+    pub fn clamp_to_u32(self, hi: f32) -> U {
+        debug_assert!(hi < 2_147_483_520.0);
+        // SAFETY: every value is finite and in [0, hi] ⊂ i32's range after the clamp.
+        U(map1!(
+            self.0,
+            |a| unsafe { a.max(0.0).min(hi).to_int_unchecked::<i32>() } as u32
+        ))
     }
 }
 
