@@ -136,10 +136,17 @@ pub fn run(a: Args) -> Result<()> {
     }
     let (sb, sa) = (Summary::of(&eb), Summary::of(&ea));
     if a.json {
-        println!(
-            "{}",
-            serde_json::json!({"baseline": sb, "terrain_aware": sa})
-        );
+        // A struct (not json!) keeps the field order, mean_cost last.
+        #[derive(serde::Serialize)]
+        struct Out<'a> {
+            baseline: &'a Summary,
+            terrain_aware: &'a Summary,
+        }
+        let out = Out {
+            baseline: &sb,
+            terrain_aware: &sa,
+        };
+        println!("{}", serde_json::to_string(&out).expect("plain data"));
     } else {
         println!(
             "{:<16} {:>8} {:>14} {:>16} {:>10}",

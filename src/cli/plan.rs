@@ -163,16 +163,28 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
-    let json = serde_json::json!({
-        "what": "planner",
-        "backend": backend,
-        "samples": a.samples,
-        "horizon": a.horizon,
-        "iters": a.iters,
-        "median_ms": median,
-        "min_ms": times[0],
-        "ms_per_cycle": mean,
-    });
-    println!("{json}");
+    // A struct keeps the field order (what, backend, samples, horizon, …, ms_per_cycle).
+    #[derive(serde::Serialize)]
+    struct Out {
+        what: &'static str,
+        backend: String,
+        samples: usize,
+        horizon: usize,
+        iters: usize,
+        min_ms: f64,
+        median_ms: f64,
+        ms_per_cycle: f64,
+    }
+    let out = Out {
+        what: "planner",
+        backend,
+        samples: a.samples,
+        horizon: a.horizon,
+        iters: a.iters,
+        min_ms: times[0],
+        median_ms: median,
+        ms_per_cycle: mean,
+    };
+    println!("{}", serde_json::to_string(&out).expect("plain data"));
     Ok(())
 }
