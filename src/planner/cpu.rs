@@ -4,8 +4,9 @@
 //! Samples are processed in blocks of [`LANES`] with structure-of-arrays state, so the step
 //! loop over lanes compiles to SIMD (the hot spots — hash, `ln_poly`, `sincos` — are
 //! branch-free f32/u32 arithmetic); blocks run in parallel on rayon. The block kernel is
-//! compiled three times (AVX-512, AVX2, baseline) and chosen at run time, because the crate
-//! is built for generic x86-64. No FMA is enabled, so every variant rounds like the WGSL
+//! compiled twice (AVX2, baseline x86-64/other) and chosen at run time, because the crate is
+//! built for generic x86-64. An AVX-512 variant was measured 30 % slower on the project's
+//! Xeon (16- or 8-lane, mask-register selects), so there is none. No FMA is enabled, so every variant rounds like the WGSL
 //! (LLVM never contracts a·b + c on its own). All scratch buffers live in the planner.
 
 use super::config::{GpuParams, PlannerConfig, Variant};
@@ -206,21 +207,11 @@ impl Planner for CpuPlanner {
 fn rollout_block(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the feature was detected at run time.
-            return unsafe { rollout_block_avx512(ctx, b, act, cost) };
-        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the feature was detected at run time.
             return unsafe { rollout_block_avx2(ctx, b, act, cost) };
         }
     }
-    rollout_block_impl(ctx, b, act, cost)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn rollout_block_avx512(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
     rollout_block_impl(ctx, b, act, cost)
 }
 

@@ -1,5 +1,5 @@
 //! Fixed-width lane vectors for the CPU rollout: `[f32; LANES]` / `[u32; LANES]` with
-//! element-wise operations that LLVM turns into SIMD (one AVX-512 register, two AVX2 ones).
+//! element-wise operations that LLVM turns into SIMD (8 lanes: one AVX2 register).
 //!
 //! The functions here are the lane-wise twins of [`super::noise`] and [`super::dynamics`]
 //! — same operations in the same order, so results are bit-identical to the scalar
@@ -9,7 +9,7 @@ use super::dynamics::{HALF_PI, INV_TAU, PI, TAU};
 use std::ops::{Add, BitXor, Div, Mul, Neg, Sub};
 
 /// Lanes per vector.
-pub const LANES: usize = 16;
+pub const LANES: usize = 8;
 
 /// f32 lanes.
 #[derive(Clone, Copy, Debug, PartialEq)]
