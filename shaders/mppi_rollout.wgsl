@@ -25,10 +25,22 @@ fn mix32(x0: u32) -> u32 {
     return x;
 }
 
-// dynamics::sincos: reduction, fold, Taylor polynomials. Returns (sin, cos).
+// dynamics::sincos: reduction to [-π, π), then sincos_pi. Returns (sin, cos).
 fn sincos_poly(x: f32) -> vec2<f32> {
     let k = floor(x * INV_TAU + 0.5);
-    let r = x - k * TAU;
+    return sincos_pi(x - k * TAU);
+}
+
+// dynamics::sincos_small: |d| <= MAX_STEP_TURN (checked on the host).
+fn sincos_small(d: f32) -> vec2<f32> {
+    let d2 = d * d;
+    let s = d * (1.0 + d2 * (-1.6666667e-1 + d2 * (8.3333333e-3 + d2 * (-1.984127e-4))));
+    let c = 1.0 + d2 * (-0.5 + d2 * (4.1666668e-2 + d2 * (-1.3888889e-3 + d2 * 2.4801587e-5)));
+    return vec2<f32>(s, c);
+}
+
+// dynamics::sincos_pi: fold to [-π/2, π/2], Taylor polynomials. Returns (sin, cos).
+fn sincos_pi(r: f32) -> vec2<f32> {
     let hi = r > HALF_PI;
     let lo = r < -HALF_PI;
     let rf = select(select(r, -PI - r, lo), PI - r, hi);
@@ -62,7 +74,7 @@ fn normal_pair(prefix: u32, t: u32) -> vec2<f32> {
     let u1 = (f32(i32(h1 >> 8u)) + 1.0) * (1.0 / 16777216.0);
     let u2 = f32(i32(h2 >> 8u)) * (1.0 / 16777216.0);
     let r = sqrt(-2.0 * ln_poly(u1));
-    let sc = sincos_poly(TAU * u2);
+    let sc = sincos_pi(TAU * u2 - PI);
     return vec2<f32>(r * sc.y, r * sc.x);
 }
 
@@ -86,7 +98,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let sw = scale * P.sigma_w;
     var x = P.x0;
     var y = P.y0;
-    var th = P.th0;
+    let sc0 = sincos_poly(P.th0);
+    var sn = sc0.x;
+    var cs = sc0.y;
     var pv = P.a_prev_v;
     var pw = P.a_prev_w;
     var c = 0.0;
@@ -124,10 +138,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         c = c + P.w_smooth * (dv * dv + dw * dw);
         pv = v;
         pw = w;
-        let sc = sincos_poly(th);
-        x = x + v * sc.y * dt;
-        y = y + v * sc.x * dt;
-        th = th + w * dt;
+        // Translate, then rotate (sin θ, cos θ) by ω·dt (dynamics::step).
+        x = x + v * cs * dt;
+        y = y + v * sn * dt;
+        let r = sincos_small(w * dt);
+        let ns = sn * r.y + cs * r.x;
+        cs = cs * r.y - sn * r.x;
+        sn = ns;
         let dx = x - P.gx;
         let dy = y - P.gy;
         d = sqrt(dx * dx + dy * dy);

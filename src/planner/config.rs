@@ -130,6 +130,13 @@ impl PlannerConfig {
                 return bad(format!("{name} must be finite and > 0 (got {v})"));
             }
         }
+        let turn = self.w_max * self.dt;
+        if turn > super::dynamics::MAX_STEP_TURN {
+            return bad(format!(
+                "w_max * dt = {turn} rad per step exceeds {} (use a shorter dt)",
+                super::dynamics::MAX_STEP_TURN
+            ));
+        }
         let nonneg = [
             ("sigma_v", self.sigma_v),
             ("sigma_w", self.sigma_w),

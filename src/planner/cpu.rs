@@ -11,7 +11,7 @@
 
 use super::config::{GpuParams, PlannerConfig, Variant};
 use super::costmap::{CostMap, LETHAL};
-use super::dynamics::{Control, State};
+use super::dynamics::{sincos, Control, State};
 use super::lanes::{self, F, U};
 use super::noise::sample_prefix;
 use super::{check_inputs, HostState, Plan, Planner};
@@ -25,6 +25,7 @@ struct Ctx<'a> {
     p: GpuParams,
     nom_v: &'a [f32],
     nom_w: &'a [f32],
+    /// The map with a one-cell `LETHAL` border, `(h + 2) × (w + 2)`.
     map: &'a [u8],
     lut: &'a [f32; 512],
 }
@@ -33,6 +34,7 @@ struct Ctx<'a> {
 pub struct CpuPlanner {
     cfg: PlannerConfig,
     map: CostMap,
+    padded: Vec<u8>,
     lut: [f32; 512],
     host: HostState,
     blocks: usize,
@@ -55,6 +57,7 @@ impl CpuPlanner {
             lut: cfg.cell_cost_table(),
             host: HostState::new(&cfg),
             map: map.clone(),
+            padded: pad_map(map),
             blocks,
             act: vec![0.0; blocks * 2 * t * LANES],
             costs: vec![0.0; blocks * LANES],
@@ -94,7 +97,7 @@ impl CpuPlanner {
             p,
             nom_v: &self.host.nom_v,
             nom_w: &self.host.nom_w,
-            map: self.map.data(),
+            map: &self.padded,
             lut: &self.lut,
         };
         let chunk = 2 * self.cfg.horizon * LANES;
@@ -188,6 +191,7 @@ impl Planner for CpuPlanner {
 
     fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
         self.map = map.clone();
+        self.padded = pad_map(map);
         Ok(())
     }
 
@@ -202,6 +206,16 @@ impl Planner for CpuPlanner {
     fn backend(&self) -> String {
         format!("cpu ({} threads)", rayon::current_num_threads())
     }
+}
+
+/// The map with a one-cell `LETHAL` border (off the map is lethal).
+fn pad_map(map: &CostMap) -> Vec<u8> {
+    let (w, h) = (map.width(), map.height());
+    let mut p = vec![LETHAL; (w + 2) * (h + 2)];
+    for iy in 0..h {
+        p[(iy + 1) * (w + 2) + 1..][..w].copy_from_slice(&map.data()[iy * w..][..w]);
+    }
+    p
 }
 
 fn rollout_block(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
@@ -241,7 +255,8 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
     let sv = F(scale) * F::splat(p.sigma_v);
     let sw = F(scale) * F::splat(p.sigma_w);
     let sp = F::splat;
-    let (mut x, mut y, mut th) = (sp(p.x0), sp(p.y0), sp(p.th0));
+    let (s0, c0) = sincos(p.th0);
+    let (mut x, mut y, mut sn, mut cs) = (sp(p.x0), sp(p.y0), sp(s0), sp(c0));
     let (mut pv, mut pw) = (sp(p.a_prev_v), sp(p.a_prev_w));
     let mut c = sp(0.0);
     let mut d = sp(0.0);
@@ -269,37 +284,32 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
         c = c + sp(p.w_smooth) * (dv * dv + dw * dw);
         pv = v;
         pw = w;
-        // Unicycle step (dynamics::step).
-        let (s, co) = lanes::sincos(th);
-        x = x + v * co * dt;
-        y = y + v * s * dt;
-        th = th + w * dt;
+        // Unicycle step (dynamics::step): translate, then rotate (sin θ, cos θ) by ω·dt.
+        x = x + v * cs * dt;
+        y = y + v * sn * dt;
+        let (sd, cd) = lanes::sincos_small(w * dt);
+        let ns = sn * cd + cs * sd;
+        cs = cs * cd - sn * sd;
+        sn = ns;
         let (dx, dy) = (x - sp(p.gx), y - sp(p.gy));
         d = (dx * dx + dy * dy).sqrt();
         c = c + sp(p.w_goal) * d * dt;
         let fx = ((x - sp(p.origin_x)) * sp(p.inv_res)).floor();
         let fy = ((y - sp(p.origin_y)) * sp(p.inv_res)).floor();
-        let inside = fx
-            .ge(sp(0.0))
-            .and(fy.ge(sp(0.0)))
-            .and(fx.lt(fw))
-            .and(fy.lt(fh));
-        // Clamped indices equal the plain ones for inside lanes; outside lanes are masked.
-        let lin = fy
-            .clamp_to_u32(fh.0[0] - 1.0)
-            .wmul(p.map_w)
-            .wadd(fx.clamp_to_u32(fw.0[0] - 1.0));
-        let idx = inside.select_u(lin, U::splat(u32::MAX));
+        // Index into the map padded with a lethal border: clamping to [-1, w] × [-1, h] sends
+        // every off-map position to a border cell, so no mask is needed (the WGSL tests the
+        // bounds instead; same result). Keeps the whole index computation in SIMD.
+        let ix = (fx + sp(1.0)).clamp_to_u32(fw.0[0] + 1.0);
+        let iy = (fy + sp(1.0)).clamp_to_u32(fh.0[0] + 1.0);
+        // black_box materialises the index vector: otherwise LLVM sinks the whole index
+        // computation into the scalar gather loop below, lane by lane (measured 10 % slower).
+        let idx = std::hint::black_box(iy.wmul(p.map_w + 2).wadd(ix));
         let dist = v.abs() * dt;
         // The map lookup is a gather; done lane by lane.
         let mut tm = [0.0f32; LANES];
         let mut ts = [0.0f32; LANES];
         for l in 0..LANES {
-            let cell = if idx.0[l] == u32::MAX {
-                LETHAL
-            } else {
-                ctx.map[idx.0[l] as usize]
-            } as usize;
+            let cell = ctx.map[idx.0[l] as usize] as usize;
             tm[l] = ctx.lut[cell];
             ts[l] = ctx.lut[256 + cell];
         }

@@ -37,15 +37,19 @@ pub struct Control {
     pub w: f32,
 }
 
-/// sin(x) and cos(x) for any finite x, to about 5e-7 absolute.
-///
-/// Reduction to [-π, π] with `floor(x/2π + 0.5)`, a fold to [-π/2, π/2] (sin(π−r) = sin r,
-/// cos(π−r) = −cos r), then Taylor polynomials of degree 11 (sin) and 12 (cos). Written with
-/// selects so that the lane loops vectorise; no libm call (WGSL's sin/cos differ per driver).
+/// sin(x) and cos(x) for any finite x, to about 5e-7 absolute: reduction to [-π, π) with
+/// `floor(x/2π + 0.5)`, then [`sincos_pi`].
 #[inline(always)]
 pub fn sincos(x: f32) -> (f32, f32) {
     let k = (x * INV_TAU + 0.5).floor();
-    let r = x - k * TAU;
+    sincos_pi(x - k * TAU)
+}
+
+/// sin(r) and cos(r) for r in [-π, π]: a fold to [-π/2, π/2] (sin(π−r) = sin r,
+/// cos(π−r) = −cos r), then Taylor polynomials of degree 11 (sin) and 12 (cos). Written with
+/// selects so that lane loops vectorise; no libm call (WGSL's sin/cos differ per driver).
+#[inline(always)]
+pub fn sincos_pi(r: f32) -> (f32, f32) {
     let hi = r > HALF_PI;
     let lo = r < -HALF_PI;
     let rf = if hi {
@@ -70,21 +74,42 @@ pub fn sincos(x: f32) -> (f32, f32) {
     (s, sgn * c)
 }
 
-/// One explicit-Euler step of the unicycle: the heading at the start of the step is used
-/// for the translation (as the WGSL does).
+/// The largest turn per step |ω|·dt the rollout accepts (rad): [`sincos_small`] is exact to
+/// float rounding up to here (Taylor remainder < 1e-8).
+pub const MAX_STEP_TURN: f32 = 0.5;
+
+/// sin(d) and cos(d) for a small angle |d| ≤ [`MAX_STEP_TURN`] (Taylor degree 7 and 8).
 #[inline(always)]
-pub fn step(x: f32, y: f32, th: f32, v: f32, w: f32, dt: f32) -> (f32, f32, f32) {
-    let (s, c) = sincos(th);
-    (x + v * c * dt, y + v * s * dt, th + w * dt)
+pub fn sincos_small(d: f32) -> (f32, f32) {
+    let d2 = d * d;
+    let s = d * (1.0 + d2 * (-1.666_666_7e-1 + d2 * (8.333_333_3e-3 + d2 * (-1.984_127e-4))));
+    let c =
+        1.0 + d2 * (-0.5 + d2 * (4.166_666_8e-2 + d2 * (-1.388_888_9e-3 + d2 * 2.480_158_7e-5)));
+    (s, c)
 }
 
-/// Integrates `controls` from `start`: returns `controls.len() + 1` poses (start included).
+/// One explicit-Euler step of the unicycle with the heading carried as (sin θ, cos θ): the
+/// translation uses the heading at the start of the step, then the heading is rotated by
+/// ω·dt. Rotating (sin, cos) by a small-angle polynomial is half the work of a full sin/cos
+/// of θ per step; the WGSL does the same.
+#[inline(always)]
+pub fn step(x: f32, y: f32, s: f32, c: f32, v: f32, w: f32, dt: f32) -> (f32, f32, f32, f32) {
+    let nx = x + v * c * dt;
+    let ny = y + v * s * dt;
+    let (sd, cd) = sincos_small(w * dt);
+    (nx, ny, s * cd + c * sd, c * cd - s * sd)
+}
+
+/// Integrates `controls` from `start` with [`step`], as the rollouts do: returns
+/// `controls.len() + 1` poses (start included); θ is accumulated as θ + ω·dt.
 pub fn integrate(start: State, controls: &[Control], dt: f32) -> Vec<State> {
     let mut out = Vec::with_capacity(controls.len() + 1);
     let (mut x, mut y, mut th) = (start.x, start.y, start.theta);
+    let (mut s, mut c) = sincos(wrap_angle(start.theta));
     out.push(start);
     for u in controls {
-        (x, y, th) = step(x, y, th, u.v, u.w, dt);
+        (x, y, s, c) = step(x, y, s, c, u.v, u.w, dt);
+        th += u.w * dt;
         out.push(State { x, y, theta: th });
     }
     out
@@ -117,6 +142,7 @@ mod tests {
         assert!((p[10].x - 1.0).abs() < 1e-5 && p[10].y.abs() < 1e-6);
         // A full circle at v = 1, ω = 1 comes back near the start (Euler error is O(dt)).
         let n = (TAU / 0.001).round() as usize;
+        assert!(sincos_small(0.5).0 - 0.5f32.sin() < 1e-7);
         let p = integrate(
             State::default(),
             &vec![Control { v: 1.0, w: 1.0 }; n],

@@ -29,7 +29,6 @@ pub fn bench_start_goal() -> (State, [f32; 2]) {
 
 use super::config::PlannerConfig;
 use super::costmap::{INSCRIBED, MAX_NON_OBSTACLE};
-use super::dynamics::step;
 use super::Planner;
 use crate::rng::{hash4, unit_f32};
 use crate::Result;
@@ -123,7 +122,13 @@ pub fn run_episode(
             break;
         }
         let plan = planner.plan(s, goal)?;
-        let (x, y, th) = step(s.x, s.y, s.theta, plan.control.v, plan.control.w, cfg.dt);
+        // The simulated robot: the same unicycle, integrated with libm sin/cos.
+        let u = plan.control;
+        let (x, y, th) = (
+            s.x + u.v * s.theta.cos() * cfg.dt,
+            s.y + u.v * s.theta.sin() * cfg.dt,
+            s.theta + u.w * cfg.dt,
+        );
         let ds = ((x - s.x).powi(2) + (y - s.y).powi(2)).sqrt();
         s = State { x, y, theta: th };
         path.push(s);

@@ -220,7 +220,25 @@ pub fn mix32(x: U) -> U {
 #[inline(always)]
 pub fn sincos(x: F) -> (F, F) {
     let k = (x * F::splat(INV_TAU) + F::splat(0.5)).floor();
-    let r = x - k * F::splat(TAU);
+    sincos_pi(x - k * F::splat(TAU))
+}
+
+/// Lane-wise [`super::dynamics::sincos_small`].
+#[inline(always)]
+pub fn sincos_small(d: F) -> (F, F) {
+    let c = |v: f32| F::splat(v);
+    let d2 = d * d;
+    let s =
+        d * (c(1.0) + d2 * (c(-1.666_666_7e-1) + d2 * (c(8.333_333_3e-3) + d2 * c(-1.984_127e-4))));
+    let co = c(1.0)
+        + d2 * (c(-0.5)
+            + d2 * (c(4.166_666_8e-2) + d2 * (c(-1.388_888_9e-3) + d2 * c(2.480_158_7e-5))));
+    (s, co)
+}
+
+/// Lane-wise [`super::dynamics::sincos_pi`].
+#[inline(always)]
+pub fn sincos_pi(r: F) -> (F, F) {
     let hi = r.gt(F::splat(HALF_PI));
     let lo = r.lt(F::splat(-HALF_PI));
     let rf = hi.select(F::splat(PI) - r, lo.select(F::splat(-PI) - r, r));
@@ -267,7 +285,7 @@ pub fn normal_pair(prefix: U, t: u32) -> (F, F) {
     let u1 = (h1.shr(8).small_to_f32() + F::splat(1.0)) * F::splat(1.0 / 16_777_216.0);
     let u2 = h2.shr(8).small_to_f32() * F::splat(1.0 / 16_777_216.0);
     let r = (F::splat(-2.0) * ln_poly(u1)).sqrt();
-    let (s, c) = sincos(F::splat(TAU) * u2);
+    let (s, c) = sincos_pi(F::splat(TAU) * u2 - F::splat(PI));
     (r * c, r * s)
 }
 
@@ -287,6 +305,7 @@ mod tests {
                 pre[l] = noise::sample_prefix(5, blk, l as u32);
             }
             let (s, c) = sincos(F(xs));
+            let (ss, cs) = sincos_small(F(xs.map(|x| x * 0.01)));
             let ln = ln_poly(F(xs.map(|x| x.abs() * 0.05 + 1e-7)));
             let (z0, z1) = normal_pair(U(pre), blk);
             for l in 0..LANES {
@@ -294,6 +313,11 @@ mod tests {
                 assert_eq!(
                     (s.0[l].to_bits(), c.0[l].to_bits()),
                     (rs.to_bits(), rc.to_bits())
+                );
+                let (rss, rcs) = dynamics::sincos_small(xs[l] * 0.01);
+                assert_eq!(
+                    (ss.0[l].to_bits(), cs.0[l].to_bits()),
+                    (rss.to_bits(), rcs.to_bits())
                 );
                 let rl = noise::ln_poly(xs[l].abs() * 0.05 + 1e-7);
                 assert_eq!(ln.0[l].to_bits(), rl.to_bits());

@@ -4,14 +4,14 @@
 //! for sample `k`, step `t` of planning cycle `c` with seed `s`,
 //! `h1 = hash4(s, c, k, 2t)`, `h2 = hash4(s, c, k, 2t+1)`,
 //! `u1 = ((h1 >> 8) + 1) · 2⁻²⁴ ∈ (0, 1]`, `u2 = (h2 >> 8) · 2⁻²⁴ ∈ [0, 1)`,
-//! `r = sqrt(−2 · ln_poly(u1))`, `(z_v, z_ω) = (r · cos(2π u2), r · sin(2π u2))` with the
-//! polynomial [`sincos`](super::dynamics::sincos) and [`ln_poly`]. Both members of the
+//! `r = sqrt(−2 · ln_poly(u1))`, `φ = 2π·u2 − π`, `(z_v, z_ω) = (r · cos φ, r · sin φ)` with
+//! the polynomial [`sincos_pi`](super::dynamics::sincos_pi) and [`ln_poly`]. Both members of the
 //! Box–Muller pair are used (one per control channel), so a step costs two hashes.
 //!
 //! `hash4`'s first three words are the same for all steps of a sample, so they are hashed
 //! once per sample ([`sample_prefix`]) and each step only runs the last mixing round.
 
-use super::dynamics::{sincos, TAU};
+use super::dynamics::{sincos_pi, PI, TAU};
 use crate::rng::mix32;
 
 /// ln 2 in f32.
@@ -51,7 +51,8 @@ pub fn normal_pair(prefix: u32, t: u32) -> (f32, f32) {
     let u1 = ((h1 >> 8) as f32 + 1.0) * (1.0 / 16_777_216.0);
     let u2 = (h2 >> 8) as f32 * (1.0 / 16_777_216.0);
     let r = (-2.0 * ln_poly(u1)).sqrt();
-    let (s, c) = sincos(TAU * u2);
+    // The angle 2π·u2 − π is uniform on [−π, π) like 2π·u2, and needs no range reduction.
+    let (s, c) = sincos_pi(TAU * u2 - PI);
     (r * c, r * s)
 }
 
