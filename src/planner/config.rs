@@ -160,8 +160,8 @@ impl PlannerConfig {
     /// Out-of-map positions use entry 254 (lethal). Both paths read this same table.
     pub fn cell_cost_table(&self) -> [f32; 512] {
         let mut t = [0.0f32; 512];
-        for c in 0..=252usize {
-            t[c] = self.w_terrain * (c as f32 / 252.0);
+        for (c, e) in t.iter_mut().enumerate().take(253) {
+            *e = self.w_terrain * (c as f32 / 252.0);
         }
         t[256 + 253] = self.w_lethal;
         t[256 + 254] = self.w_lethal;

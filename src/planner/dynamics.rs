@@ -6,6 +6,8 @@
 //!
 //! Every function here is written with explicit f32 operations in a fixed order; the WGSL
 //! mirrors it line by line (`sincos_poly`, `unicycle_step`). Changing one means changing both.
+// The polynomial coefficients are written as the WGSL writes them.
+#![allow(clippy::excessive_precision)]
 
 /// π in f32.
 pub const PI: f32 = std::f32::consts::PI;

@@ -117,7 +117,7 @@ impl GpuPlanner {
         let (k, t) = (cfg.samples as u64, cfg.horizon as u64);
         let lim = &ctx.limits;
         let act_bytes = k * t * 2 * 4;
-        if act_bytes > lim.max_storage_buffer_binding_size as u64 {
+        if act_bytes > lim.max_storage_buffer_binding_size {
             return Err(Error::Planner(format!(
                 "samples x horizon = {k} x {t} needs {act_bytes} bytes of actions, more than the \
                  device's storage binding limit {}",
@@ -131,7 +131,7 @@ impl GpuPlanner {
             )));
         }
         let map_bytes = pack_map(map).len() as u64;
-        if map_bytes > lim.max_storage_buffer_binding_size as u64 {
+        if map_bytes > lim.max_storage_buffer_binding_size {
             return Err(Error::Planner(format!(
                 "cost map of {map_bytes} bytes exceeds the device's storage binding limit"
             )));
@@ -293,7 +293,7 @@ impl Planner for GpuPlanner {
     fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
         let bytes = pack_map(map);
         if bytes.len() as u64 != self.map_buf.size() {
-            if bytes.len() as u64 > self.ctx.limits.max_storage_buffer_binding_size as u64 {
+            if bytes.len() as u64 > self.ctx.limits.max_storage_buffer_binding_size {
                 return Err(Error::Planner(format!(
                     "cost map of {} bytes exceeds the device's storage binding limit",
                     bytes.len()

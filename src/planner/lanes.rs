@@ -4,6 +4,8 @@
 //! The functions here are the lane-wise twins of [`super::noise`] and [`super::dynamics`]
 //! — same operations in the same order, so results are bit-identical to the scalar
 //! reference (a unit test checks that); the scalar versions remain the documented formula.
+// The polynomial coefficients are written as the WGSL writes them.
+#![allow(clippy::excessive_precision, clippy::should_implement_trait)]
 
 use super::dynamics::{HALF_PI, INV_TAU, PI, TAU};
 use std::ops::{Add, BitXor, Div, Mul, Neg, Sub};

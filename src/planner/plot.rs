@@ -17,7 +17,7 @@ pub struct PathSpec<'a> {
 }
 
 fn cell_rgb(c: u8) -> [u8; 3] {
-    if c >= INSCRIBED && c < UNKNOWN {
+    if (INSCRIBED..UNKNOWN).contains(&c) {
         [20, 20, 20]
     } else if c == UNKNOWN {
         [150, 150, 150]
