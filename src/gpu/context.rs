@@ -4,7 +4,8 @@
 //! adapter offers, and the few the kernels depend on are checked with a message saying why.
 
 use crate::error::{Error, Result};
-use std::sync::{Arc, OnceLock};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// Limits below which the kernels cannot run (checked against the adapter).
 const MIN_STORAGE_BINDING: u64 = 16 << 20;
@@ -24,6 +25,10 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// The optional features that were enabled (timestamp queries, f16).
     pub features: wgpu::Features,
+    /// Set by the device-lost callback.
+    lost: Arc<AtomicBool>,
+    /// Why the device was lost, or the last error no error scope caught.
+    last_error: Arc<Mutex<Option<String>>>,
 }
 
 impl GpuContext {
@@ -53,12 +58,33 @@ impl GpuContext {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| Error::Gpu(format!("adapter {} refused a device: {e}", info.name)))?;
+        let lost = Arc::new(AtomicBool::new(false));
+        let last_error = Arc::new(Mutex::new(None));
+        {
+            let (lost, last) = (lost.clone(), last_error.clone());
+            device.set_device_lost_callback(move |reason, msg| {
+                lost.store(true, Ordering::SeqCst);
+                *last.lock().unwrap_or_else(|p| p.into_inner()) =
+                    Some(format!("device lost ({reason:?}): {msg}"));
+            });
+        }
+        {
+            // Errors outside an error scope are recorded (and printed) instead of wgpu's
+            // default panic, so a lost device or an out-of-memory becomes an `Error::Gpu`.
+            let last = last_error.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                eprintln!("rsnet: wgpu error: {e}");
+                *last.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
+            }));
+        }
         Ok(GpuContext {
             device,
             queue,
             info,
             limits: offered,
             features,
+            lost,
+            last_error,
         })
     }
 
@@ -82,6 +108,19 @@ impl GpuContext {
     /// Whether timestamp queries can time kernels on this device.
     pub fn has_timestamps(&self) -> bool {
         self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Whether the device has been lost (driver reset, `destroy`, removal).
+    pub fn is_lost(&self) -> bool {
+        self.lost.load(Ordering::SeqCst)
+    }
+
+    /// Takes the last error that no error scope caught (or the device-lost reason).
+    pub fn take_error(&self) -> Option<String> {
+        self.last_error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
     }
 
     /// Waits for all submitted work; a lost device becomes [`Error::Gpu`].

@@ -1,0 +1,153 @@
+//! GPU failures the engine reacts to, and catching them: wgpu error scopes around a pass,
+//! the device-lost flag, and a readback that reports a lost device instead of hanging.
+
+use super::context::GpuContext;
+use std::fmt;
+
+/// What went wrong on the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FailureKind {
+    /// The device is gone (driver reset, removal, `destroy`); it will not come back.
+    DeviceLost,
+    /// An allocation failed; a smaller batch may still fit.
+    OutOfMemory,
+    /// Anything else (a validation error: a bug, or limits the adapter does not have).
+    Other,
+}
+
+/// A GPU failure with the driver's words.
+#[derive(Clone, Debug)]
+pub struct GpuFailure {
+    /// The kind.
+    pub kind: FailureKind,
+    /// What wgpu or the driver said.
+    pub msg: String,
+}
+
+impl fmt::Display for GpuFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let what = match self.kind {
+            FailureKind::DeviceLost => "device lost",
+            FailureKind::OutOfMemory => "out of GPU memory",
+            FailureKind::Other => "GPU error",
+        };
+        write!(f, "{what}: {}", self.msg)
+    }
+}
+
+impl std::error::Error for GpuFailure {}
+
+impl From<GpuFailure> for crate::Error {
+    fn from(e: GpuFailure) -> Self {
+        crate::Error::Gpu(e.to_string())
+    }
+}
+
+impl GpuFailure {
+    /// A failure of `kind`.
+    pub fn new(kind: FailureKind, msg: impl Into<String>) -> GpuFailure {
+        GpuFailure {
+            kind,
+            msg: msg.into(),
+        }
+    }
+
+    fn classify(ctx: &GpuContext, e: &wgpu::Error) -> GpuFailure {
+        let msg = e.to_string();
+        let kind = match e {
+            wgpu::Error::OutOfMemory { .. } => FailureKind::OutOfMemory,
+            _ if ctx.is_lost() || msg.to_ascii_lowercase().contains("lost") => {
+                FailureKind::DeviceLost
+            }
+            _ => FailureKind::Other,
+        };
+        GpuFailure::new(kind, msg)
+    }
+
+    /// The device-lost failure (with the callback's reason when there is one).
+    pub fn lost(ctx: &GpuContext) -> GpuFailure {
+        GpuFailure::new(
+            FailureKind::DeviceLost,
+            ctx.take_error()
+                .unwrap_or_else(|| "the device was lost".into()),
+        )
+    }
+}
+
+/// Runs `f` inside out-of-memory and validation error scopes; any error caught (or an
+/// uncaptured one recorded meanwhile, or a lost device) becomes a [`GpuFailure`].
+pub fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> T) -> Result<T, GpuFailure> {
+    if ctx.is_lost() {
+        return Err(GpuFailure::lost(ctx));
+    }
+    let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let val = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let out = f();
+    let v = pollster::block_on(val.pop());
+    let o = pollster::block_on(oom.pop());
+    if let Some(e) = o.or(v) {
+        return Err(GpuFailure::classify(ctx, &e));
+    }
+    if ctx.is_lost() {
+        return Err(GpuFailure::lost(ctx));
+    }
+    if let Some(m) = ctx.take_error() {
+        return Err(GpuFailure::new(FailureKind::Other, m));
+    }
+    Ok(out)
+}
+
+/// Maps `staging` (after the submission that filled it), waits, and copies out `bytes`.
+pub fn read_mapped(
+    ctx: &GpuContext,
+    staging: &wgpu::Buffer,
+    bytes: u64,
+) -> Result<Vec<u8>, GpuFailure> {
+    let slice = staging.slice(..bytes);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    ctx.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| {
+            if ctx.is_lost() {
+                GpuFailure::lost(ctx)
+            } else {
+                GpuFailure::new(FailureKind::Other, format!("waiting for the GPU: {e}"))
+            }
+        })?;
+    match rx.try_recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            return Err(if ctx.is_lost() {
+                GpuFailure::lost(ctx)
+            } else {
+                GpuFailure::new(FailureKind::Other, format!("reading results back: {e}"))
+            })
+        }
+        Err(_) => {
+            return Err(if ctx.is_lost() {
+                GpuFailure::lost(ctx)
+            } else {
+                GpuFailure::new(FailureKind::Other, "the readback never completed")
+            })
+        }
+    }
+    let data = slice
+        .get_mapped_range()
+        .map_err(|e| GpuFailure::new(FailureKind::Other, format!("mapping the readback: {e}")))?
+        .to_vec();
+    staging.unmap();
+    Ok(data)
+}
+
+/// A MAP_READ staging buffer of `bytes`.
+pub fn staging(device: &wgpu::Device, bytes: u64) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("rsnet readback"),
+        size: bytes.max(16).next_multiple_of(16),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}

@@ -1,0 +1,491 @@
+//! Host side of each kernel: the uniform parameter blocks (mirroring the WGSL structs), the
+//! dispatch geometry, and turning a list of kernel invocations into bind groups once, so a
+//! forward pass only records `set_pipeline / set_bind_group / dispatch` triples.
+
+use super::pack::PackedGemm;
+use super::pipelines::{PipeKey, Pipelines};
+use super::tiling::{conv_tm, conv_tn, gemv_ct, split_groups, GEMV_MAX_ROWS, TK, WG};
+use bytemuck::{Pod, Zeroable};
+use wgpu::util::DeviceExt;
+
+/// The activation an epilogue applies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Act {
+    /// Identity.
+    None = 0,
+    /// max(x, 0).
+    Relu = 1,
+    /// Exact (erf) GELU.
+    Gelu = 2,
+}
+
+/// `conv.wgsl`'s `ConvParams`, field for field.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct ConvParams {
+    m_total: u32,
+    m_tiles: u32,
+    hw_out: u32,
+    wo: u32,
+    hi: u32,
+    wi: u32,
+    cin4: u32,
+    k_total: u32,
+    k_steps: u32,
+    ldi4: u32,
+    seg0_len4: u32,
+    seg0_off4: u32,
+    seg1_off4: u32,
+    kw: u32,
+    stride: u32,
+    pad: u32,
+    mode: u32,
+    n_out: u32,
+    n_pad4: u32,
+    ldo: u32,
+    co0: u32,
+    out_img_stride: u32,
+    out_base: u32,
+    act: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct FcParams {
+    rows: u32,
+    k4: u32,
+    ldi4: u32,
+    n_out: u32,
+    n_pad4: u32,
+    ldo: u32,
+    out_base: u32,
+    act: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct PoolParams {
+    total: u32,
+    hi: u32,
+    wi: u32,
+    ho: u32,
+    wo: u32,
+    c4: u32,
+    ldi4: u32,
+    ldo4: u32,
+    co4: u32,
+    pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct SoftmaxParams {
+    rows: u32,
+    k: u32,
+    base: u32,
+    stride: u32,
+}
+
+/// The largest parameter block (bytes); uniform slots are this, rounded to the offset
+/// alignment.
+pub const MAX_PARAMS: usize = std::mem::size_of::<ConvParams>();
+
+/// Conv kernel mode bit: BN scale/shift + ReLU on the loads.
+pub const MODE_PRE: u32 = 1;
+/// Conv kernel mode bit: 2×2 average pool on the loads (1×1 convs).
+pub const MODE_POOL2: u32 = 2;
+
+/// A packed GEMM operand resident on the device (uploaded once).
+pub struct GpuGemm {
+    /// `[k_pad][n_pad]` weights.
+    pub w: wgpu::Buffer,
+    /// `n_pad` biases.
+    pub bias: wgpu::Buffer,
+    /// Real k.
+    pub k: usize,
+    /// Padded k.
+    pub k_pad: usize,
+    /// Real output columns.
+    pub n: usize,
+    /// Padded output columns.
+    pub n_pad: usize,
+}
+
+/// A storage buffer holding `data` (at least 16 bytes).
+pub fn upload(device: &wgpu::Device, label: &str, data: &[f32]) -> wgpu::Buffer {
+    let mut v = data.to_vec();
+    v.resize(super::tiling::round_up(data.len().max(4), 4), 0.0);
+    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: bytemuck::cast_slice(&v),
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+    })
+}
+
+/// A zeroed storage buffer of `floats` values (rounded up to 16 bytes).
+pub fn storage(
+    device: &wgpu::Device,
+    label: &str,
+    floats: usize,
+    extra: wgpu::BufferUsages,
+) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: (super::tiling::round_up(floats.max(4), 4) * 4) as u64,
+        usage: wgpu::BufferUsages::STORAGE | extra,
+        mapped_at_creation: false,
+    })
+}
+
+impl GpuGemm {
+    /// Uploads a packed operand.
+    pub fn new(device: &wgpu::Device, label: &str, p: &PackedGemm) -> GpuGemm {
+        GpuGemm {
+            w: upload(device, label, &p.w),
+            bias: upload(device, label, &p.bias),
+            k: p.k,
+            k_pad: p.k_pad,
+            n: p.n,
+            n_pad: p.n_pad,
+        }
+    }
+
+    /// Bytes of the weight buffer.
+    pub fn bytes(&self) -> u64 {
+        (self.k_pad * self.n_pad * 4) as u64
+    }
+}
+
+/// Where a conv reads and writes, in channels-last buffers. Channel counts, offsets and
+/// strides of the input are multiples of 4.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvGeom {
+    /// Images.
+    pub batch: usize,
+    /// Input side (rows, columns).
+    pub hi: usize,
+    /// Input columns.
+    pub wi: usize,
+    /// Input pixel stride (channels of the buffer).
+    pub ldi: usize,
+    /// Input channels [0, seg0_len) are buffer channels seg0_off..; the rest seg1_off...
+    pub seg0_len: usize,
+    /// See `seg0_len`.
+    pub seg0_off: usize,
+    /// See `seg0_len`.
+    pub seg1_off: usize,
+    /// Input channels per tap, padded to 4 (the packing's `cin_pad`).
+    pub cin_pad: usize,
+    /// Kernel width (square kernels).
+    pub kw: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding.
+    pub pad: usize,
+    /// Output side (rows).
+    pub ho: usize,
+    /// Output columns.
+    pub wo: usize,
+    /// Output pixel stride.
+    pub ldo: usize,
+    /// First output channel written.
+    pub co0: usize,
+    /// Output image stride (`ho·wo·ldo` for dense tensors).
+    pub out_img_stride: usize,
+    /// Output element offset.
+    pub out_base: usize,
+    /// `MODE_PRE` | `MODE_POOL2`.
+    pub mode: u32,
+    /// Epilogue activation.
+    pub act: Act,
+}
+
+/// One kernel invocation before its bind group exists.
+pub struct OpSpec {
+    /// Pipeline.
+    pub key: PipeKey,
+    /// Uniform block bytes.
+    pub params: Vec<u8>,
+    /// Storage buffers, bindings 1.. in order.
+    pub bufs: Vec<wgpu::Buffer>,
+    /// Workgroups.
+    pub groups: [u32; 3],
+}
+
+/// A ready dispatch.
+pub struct Dispatch {
+    /// Pipeline.
+    pub key: PipeKey,
+    /// Its bind group (uniform slot + storage buffers).
+    pub bind: wgpu::BindGroup,
+    /// Workgroups.
+    pub groups: [u32; 3],
+}
+
+fn u(x: usize) -> u32 {
+    u32::try_from(x).expect("sizes fit u32 (buffers are within binding limits)")
+}
+
+/// A conv over `x` into `y` with operand `g` (and, with `MODE_PRE`, `pre`).
+pub fn conv_op(
+    g: &GpuGemm,
+    pre: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    c: &ConvGeom,
+) -> OpSpec {
+    for v in [c.ldi, c.seg0_len, c.seg0_off, c.seg1_off, c.cin_pad] {
+        assert_eq!(
+            v % 4,
+            0,
+            "conv input geometry must be in whole vec4s: {c:?}"
+        );
+    }
+    let m_total = c.batch * c.ho * c.wo;
+    let tn = conv_tn(g.n, m_total);
+    let m_tiles = m_total.div_ceil(conv_tm(tn) as usize);
+    let p = ConvParams {
+        m_total: u(m_total),
+        m_tiles: u(m_tiles),
+        hw_out: u(c.ho * c.wo),
+        wo: u(c.wo),
+        hi: u(c.hi),
+        wi: u(c.wi),
+        cin4: u(c.cin_pad / 4),
+        k_total: u(g.k),
+        k_steps: u(g.k_pad / TK),
+        ldi4: u(c.ldi / 4),
+        seg0_len4: u(c.seg0_len / 4),
+        seg0_off4: u(c.seg0_off / 4),
+        seg1_off4: u(c.seg1_off / 4),
+        kw: u(c.kw),
+        stride: u(c.stride),
+        pad: u(c.pad),
+        mode: c.mode,
+        n_out: u(g.n),
+        n_pad4: u(g.n_pad / 4),
+        ldo: u(c.ldo),
+        co0: u(c.co0),
+        out_img_stride: u(c.out_img_stride),
+        out_base: u(c.out_base),
+        act: c.act as u32,
+    };
+    let (gy, gz) = split_groups(u(m_tiles));
+    OpSpec {
+        key: PipeKey::Conv { tn },
+        params: bytemuck::bytes_of(&p).to_vec(),
+        bufs: vec![
+            x.clone(),
+            g.w.clone(),
+            g.bias.clone(),
+            pre.clone(),
+            y.clone(),
+        ],
+        groups: [u(g.n.div_ceil(tn as usize)), gy, gz],
+    }
+}
+
+/// Which kernel a fully connected layer runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FcPath {
+    /// `fc_gemv` (1..=4 rows).
+    Gemv,
+    /// `conv_gemm` as a 1×1 conv on 1×1 images.
+    Gemm,
+}
+
+/// The path the backend takes for `rows` rows.
+pub fn fc_path(rows: usize) -> FcPath {
+    if rows <= GEMV_MAX_ROWS {
+        FcPath::Gemv
+    } else {
+        FcPath::Gemm
+    }
+}
+
+/// A fully connected layer: `rows` rows of `x` (stride `ldi`, a multiple of 4) into `y`
+/// (stride `ldo`, from element `out_base`).
+#[allow(clippy::too_many_arguments)]
+pub fn fc_op(
+    g: &GpuGemm,
+    dummy: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    ldi: usize,
+    y: &wgpu::Buffer,
+    ldo: usize,
+    out_base: usize,
+    rows: usize,
+    act: Act,
+    path: FcPath,
+) -> OpSpec {
+    assert!(ldi % 4 == 0 && ldi >= g.k);
+    match path {
+        FcPath::Gemv => {
+            assert!(rows <= GEMV_MAX_ROWS);
+            let ct = gemv_ct(g.n);
+            let p = FcParams {
+                rows: u(rows),
+                k4: u(g.k.div_ceil(4)),
+                ldi4: u(ldi / 4),
+                n_out: u(g.n),
+                n_pad4: u(g.n_pad / 4),
+                ldo: u(ldo),
+                out_base: u(out_base),
+                act: act as u32,
+            };
+            OpSpec {
+                key: PipeKey::Gemv { ct },
+                params: bytemuck::bytes_of(&p).to_vec(),
+                bufs: vec![x.clone(), g.w.clone(), g.bias.clone(), y.clone()],
+                groups: [u(g.n.div_ceil(4 * ct as usize)), 1, 1],
+            }
+        }
+        FcPath::Gemm => conv_op(
+            g,
+            dummy,
+            x,
+            y,
+            &ConvGeom {
+                batch: rows,
+                hi: 1,
+                wi: 1,
+                ldi,
+                seg0_len: ldi,
+                seg0_off: 0,
+                seg1_off: 0,
+                cin_pad: ldi,
+                kw: 1,
+                stride: 1,
+                pad: 0,
+                ho: 1,
+                wo: 1,
+                ldo,
+                co0: 0,
+                out_img_stride: ldo,
+                out_base,
+                mode: 0,
+                act,
+            },
+        ),
+    }
+}
+
+/// Max pool 3×3 s2 p1 of `c` channels (a multiple of 4) into channels `co0..` of `y`.
+#[allow(clippy::too_many_arguments)]
+pub fn max_pool_op(
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    batch: usize,
+    hi: usize,
+    wi: usize,
+    c: usize,
+    ldi: usize,
+    ldo: usize,
+    co0: usize,
+) -> OpSpec {
+    assert!(c % 4 == 0 && ldi % 4 == 0 && ldo % 4 == 0 && co0 % 4 == 0);
+    let (ho, wo) = ((hi - 1) / 2 + 1, (wi - 1) / 2 + 1);
+    let total = batch * ho * wo * c / 4;
+    let p = PoolParams {
+        total: u(total),
+        hi: u(hi),
+        wi: u(wi),
+        ho: u(ho),
+        wo: u(wo),
+        c4: u(c / 4),
+        ldi4: u(ldi / 4),
+        ldo4: u(ldo / 4),
+        co4: u(co0 / 4),
+        pad: [0; 3],
+    };
+    let groups = u(total.div_ceil(WG as usize)).max(1);
+    let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
+    OpSpec {
+        key: PipeKey::MaxPool,
+        params: bytemuck::bytes_of(&p).to_vec(),
+        bufs: vec![x.clone(), y.clone()],
+        groups: [gx, groups.div_ceil(gx), 1],
+    }
+}
+
+/// Softmax over `rows` rows of `k` values at `base + r·stride` of `v`, in place.
+pub fn softmax_op(v: &wgpu::Buffer, rows: usize, k: usize, base: usize, stride: usize) -> OpSpec {
+    let p = SoftmaxParams {
+        rows: u(rows),
+        k: u(k),
+        base: u(base),
+        stride: u(stride),
+    };
+    OpSpec {
+        key: PipeKey::Softmax,
+        params: bytemuck::bytes_of(&p).to_vec(),
+        bufs: vec![v.clone()],
+        groups: [u(rows.div_ceil(64)).max(1), 1, 1],
+    }
+}
+
+/// Writes every op's parameters into one uniform buffer (one aligned slot each) and builds
+/// the bind groups. Returns the uniform buffer (keep it alive) and the dispatches.
+pub fn build(
+    device: &wgpu::Device,
+    pipes: &mut Pipelines,
+    ops: Vec<OpSpec>,
+) -> (wgpu::Buffer, Vec<Dispatch>) {
+    let align = device.limits().min_uniform_buffer_offset_alignment as usize;
+    let slot = super::tiling::round_up(MAX_PARAMS, align.max(16));
+    let mut bytes = vec![0u8; slot * ops.len().max(1)];
+    for (i, op) in ops.iter().enumerate() {
+        bytes[i * slot..i * slot + op.params.len()].copy_from_slice(&op.params);
+    }
+    let uniforms = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("rsnet params"),
+        contents: &bytes,
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let dispatches = ops
+        .into_iter()
+        .enumerate()
+        .map(|(i, op)| {
+            let layout = pipes.get(device, op.key).get_bind_group_layout(0);
+            let mut entries = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &uniforms,
+                    offset: (i * slot) as u64,
+                    size: std::num::NonZeroU64::new(op.params.len() as u64),
+                }),
+            }];
+            for (j, b) in op.bufs.iter().enumerate() {
+                entries.push(wgpu::BindGroupEntry {
+                    binding: j as u32 + 1,
+                    resource: b.as_entire_binding(),
+                });
+            }
+            let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &layout,
+                entries: &entries,
+            });
+            Dispatch {
+                key: op.key,
+                bind,
+                groups: op.groups,
+            }
+        })
+        .collect();
+    (uniforms, dispatches)
+}
+
+/// Records `dispatches` into one compute pass.
+pub fn record(
+    device: &wgpu::Device,
+    pipes: &mut Pipelines,
+    pass: &mut wgpu::ComputePass<'_>,
+    dispatches: &[Dispatch],
+) {
+    for d in dispatches {
+        pass.set_pipeline(pipes.get(device, d.key));
+        pass.set_bind_group(0, &d.bind, &[]);
+        pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+    }
+}

@@ -1,0 +1,597 @@
+//! The RS-Net forward pass on the GPU: weights packed from [`Folded`] and uploaded once,
+//! pipelines compiled once, buffers and bind groups built once per batch size, then every
+//! forward is one input upload, one command buffer with one compute pass (the whole
+//! network), one copy of the outputs (spectrum and heads, plus timestamps) into a staging
+//! buffer, one submission and one readback. Batches larger than the binding limits allow
+//! run in chunks, one such pass each.
+//!
+//! Activations are channels-last over the whole batch. The dense blocks grow in place: each
+//! layer's conv2 writes its 32 channels into their slice of one block buffer. BN before a
+//! conv and the transition's average pool are applied in the conv's loads; biases,
+//! ReLU and GELU in the epilogues. Schedule (dispatches per pass): stem conv, max pool,
+//! 2 per dense layer (conv1, conv2) × 18, transition, reduce1, reduce2, fc1, fc2
+//! = 43, plus 3 per head and 1 softmax for the terrain head (50 with both heads).
+
+use super::context::GpuContext;
+use super::failure::{read_mapped, scoped, staging, GpuFailure};
+use super::kernels::*;
+use super::pack::*;
+use super::pipelines::Pipelines;
+use super::tiling::{chunks, max_chunk, round_up};
+use crate::cpu::Outputs;
+use crate::model::config::*;
+use crate::model::fold::Folded;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// Row stride of the spectrum and fc1 outputs on the device (1550 rounded to vec4s).
+pub const BANDS_LD: usize = (BANDS + 3) / 4 * 4;
+/// The most patches one pass holds, whatever the limits allow (bounds device memory).
+pub const CHUNK_CAP: usize = 128;
+
+struct GpuDense {
+    cin: usize,
+    pre: wgpu::Buffer,
+    conv1: GpuGemm,
+    conv2: GpuGemm,
+}
+
+/// Timing and shape of the last forward call.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PassStats {
+    /// Dispatches in one pass (one chunk).
+    pub dispatches_per_pass: usize,
+    /// Passes (chunks) the call ran.
+    pub passes: usize,
+    /// GPU time of the passes from timestamp queries (ms), when the adapter has them.
+    pub kernel_ms: Option<f64>,
+}
+
+struct Plan {
+    batch: usize,
+    input: wgpu::Buffer,
+    out: wgpu::Buffer,
+    out_floats: usize,
+    staging: wgpu::Buffer,
+    timestamps: Option<(wgpu::QuerySet, wgpu::Buffer, u64)>,
+    dispatches: Vec<Dispatch>,
+    // Intermediate buffers and the uniform buffer, kept alive with their bind groups.
+    _keep: Vec<wgpu::Buffer>,
+}
+
+/// RS-Net resident on a GPU.
+pub struct GpuNet {
+    ctx: Arc<GpuContext>,
+    shapes: Shapes,
+    pipes: Pipelines,
+    dummy: wgpu::Buffer,
+    stem: GpuGemm,
+    block1: Vec<GpuDense>,
+    trans_pre: wgpu::Buffer,
+    trans: GpuGemm,
+    block2: Vec<GpuDense>,
+    reduce1: GpuGemm,
+    reduce2: GpuGemm,
+    fc1: GpuGemm,
+    fc2: GpuGemm,
+    terrain: Option<[GpuGemm; 3]>,
+    friction: Option<[GpuGemm; 3]>,
+    plans: HashMap<usize, Plan>,
+    chunk: usize,
+    last: PassStats,
+}
+
+/// fc1's input row stride: the flattened features rounded to vec4s.
+fn feats_ld(s: &Shapes) -> usize {
+    round_up(s.flatten(), 4)
+}
+
+/// Floats per patch of each activation buffer (input, scratch, block 1, block 2, reduce1,
+/// features, fc1, heads, outputs).
+fn per_patch_floats(s: &Shapes, k_terrain: usize) -> [usize; 9] {
+    [
+        s.input * s.input * 4,
+        (s.conv0 * s.conv0 * STEM_CH).max(s.stem * s.stem * BOTTLENECK),
+        s.stem * s.stem * BLOCK1_CH,
+        s.x8 * s.x8 * BLOCK2_CH,
+        s.reduce1 * s.reduce1 * REDUCE1_CH,
+        feats_ld(s),
+        BANDS_LD,
+        HEAD_HIDDEN[0] + HEAD_HIDDEN[1],
+        BANDS_LD + k_terrain + 1,
+    ]
+}
+
+impl GpuNet {
+    /// Packs and uploads the weights, compiles the pipelines. An error when a weight
+    /// buffer exceeds the adapter's binding limit (say, fc1 at a very large input size).
+    pub fn new(ctx: Arc<GpuContext>, f: &Folded) -> Result<GpuNet, GpuFailure> {
+        let s = f.shapes;
+        let net = scoped(&ctx, || {
+            let d = &ctx.device;
+            let dense = |layers: &[crate::model::fold::FoldedDense], b: &str| {
+                layers
+                    .iter()
+                    .enumerate()
+                    .map(|(i, l)| GpuDense {
+                        cin: l.conv1.shape[1],
+                        pre: upload(d, &format!("{b}.{i}.pre"), &pack_affine(&l.pre)),
+                        conv1: GpuGemm::new(d, &format!("{b}.{i}.conv1"), &pack_conv(&l.conv1)),
+                        conv2: GpuGemm::new(d, &format!("{b}.{i}.conv2"), &pack_conv(&l.conv2)),
+                    })
+                    .collect::<Vec<_>>()
+            };
+            let head = |h: &crate::model::params::Head| {
+                [0, 1, 2].map(|i| GpuGemm::new(d, "head", &pack_linear(&h.layers[i])))
+            };
+            let lim = &ctx.limits;
+            let chunk = max_chunk(
+                *per_patch_floats(&s, f.terrain.as_ref().map_or(0, |h| h.outputs()))
+                    .iter()
+                    .max()
+                    .unwrap() as u64
+                    * 4,
+                lim.max_storage_buffer_binding_size as u64,
+                lim.max_buffer_size,
+                CHUNK_CAP,
+            );
+            let net = GpuNet {
+                shapes: s,
+                pipes: Pipelines::default(),
+                dummy: upload(d, "dummy", &[0.0; 4]),
+                stem: GpuGemm::new(d, "stem", &pack_conv(&f.stem)),
+                block1: dense(&f.block1, "block1"),
+                trans_pre: upload(d, "trans.pre", &pack_affine(&f.trans_pre)),
+                trans: GpuGemm::new(d, "trans", &pack_conv(&f.trans_conv)),
+                block2: dense(&f.block2, "block2"),
+                reduce1: GpuGemm::new(d, "reduce1", &pack_conv(&f.reduce1)),
+                reduce2: GpuGemm::new(d, "reduce2", &pack_conv(&f.reduce2)),
+                fc1: GpuGemm::new(
+                    d,
+                    "fc1",
+                    &pack_linear_mapped(&f.fc1, fc1_map(s.reduce2, REDUCE2_CH)),
+                ),
+                fc2: GpuGemm::new(d, "fc2", &pack_linear(&f.fc2)),
+                terrain: f.terrain.as_ref().map(head),
+                friction: f.friction.as_ref().map(head),
+                plans: HashMap::new(),
+                chunk: chunk.as_ref().map_or(1, |c| *c),
+                last: PassStats::default(),
+                ctx: ctx.clone(),
+            };
+            (net, chunk)
+        })?;
+        let (mut net, chunk) = net;
+        chunk.map_err(|m| GpuFailure::new(super::failure::FailureKind::Other, m))?;
+        let binding = ctx.limits.max_storage_buffer_binding_size as u64;
+        if net.fc1.bytes() > binding {
+            return Err(GpuFailure::new(
+                super::failure::FailureKind::Other,
+                format!(
+                    "fc1's weights are {} MiB; adapter {} binds at most {} MiB per buffer",
+                    net.fc1.bytes() >> 20,
+                    ctx.info.name,
+                    binding >> 20
+                ),
+            ));
+        }
+        // Compile every pipeline now, so the first pass does not pay for it.
+        scoped(&ctx, || {
+            for k in super::pipelines::PipeKey::all() {
+                net.pipes.get(&ctx.device, k);
+            }
+        })?;
+        Ok(net)
+    }
+
+    /// The device context.
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// Patches per pass (from the binding limits; see [`GpuNet::set_max_chunk`]).
+    pub fn max_chunk(&self) -> usize {
+        self.chunk
+    }
+
+    /// Lowers the patches per pass (tests use it to exercise chunking at small sizes).
+    pub fn set_max_chunk(&mut self, n: usize) {
+        self.chunk = self.chunk.min(n.max(1));
+    }
+
+    /// Timing and dispatch count of the last [`GpuNet::forward`].
+    pub fn last_stats(&self) -> PassStats {
+        self.last
+    }
+
+    /// Runs a batch: `input` is `batch × 3 × s × s`, normalised, NCHW. Same outputs as
+    /// [`crate::cpu::CpuNet::forward`].
+    pub fn forward(&mut self, input: &[f32], batch: usize) -> Result<Outputs, GpuFailure> {
+        let s = self.shapes;
+        let img = 3 * s.input * s.input;
+        assert_eq!(input.len(), batch * img, "input length");
+        let mut out = Outputs {
+            batch,
+            spectrum: Vec::with_capacity(batch * BANDS),
+            terrain_probs: self.terrain.as_ref().map(|_| Vec::new()),
+            friction: self.friction.as_ref().map(|_| Vec::new()),
+        };
+        let mut stats = PassStats::default();
+        for (start, n) in chunks(batch, self.chunk) {
+            let (o, ms, d) = self.run_chunk(&input[start * img..(start + n) * img], n)?;
+            out.spectrum.extend_from_slice(&o.spectrum);
+            if let (Some(a), Some(b)) = (out.terrain_probs.as_mut(), o.terrain_probs) {
+                a.extend(b);
+            }
+            if let (Some(a), Some(b)) = (out.friction.as_mut(), o.friction) {
+                a.extend(b);
+            }
+            stats.passes += 1;
+            stats.dispatches_per_pass = stats.dispatches_per_pass.max(d);
+            stats.kernel_ms = ms.map(|m| stats.kernel_ms.unwrap_or(0.0) + m);
+        }
+        self.last = stats;
+        Ok(out)
+    }
+
+    fn run_chunk(
+        &mut self,
+        x: &[f32],
+        n: usize,
+    ) -> Result<(Outputs, Option<f64>, usize), GpuFailure> {
+        let s = self.shapes;
+        let ctx = self.ctx.clone();
+        // NCHW → channels-last with the 3 channels padded to 4 (vec4 loads in the stem).
+        let hw = s.input * s.input;
+        let mut nhwc = vec![0.0f32; n * hw * 4];
+        for b in 0..n {
+            let src = &x[b * 3 * hw..(b + 1) * 3 * hw];
+            let dst = &mut nhwc[b * hw * 4..(b + 1) * hw * 4];
+            for p in 0..hw {
+                dst[p * 4] = src[p];
+                dst[p * 4 + 1] = src[hw + p];
+                dst[p * 4 + 2] = src[2 * hw + p];
+            }
+        }
+        let (out_floats, ts_at) = scoped(&ctx, || {
+            if !self.plans.contains_key(&n) {
+                if self.plans.len() >= 4 {
+                    self.plans.clear();
+                }
+                let plan = self.plan(n);
+                self.plans.insert(n, plan);
+            }
+            let plan = &self.plans[&n];
+            ctx.queue
+                .write_buffer(&plan.input, 0, bytemuck::cast_slice(&nhwc));
+            let mut enc = ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("rsnet forward"),
+                });
+            {
+                let tw =
+                    plan.timestamps
+                        .as_ref()
+                        .map(|(q, _, _)| wgpu::ComputePassTimestampWrites {
+                            query_set: q,
+                            beginning_of_pass_write_index: Some(0),
+                            end_of_pass_write_index: Some(1),
+                        });
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("rsnet network"),
+                    timestamp_writes: tw,
+                });
+                record(&ctx.device, &mut self.pipes, &mut pass, &plan.dispatches);
+            }
+            let out_bytes = (plan.out_floats * 4) as u64;
+            enc.copy_buffer_to_buffer(&plan.out, 0, &plan.staging, 0, out_bytes);
+            let mut ts_at = None;
+            if let Some((q, resolve, at)) = &plan.timestamps {
+                enc.resolve_query_set(q, 0..2, resolve, 0);
+                enc.copy_buffer_to_buffer(resolve, 0, &plan.staging, *at, 16);
+                ts_at = Some(*at);
+            }
+            ctx.queue.submit([enc.finish()]);
+            (plan.out_floats, ts_at)
+        })?;
+        let plan = &self.plans[&n];
+        let total = ts_at.map_or((out_floats * 4) as u64, |a| a + 16);
+        let bytes = read_mapped(&ctx, &plan.staging, total)?;
+        let vals: &[f32] = bytemuck::cast_slice(&bytes[..out_floats * 4]);
+        let kernel_ms = ts_at.map(|a| {
+            let t: [u64; 2] = bytemuck::pod_read_unaligned(&bytes[a as usize..a as usize + 16]);
+            t[1].saturating_sub(t[0]) as f64 * ctx.queue.get_timestamp_period() as f64 / 1e6
+        });
+        let mut spectrum = Vec::with_capacity(n * BANDS);
+        for r in 0..n {
+            spectrum.extend_from_slice(&vals[r * BANDS_LD..r * BANDS_LD + BANDS]);
+        }
+        let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
+        let tb = n * BANDS_LD;
+        let fb = tb + n * kt;
+        let out = Outputs {
+            batch: n,
+            spectrum,
+            terrain_probs: self
+                .terrain
+                .as_ref()
+                .map(|_| vals[tb..tb + n * kt].to_vec()),
+            friction: self.friction.as_ref().map(|_| vals[fb..fb + n].to_vec()),
+        };
+        Ok((out, kernel_ms, plan.dispatches.len()))
+    }
+
+    /// Buffers, bind groups and the dispatch list for a pass of `n` patches.
+    fn plan(&mut self, n: usize) -> Plan {
+        let s = self.shapes;
+        let d = &self.ctx.device;
+        let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
+        let pp = per_patch_floats(&s, kt);
+        let none = wgpu::BufferUsages::empty();
+        let input = storage(d, "input", n * pp[0], wgpu::BufferUsages::COPY_DST);
+        let scratch = storage(d, "scratch", n * pp[1], none);
+        let block1 = storage(d, "block1", n * pp[2], none);
+        let block2 = storage(d, "block2", n * pp[3], none);
+        let r1 = storage(d, "reduce1", n * pp[4], none);
+        let feats = storage(d, "features", n * pp[5], none);
+        let h1 = storage(d, "fc1", n * pp[6], none);
+        let head_a = storage(d, "head_a", n * HEAD_HIDDEN[0], none);
+        let head_b = storage(d, "head_b", n * HEAD_HIDDEN[1], none);
+        let out_floats = n * BANDS_LD + n * kt + n;
+        let out = storage(d, "outputs", out_floats, wgpu::BufferUsages::COPY_SRC);
+        let timestamps = self.ctx.has_timestamps().then(|| {
+            let q = d.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("rsnet pass"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            });
+            let resolve = d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("rsnet timestamps"),
+                size: 16,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            (q, resolve, ((out_floats * 4) as u64).next_multiple_of(16))
+        });
+        let staging_bytes = timestamps
+            .as_ref()
+            .map_or((out_floats * 4) as u64, |t| t.2 + 16);
+        let staging = staging(d, staging_bytes);
+
+        let dense_geom = |side: usize, ldi: usize, cin: usize| ConvGeom {
+            batch: n,
+            hi: side,
+            wi: side,
+            ldi,
+            seg0_len: cin,
+            seg0_off: 0,
+            seg1_off: 0,
+            cin_pad: cin,
+            kw: 1,
+            stride: 1,
+            pad: 0,
+            ho: side,
+            wo: side,
+            ldo: BOTTLENECK,
+            co0: 0,
+            out_img_stride: side * side * BOTTLENECK,
+            out_base: 0,
+            mode: MODE_PRE,
+            act: Act::Relu,
+        };
+        let mut ops = Vec::new();
+        // Stem: 7×7 s2 p3 (norm0 folded) + ReLU into scratch, then the max pool into
+        // channels 0..64 of block 1.
+        ops.push(conv_op(
+            &self.stem,
+            &self.dummy,
+            &input,
+            &scratch,
+            &ConvGeom {
+                hi: s.input,
+                wi: s.input,
+                ldi: 4,
+                seg0_len: 4,
+                cin_pad: 4,
+                kw: 7,
+                stride: 2,
+                pad: 3,
+                ho: s.conv0,
+                wo: s.conv0,
+                ldo: STEM_CH,
+                out_img_stride: s.conv0 * s.conv0 * STEM_CH,
+                mode: 0,
+                ..dense_geom(s.input, 4, 4)
+            },
+        ));
+        ops.push(max_pool_op(
+            &scratch, &block1, n, s.conv0, s.conv0, STEM_CH, STEM_CH, BLOCK1_CH, 0,
+        ));
+        let dense_block = |ops: &mut Vec<OpSpec>,
+                           layers: &[GpuDense],
+                           blk: &wgpu::Buffer,
+                           side: usize,
+                           ldb: usize| {
+            for l in layers {
+                ops.push(conv_op(
+                    &l.conv1,
+                    &l.pre,
+                    blk,
+                    &scratch,
+                    &dense_geom(side, ldb, l.cin),
+                ));
+                ops.push(conv_op(
+                    &l.conv2,
+                    &self.dummy,
+                    &scratch,
+                    blk,
+                    &ConvGeom {
+                        ldi: BOTTLENECK,
+                        seg0_len: BOTTLENECK,
+                        cin_pad: BOTTLENECK,
+                        kw: 3,
+                        pad: 1,
+                        ldo: ldb,
+                        co0: l.cin,
+                        out_img_stride: side * side * ldb,
+                        mode: 0,
+                        act: Act::None,
+                        ..dense_geom(side, BOTTLENECK, BOTTLENECK)
+                    },
+                ));
+            }
+        };
+        dense_block(&mut ops, &self.block1, &block1, s.stem, BLOCK1_CH);
+        // Transition: BN+ReLU and the 2×2 average pool in the loads, 1×1 conv into block 2.
+        ops.push(conv_op(
+            &self.trans,
+            &self.trans_pre,
+            &block1,
+            &block2,
+            &ConvGeom {
+                ho: s.x8,
+                wo: s.x8,
+                ldo: BLOCK2_CH,
+                out_img_stride: s.x8 * s.x8 * BLOCK2_CH,
+                mode: MODE_PRE | MODE_POOL2,
+                act: Act::None,
+                ..dense_geom(s.stem, BLOCK1_CH, BLOCK1_CH)
+            },
+        ));
+        dense_block(&mut ops, &self.block2, &block2, s.x8, BLOCK2_CH);
+        // reduce1 reads x_f in place: channels 0..128 and the last 32 of block 2.
+        ops.push(conv_op(
+            &self.reduce1,
+            &self.dummy,
+            &block2,
+            &r1,
+            &ConvGeom {
+                seg0_len: TRANS1_CH,
+                seg1_off: BLOCK2_CH - GROWTH,
+                cin_pad: FUSE_CH,
+                kw: 3,
+                ho: s.reduce1,
+                wo: s.reduce1,
+                ldo: REDUCE1_CH,
+                out_img_stride: s.reduce1 * s.reduce1 * REDUCE1_CH,
+                mode: 0,
+                ..dense_geom(s.x8, BLOCK2_CH, FUSE_CH)
+            },
+        ));
+        // reduce2 writes each patch's features channels-last in one padded row of fc1's input.
+        ops.push(conv_op(
+            &self.reduce2,
+            &self.dummy,
+            &r1,
+            &feats,
+            &ConvGeom {
+                seg0_len: REDUCE1_CH,
+                cin_pad: REDUCE1_CH,
+                kw: 3,
+                ho: s.reduce2,
+                wo: s.reduce2,
+                ldo: REDUCE2_CH,
+                out_img_stride: feats_ld(&s),
+                mode: 0,
+                ..dense_geom(s.reduce1, REDUCE1_CH, REDUCE1_CH)
+            },
+        ));
+        let path = fc_path(n);
+        let dm = &self.dummy;
+        ops.push(fc_op(
+            &self.fc1,
+            dm,
+            &feats,
+            feats_ld(&s),
+            &h1,
+            BANDS_LD,
+            0,
+            n,
+            Act::Relu,
+            path,
+        ));
+        ops.push(fc_op(
+            &self.fc2,
+            dm,
+            &h1,
+            BANDS_LD,
+            &out,
+            BANDS_LD,
+            0,
+            n,
+            Act::Relu,
+            path,
+        ));
+        let head = |ops: &mut Vec<OpSpec>, h: &[GpuGemm; 3], base: usize| {
+            let [a, b] = HEAD_HIDDEN;
+            ops.push(fc_op(
+                &h[0],
+                dm,
+                &out,
+                BANDS_LD,
+                &head_a,
+                a,
+                0,
+                n,
+                Act::Gelu,
+                path,
+            ));
+            ops.push(fc_op(
+                &h[1],
+                dm,
+                &head_a,
+                a,
+                &head_b,
+                b,
+                0,
+                n,
+                Act::Gelu,
+                path,
+            ));
+            ops.push(fc_op(
+                &h[2],
+                dm,
+                &head_b,
+                b,
+                &out,
+                h[2].n,
+                base,
+                n,
+                Act::None,
+                path,
+            ));
+        };
+        if let Some(h) = &self.terrain {
+            head(&mut ops, h, n * BANDS_LD);
+            ops.push(softmax_op(&out, n, kt, n * BANDS_LD, kt));
+        }
+        if let Some(h) = &self.friction {
+            head(&mut ops, h, n * BANDS_LD + n * kt);
+        }
+        let (uniforms, dispatches) = build(d, &mut self.pipes, ops);
+        Plan {
+            batch: n,
+            input,
+            out,
+            out_floats,
+            staging,
+            timestamps,
+            dispatches,
+            _keep: vec![
+                scratch, block1, block2, r1, feats, h1, head_a, head_b, uniforms,
+            ],
+        }
+    }
+
+    /// Dispatches one pass of `batch` patches records (building its plan if needed).
+    pub fn dispatches_for(&mut self, batch: usize) -> usize {
+        let n = batch.min(self.chunk);
+        if !self.plans.contains_key(&n) {
+            let p = self.plan(n);
+            self.plans.insert(n, p);
+        }
+        debug_assert_eq!(self.plans[&n].batch, n);
+        self.plans[&n].dispatches.len()
+    }
+}

@@ -1,0 +1,189 @@
+//! WGSL sources, their per-pipeline variants, and the pipeline cache (each pipeline is
+//! compiled once per device and reused by every pass).
+
+use std::collections::HashMap;
+
+/// GELU/ReLU/erf helpers, prepended to the kernels that use them.
+pub const ACTIVATION_WGSL: &str = include_str!("../../shaders/activation.wgsl");
+/// Implicit-GEMM convolution (also the batched FC GEMM).
+pub const CONV_WGSL: &str = include_str!("../../shaders/conv.wgsl");
+/// FC GEMV for 1..4 rows.
+pub const FC_WGSL: &str = include_str!("../../shaders/fc.wgsl");
+/// Max pool 3×3 s2 p1.
+pub const POOL_WGSL: &str = include_str!("../../shaders/pool.wgsl");
+/// Row softmax.
+pub const SOFTMAX_WGSL: &str = include_str!("../../shaders/softmax.wgsl");
+
+/// One compiled pipeline: the kernel and its substituted tile constant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PipeKey {
+    /// `conv_gemm` with tile width `TN`.
+    Conv {
+        /// Output channels per tile (32, 64 or 128).
+        tn: u32,
+    },
+    /// `fc_gemv` with `CT` column groups.
+    Gemv {
+        /// Column groups (4, 8 or 16).
+        ct: u32,
+    },
+    /// `max_pool_3x3_s2`.
+    MaxPool,
+    /// `softmax_rows`.
+    Softmax,
+}
+
+fn substitute(src: &str, decl: &str, value: u32) -> String {
+    let line = src
+        .lines()
+        .find(|l| l.starts_with(decl))
+        .unwrap_or_else(|| panic!("shader has no `{decl}` line"));
+    src.replacen(line, &format!("{decl}{value}u;"), 1)
+}
+
+impl PipeKey {
+    /// The complete WGSL module of this pipeline.
+    pub fn source(self) -> String {
+        match self {
+            PipeKey::Conv { tn } => format!(
+                "{ACTIVATION_WGSL}\n{}",
+                substitute(CONV_WGSL, "const TN: u32 = ", tn)
+            ),
+            PipeKey::Gemv { ct } => format!(
+                "{ACTIVATION_WGSL}\n{}",
+                substitute(FC_WGSL, "const CT: u32 = ", ct)
+            ),
+            PipeKey::MaxPool => POOL_WGSL.to_string(),
+            PipeKey::Softmax => SOFTMAX_WGSL.to_string(),
+        }
+    }
+
+    /// The entry point.
+    pub fn entry(self) -> &'static str {
+        match self {
+            PipeKey::Conv { .. } => "conv_gemm",
+            PipeKey::Gemv { .. } => "fc_gemv",
+            PipeKey::MaxPool => "max_pool_3x3_s2",
+            PipeKey::Softmax => "softmax_rows",
+        }
+    }
+
+    /// Every pipeline the backend may build.
+    pub fn all() -> Vec<PipeKey> {
+        let mut v: Vec<PipeKey> = super::tiling::CONV_TNS
+            .iter()
+            .map(|&tn| PipeKey::Conv { tn })
+            .collect();
+        v.extend(
+            super::tiling::GEMV_CTS
+                .iter()
+                .map(|&ct| PipeKey::Gemv { ct }),
+        );
+        v.push(PipeKey::MaxPool);
+        v.push(PipeKey::Softmax);
+        v
+    }
+}
+
+/// Pipelines built on first use and kept for the device's lifetime.
+#[derive(Default)]
+pub struct Pipelines {
+    cache: HashMap<PipeKey, wgpu::ComputePipeline>,
+}
+
+impl Pipelines {
+    /// The pipeline for `key`, compiled on first request.
+    pub fn get(&mut self, device: &wgpu::Device, key: PipeKey) -> &wgpu::ComputePipeline {
+        self.cache.entry(key).or_insert_with(|| {
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(key.entry()),
+                source: wgpu::ShaderSource::Wgsl(key.source().into()),
+            });
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(key.entry()),
+                layout: None,
+                module: &module,
+                entry_point: Some(key.entry()),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        })
+    }
+
+    /// Pipelines compiled so far.
+    pub fn len(&self) -> usize {
+        self.cache.len()
+    }
+
+    /// Whether none has been compiled yet.
+    pub fn is_empty(&self) -> bool {
+        self.cache.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use naga::valid::{Capabilities, ValidationFlags, Validator};
+
+    fn validate(name: &str, src: &str) -> naga::Module {
+        let module = naga::front::wgsl::parse_str(src)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        Validator::new(ValidationFlags::all(), Capabilities::all())
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        module
+    }
+
+    #[test]
+    fn every_shader_file_parses_and_validates() {
+        // Each file as written (the kernels with the activation helpers they use).
+        validate("activation.wgsl", ACTIVATION_WGSL);
+        validate("pool.wgsl", POOL_WGSL);
+        validate("softmax.wgsl", SOFTMAX_WGSL);
+        validate("conv.wgsl", &format!("{ACTIVATION_WGSL}\n{CONV_WGSL}"));
+        validate("fc.wgsl", &format!("{ACTIVATION_WGSL}\n{FC_WGSL}"));
+    }
+
+    #[test]
+    fn every_pipeline_variant_validates() {
+        for key in PipeKey::all() {
+            let m = validate(&format!("{key:?}"), &key.source());
+            assert!(
+                m.entry_points.iter().any(|e| e.name == key.entry()),
+                "{key:?}: no entry point {}",
+                key.entry()
+            );
+        }
+    }
+
+    #[test]
+    fn substitution_changes_the_tile_constant() {
+        let s = PipeKey::Conv { tn: 128 }.source();
+        assert!(s.contains("const TN: u32 = 128u;"));
+        assert!(!s.contains("const TN: u32 = 64u;"));
+        let s = PipeKey::Gemv { ct: 16 }.source();
+        assert!(s.contains("const CT: u32 = 16u;"));
+    }
+
+    #[test]
+    fn shader_files_in_the_tree_are_all_covered() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/shaders");
+        let mine = [
+            "activation.wgsl",
+            "conv.wgsl",
+            "fc.wgsl",
+            "pool.wgsl",
+            "softmax.wgsl",
+        ];
+        for e in std::fs::read_dir(dir).unwrap() {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            if name.ends_with(".wgsl") && !name.starts_with("mppi_") {
+                assert!(
+                    mine.contains(&name.as_str()),
+                    "{name} is not validated here"
+                );
+            }
+        }
+    }
+}
