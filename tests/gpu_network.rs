@@ -1,0 +1,163 @@
+//! The whole network, GPU against the CPU path (the oracle): spectrum max abs error
+//! ≤ 1e-3 × max|ref| and the same terrain labels, at 64² for batches 1, 3 and 16 (with both
+//! heads), at 224² for batch 1, with the pass chunked, and from weights files in f16 and f32.
+
+mod common;
+
+use rsnet::cpu::{CpuNet, Outputs, Workspace};
+use rsnet::gpu::GpuNet;
+use rsnet::model::fold::Folded;
+use rsnet::model::{HeadSpec, Params};
+
+const HEADS: HeadSpec = HeadSpec {
+    terrain: Some(4),
+    friction: true,
+};
+
+/// A deterministic input in roughly the normalised range.
+fn input(batch: usize, side: usize, seed: u32) -> Vec<f32> {
+    (0..batch * 3 * side * side)
+        .map(|i| {
+            let h = rsnet::rng::hash4(seed, i as u32, 7, 11);
+            rsnet::rng::unit_f32(h) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+fn max_err(got: &[f32], want: &[f32]) -> (f32, f32) {
+    assert_eq!(got.len(), want.len());
+    let m = want.iter().fold(0f32, |m, x| m.max(x.abs()));
+    let e = got
+        .iter()
+        .zip(want)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    (e, m)
+}
+
+fn labels(o: &Outputs) -> Vec<usize> {
+    let p = o.terrain_probs.as_ref().unwrap();
+    let k = p.len() / o.batch;
+    p.chunks(k)
+        .map(|r| (0..k).max_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap())
+        .collect()
+}
+
+fn compare(what: &str, gpu: &Outputs, cpu: &Outputs) {
+    assert_eq!(gpu.batch, cpu.batch);
+    let (e, m) = max_err(&gpu.spectrum, &cpu.spectrum);
+    eprintln!(
+        "{what}: spectrum max|ref| {m:.4} max err {e:.3e} ({:.2e} rel)",
+        e / m
+    );
+    assert!(m > 0.0, "{what}: reference spectrum is all zero");
+    assert!(e <= 1e-3 * m, "{what}: spectrum error {e} > 1e-3 × {m}");
+    if let (Some(g), Some(c)) = (&gpu.terrain_probs, &cpu.terrain_probs) {
+        let (e, _) = max_err(g, c);
+        eprintln!("{what}: terrain probs max err {e:.3e}");
+        assert!(e <= 1e-3, "{what}: terrain probabilities differ by {e}");
+        assert_eq!(labels(gpu), labels(cpu), "{what}: labels differ");
+    }
+    if let (Some(g), Some(c)) = (&gpu.friction, &cpu.friction) {
+        let (e, m) = max_err(g, c);
+        eprintln!("{what}: friction max err {e:.3e}");
+        assert!(e <= 1e-3 * m.max(1e-3), "{what}: friction differs by {e}");
+    }
+}
+
+fn run_both(p: &Params, batches: &[usize], chunk: Option<usize>) {
+    let Some(ctx) = common::gpu() else { return };
+    let f = Folded::new(p);
+    let cpu = CpuNet::new(&f);
+    let mut gpu = GpuNet::new(ctx, &f).unwrap();
+    if let Some(c) = chunk {
+        gpu.set_max_chunk(c);
+    }
+    let mut ws = Workspace::default();
+    for &b in batches {
+        let x = input(b, p.input_size, b as u32);
+        let t = std::time::Instant::now();
+        let g = gpu.forward(&x, b).unwrap();
+        let st = gpu.last_stats();
+        eprintln!(
+            "{}² batch {b}: GPU {:.2} s, {} pass(es), {} dispatches per pass, kernel {:?} ms",
+            p.input_size,
+            t.elapsed().as_secs_f64(),
+            st.passes,
+            st.dispatches_per_pass,
+            st.kernel_ms
+        );
+        let c = cpu.forward(&mut ws, &x, b, None);
+        compare(&format!("{}² batch {b}", p.input_size), &g, &c);
+    }
+}
+
+#[test]
+fn gpu_matches_cpu_at_64_batches_1_3_16() {
+    let p = Params::seeded(1234, 64, HEADS).unwrap();
+    run_both(&p, &[1, 3, 16], None);
+}
+
+#[test]
+fn gpu_matches_cpu_at_224_batch_1() {
+    let p = Params::seeded(1234, 224, HeadSpec::default()).unwrap();
+    run_both(&p, &[1], None);
+}
+
+#[test]
+fn chunked_batches_match_unchunked() {
+    // Chunks of 2: batch 5 runs as 2 + 2 + 1 (GEMV and the reused plan both exercised).
+    let p = Params::seeded(77, 64, HEADS).unwrap();
+    run_both(&p, &[5], Some(2));
+}
+
+#[test]
+fn pytorch_golden_at_64_on_gpu() {
+    let Some(ctx) = common::gpu() else { return };
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/golden_64.safetensors"
+    ))
+    .unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let t = |n: &str| bytemuck::pod_collect_to_vec::<u8, f32>(st.tensor(n).unwrap().data());
+    let p = Params::seeded(1234, 64, HEADS).unwrap();
+    let mut gpu = GpuNet::new(ctx, &Folded::new(&p)).unwrap();
+    let out = gpu.forward(&t("input"), 2).unwrap();
+    let (e, m) = max_err(&out.spectrum, &t("spectrum"));
+    eprintln!("golden 64: spectrum err {e:.3e} of {m:.4}");
+    assert!(e <= 1e-3 * m);
+    let (e, _) = max_err(out.terrain_probs.as_ref().unwrap(), &t("terrain_probs"));
+    assert!(e <= 1e-3, "terrain {e}");
+    let (e, m) = max_err(out.friction.as_ref().unwrap(), &t("friction"));
+    assert!(e <= 1e-3 * m.max(1e-3), "friction {e}");
+}
+
+#[test]
+fn weights_files_in_f16_and_f32_run_on_gpu() {
+    let Some(ctx) = common::gpu() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut w = rsnet::weights::seeded(4321, 64).unwrap();
+    w.params = Params::seeded(4321, 64, HEADS).unwrap();
+    w.meta.labels = Some(
+        ["asphalt", "grass", "sand", "tile"]
+            .map(String::from)
+            .to_vec(),
+    );
+    let x = input(3, 64, 5);
+    for f16 in [false, true] {
+        let path = dir.path().join(if f16 {
+            "w16.safetensors"
+        } else {
+            "w32.safetensors"
+        });
+        rsnet::weights::save(&path, &w, f16).unwrap();
+        let back = rsnet::weights::load(&path, None).unwrap();
+        let f = Folded::new(&back.params);
+        let c = CpuNet::new(&f).forward(&mut Workspace::default(), &x, 3, None);
+        let g = GpuNet::new(ctx.clone(), &f)
+            .unwrap()
+            .forward(&x, 3)
+            .unwrap();
+        compare(if f16 { "f16 file" } else { "f32 file" }, &g, &c);
+    }
+}
