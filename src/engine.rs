@@ -14,10 +14,12 @@
 
 use crate::cpu::{CpuNet, Outputs, Taps, Workspace};
 use crate::error::{Error, Result};
+use crate::gpu::{FailureKind, GpuContext, GpuNet, PassStats};
 use crate::model::config::BANDS;
 use crate::model::fold::Folded;
 use crate::preprocess::{to_input, Rgb8};
 use crate::weights::Weights;
+use std::sync::Arc;
 
 /// Which backend to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -55,6 +57,8 @@ pub struct Engine {
     weights: Weights,
     cpu: CpuNet,
     ws: Workspace,
+    gpu: Option<GpuNet>,
+    choice: BackendChoice,
     backend: Backend,
     /// Why the engine runs on the CPU when the GPU was acceptable (for the user's stderr).
     note: Option<String>,
@@ -67,6 +71,8 @@ pub struct BatchOutputs {
     pub raw: Outputs,
     /// Which backend computed them.
     pub backend: Backend,
+    /// Set when `auto` redid this batch on the CPU after a GPU failure (says why).
+    pub note: Option<String>,
 }
 
 impl BatchOutputs {
@@ -104,28 +110,81 @@ impl Engine {
     /// adapter this is an error; with `Auto` it falls back to the CPU and records why
     /// ([`Engine::note`]).
     pub fn new(weights: Weights, choice: BackendChoice) -> Result<Engine> {
+        let ctx = match choice {
+            BackendChoice::Cpu => Err(Error::Gpu("not requested".into())),
+            _ => GpuContext::shared(),
+        };
+        Engine::with_gpu_context(weights, choice, ctx)
+    }
+
+    /// As [`Engine::new`], on a given GPU context (or the error opening one produced).
+    /// Tests use it to run on a private device they can break.
+    pub fn with_gpu_context(
+        weights: Weights,
+        choice: BackendChoice,
+        ctx: Result<Arc<GpuContext>>,
+    ) -> Result<Engine> {
         let folded = Folded::new(&weights.params);
         let cpu = CpuNet::new(&folded);
-        let (backend, note) = match choice {
-            BackendChoice::Cpu => (Backend::Cpu, None),
+        let (gpu, note) = match choice {
+            BackendChoice::Cpu => (None, None),
             BackendChoice::Gpu => {
-                return Err(Error::Gpu(
-                    "the GPU network backend is not available in this build; use --backend cpu"
-                        .into(),
-                ))
+                let ctx = ctx.map_err(|e| {
+                    Error::Gpu(format!(
+                        "--backend gpu, but {}",
+                        e.to_string().trim_start_matches("GPU: ")
+                    ))
+                })?;
+                let name = ctx.describe();
+                let net = GpuNet::new(ctx, &folded)
+                    .map_err(|e| Error::Gpu(format!("cannot run the network on {name}: {e}")))?;
+                (Some(net), Some(format!("on {name}")))
             }
-            BackendChoice::Auto => (
-                Backend::Cpu,
-                Some("GPU network backend not available in this build; using the CPU".into()),
-            ),
+            BackendChoice::Auto => match ctx {
+                Err(e) => (
+                    None,
+                    Some(format!(
+                        "no usable GPU: {}; using the CPU",
+                        e.to_string().trim_start_matches("GPU: ")
+                    )),
+                ),
+                Ok(ctx) => {
+                    let name = ctx.describe();
+                    match GpuNet::new(ctx, &folded) {
+                        Ok(net) => (Some(net), Some(format!("on {name}"))),
+                        Err(e) => (
+                            None,
+                            Some(format!(
+                                "GPU {name} cannot run the network ({e}); using the CPU"
+                            )),
+                        ),
+                    }
+                }
+            },
         };
         Ok(Engine {
             weights,
             cpu,
             ws: Workspace::default(),
-            backend,
+            backend: if gpu.is_some() {
+                Backend::Gpu
+            } else {
+                Backend::Cpu
+            },
+            gpu,
+            choice,
             note,
         })
+    }
+
+    /// Dispatches per pass and kernel time of the last GPU batch (None on the CPU).
+    pub fn gpu_stats(&self) -> Option<PassStats> {
+        self.gpu.as_ref().map(|g| g.last_stats())
+    }
+
+    /// The GPU network, when the engine runs on one (chunk size, stats).
+    pub fn gpu_net(&mut self) -> Option<&mut GpuNet> {
+        self.gpu.as_mut()
     }
 
     /// The backend in use.
@@ -133,7 +192,7 @@ impl Engine {
         self.backend
     }
 
-    /// Why `Auto` chose the CPU, if it did.
+    /// Which adapter runs the network, or why `Auto` chose the CPU (or went back to it).
     pub fn note(&self) -> Option<&str> {
         self.note.as_deref()
     }
@@ -169,10 +228,36 @@ impl Engine {
                 input[i]
             )));
         }
+        let mut note = None;
+        if let Some(gpu) = self.gpu.as_mut() {
+            match gpu.forward(input, batch) {
+                Ok(raw) => {
+                    return Ok(BatchOutputs {
+                        raw,
+                        backend: Backend::Gpu,
+                        note: None,
+                    })
+                }
+                Err(e) if self.choice == BackendChoice::Auto => {
+                    let msg = if e.kind == FailureKind::DeviceLost {
+                        self.gpu = None;
+                        self.backend = Backend::Cpu;
+                        format!("GPU failed ({e}); this batch and later ones run on the CPU")
+                    } else {
+                        format!("GPU failed ({e}); this batch was redone on the CPU")
+                    };
+                    eprintln!("rsnet: {msg}");
+                    self.note = Some(msg.clone());
+                    note = Some(msg);
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
         let raw = self.cpu.forward(&mut self.ws, input, batch, None);
         Ok(BatchOutputs {
             raw,
-            backend: self.backend,
+            backend: Backend::Cpu,
+            note,
         })
     }
 

@@ -27,8 +27,10 @@ pub struct GpuContext {
     pub features: wgpu::Features,
     /// Set by the device-lost callback.
     lost: Arc<AtomicBool>,
-    /// Why the device was lost, or the last error no error scope caught.
+    /// The last error no error scope caught.
     last_error: Arc<Mutex<Option<String>>>,
+    /// Why the device was lost.
+    lost_reason: Arc<Mutex<Option<String>>>,
 }
 
 impl GpuContext {
@@ -60,12 +62,16 @@ impl GpuContext {
         .map_err(|e| Error::Gpu(format!("adapter {} refused a device: {e}", info.name)))?;
         let lost = Arc::new(AtomicBool::new(false));
         let last_error = Arc::new(Mutex::new(None));
+        let lost_reason = Arc::new(Mutex::new(None));
         {
-            let (lost, last) = (lost.clone(), last_error.clone());
+            let (lost, last) = (lost.clone(), lost_reason.clone());
             device.set_device_lost_callback(move |reason, msg| {
                 lost.store(true, Ordering::SeqCst);
-                *last.lock().unwrap_or_else(|p| p.into_inner()) =
-                    Some(format!("device lost ({reason:?}): {msg}"));
+                *last.lock().unwrap_or_else(|p| p.into_inner()) = Some(if msg.is_empty() {
+                    format!("{reason:?}")
+                } else {
+                    format!("{reason:?}: {msg}")
+                });
             });
         }
         {
@@ -85,6 +91,7 @@ impl GpuContext {
             features,
             lost,
             last_error,
+            lost_reason,
         })
     }
 
@@ -115,7 +122,15 @@ impl GpuContext {
         self.lost.load(Ordering::SeqCst)
     }
 
-    /// Takes the last error that no error scope caught (or the device-lost reason).
+    /// Why the device was lost (the device-lost callback's reason), once it has been.
+    pub fn lost_reason(&self) -> Option<String> {
+        self.lost_reason
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// Takes the last error that no error scope caught.
     pub fn take_error(&self) -> Option<String> {
         self.last_error
             .lock()

@@ -53,11 +53,16 @@ impl GpuFailure {
     }
 
     fn classify(ctx: &GpuContext, e: &wgpu::Error) -> GpuFailure {
-        let msg = e.to_string();
+        // Let a pending device-lost callback run before deciding what this was.
+        let _ = ctx.device.poll(wgpu::PollType::Poll);
+        let msg = match e {
+            wgpu::Error::Validation { description, .. } => description.trim().to_string(),
+            _ => e.to_string(),
+        };
         let kind = match e {
             wgpu::Error::OutOfMemory { .. } => FailureKind::OutOfMemory,
             _ if ctx.is_lost() || msg.to_ascii_lowercase().contains("lost") => {
-                FailureKind::DeviceLost
+                return GpuFailure::lost(ctx);
             }
             _ => FailureKind::Other,
         };
@@ -68,8 +73,8 @@ impl GpuFailure {
     pub fn lost(ctx: &GpuContext) -> GpuFailure {
         GpuFailure::new(
             FailureKind::DeviceLost,
-            ctx.take_error()
-                .unwrap_or_else(|| "the device was lost".into()),
+            ctx.lost_reason()
+                .unwrap_or_else(|| "no reason given".into()),
         )
     }
 }

@@ -6,7 +6,6 @@ use super::pack::PackedGemm;
 use super::pipelines::{PipeKey, Pipelines};
 use super::tiling::{conv_tm, conv_tn, gemv_ct, split_groups, GEMV_MAX_ROWS, TK, WG};
 use bytemuck::{Pod, Zeroable};
-use wgpu::util::DeviceExt;
 
 /// The activation an epilogue applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -111,15 +110,17 @@ pub struct GpuGemm {
     pub n_pad: usize,
 }
 
-/// A storage buffer holding `data` (at least 16 bytes).
-pub fn upload(device: &wgpu::Device, label: &str, data: &[f32]) -> wgpu::Buffer {
-    let mut v = data.to_vec();
-    v.resize(super::tiling::round_up(data.len().max(4), 4), 0.0);
-    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some(label),
-        contents: bytemuck::cast_slice(&v),
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-    })
+/// A storage buffer holding `data` (at least 16 bytes). Written through the queue rather
+/// than mapped at creation, so a lost device gives an error, not a panic.
+pub fn upload(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    label: &str,
+    data: &[f32],
+) -> wgpu::Buffer {
+    let b = storage(device, label, data.len(), wgpu::BufferUsages::COPY_DST);
+    queue.write_buffer(&b, 0, bytemuck::cast_slice(data));
+    b
 }
 
 /// A zeroed storage buffer of `floats` values (rounded up to 16 bytes).
@@ -139,10 +140,10 @@ pub fn storage(
 
 impl GpuGemm {
     /// Uploads a packed operand.
-    pub fn new(device: &wgpu::Device, label: &str, p: &PackedGemm) -> GpuGemm {
+    pub fn new(device: &wgpu::Device, queue: &wgpu::Queue, label: &str, p: &PackedGemm) -> GpuGemm {
         GpuGemm {
-            w: upload(device, label, &p.w),
-            bias: upload(device, label, &p.bias),
+            w: upload(device, queue, label, &p.w),
+            bias: upload(device, queue, label, &p.bias),
             k: p.k,
             k_pad: p.k_pad,
             n: p.n,
@@ -428,6 +429,7 @@ pub fn softmax_op(v: &wgpu::Buffer, rows: usize, k: usize, base: usize, stride: 
 /// the bind groups. Returns the uniform buffer (keep it alive) and the dispatches.
 pub fn build(
     device: &wgpu::Device,
+    queue: &wgpu::Queue,
     pipes: &mut Pipelines,
     ops: Vec<OpSpec>,
 ) -> (wgpu::Buffer, Vec<Dispatch>) {
@@ -437,11 +439,13 @@ pub fn build(
     for (i, op) in ops.iter().enumerate() {
         bytes[i * slot..i * slot + op.params.len()].copy_from_slice(&op.params);
     }
-    let uniforms = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+    let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("rsnet params"),
-        contents: &bytes,
-        usage: wgpu::BufferUsages::UNIFORM,
+        size: bytes.len() as u64,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
     });
+    queue.write_buffer(&uniforms, 0, &bytes);
     let dispatches = ops
         .into_iter()
         .enumerate()

@@ -108,21 +108,21 @@ impl GpuNet {
     pub fn new(ctx: Arc<GpuContext>, f: &Folded) -> Result<GpuNet, GpuFailure> {
         let s = f.shapes;
         let net = scoped(&ctx, || {
-            let d = &ctx.device;
+            let (d, q) = (&ctx.device, &ctx.queue);
             let dense = |layers: &[crate::model::fold::FoldedDense], b: &str| {
                 layers
                     .iter()
                     .enumerate()
                     .map(|(i, l)| GpuDense {
                         cin: l.conv1.shape[1],
-                        pre: upload(d, &format!("{b}.{i}.pre"), &pack_affine(&l.pre)),
-                        conv1: GpuGemm::new(d, &format!("{b}.{i}.conv1"), &pack_conv(&l.conv1)),
-                        conv2: GpuGemm::new(d, &format!("{b}.{i}.conv2"), &pack_conv(&l.conv2)),
+                        pre: upload(d, q, &format!("{b}.{i}.pre"), &pack_affine(&l.pre)),
+                        conv1: GpuGemm::new(d, q, &format!("{b}.{i}.conv1"), &pack_conv(&l.conv1)),
+                        conv2: GpuGemm::new(d, q, &format!("{b}.{i}.conv2"), &pack_conv(&l.conv2)),
                     })
                     .collect::<Vec<_>>()
             };
             let head = |h: &crate::model::params::Head| {
-                [0, 1, 2].map(|i| GpuGemm::new(d, "head", &pack_linear(&h.layers[i])))
+                [0, 1, 2].map(|i| GpuGemm::new(d, q, "head", &pack_linear(&h.layers[i])))
             };
             let lim = &ctx.limits;
             let chunk = max_chunk(
@@ -138,20 +138,21 @@ impl GpuNet {
             let net = GpuNet {
                 shapes: s,
                 pipes: Pipelines::default(),
-                dummy: upload(d, "dummy", &[0.0; 4]),
-                stem: GpuGemm::new(d, "stem", &pack_conv(&f.stem)),
+                dummy: upload(d, q, "dummy", &[0.0; 4]),
+                stem: GpuGemm::new(d, q, "stem", &pack_conv(&f.stem)),
                 block1: dense(&f.block1, "block1"),
-                trans_pre: upload(d, "trans.pre", &pack_affine(&f.trans_pre)),
-                trans: GpuGemm::new(d, "trans", &pack_conv(&f.trans_conv)),
+                trans_pre: upload(d, q, "trans.pre", &pack_affine(&f.trans_pre)),
+                trans: GpuGemm::new(d, q, "trans", &pack_conv(&f.trans_conv)),
                 block2: dense(&f.block2, "block2"),
-                reduce1: GpuGemm::new(d, "reduce1", &pack_conv(&f.reduce1)),
-                reduce2: GpuGemm::new(d, "reduce2", &pack_conv(&f.reduce2)),
+                reduce1: GpuGemm::new(d, q, "reduce1", &pack_conv(&f.reduce1)),
+                reduce2: GpuGemm::new(d, q, "reduce2", &pack_conv(&f.reduce2)),
                 fc1: GpuGemm::new(
                     d,
+                    q,
                     "fc1",
                     &pack_linear_mapped(&f.fc1, fc1_map(s.reduce2, REDUCE2_CH)),
                 ),
-                fc2: GpuGemm::new(d, "fc2", &pack_linear(&f.fc2)),
+                fc2: GpuGemm::new(d, q, "fc2", &pack_linear(&f.fc2)),
                 terrain: f.terrain.as_ref().map(head),
                 friction: f.friction.as_ref().map(head),
                 plans: HashMap::new(),
@@ -325,7 +326,7 @@ impl GpuNet {
     /// Buffers, bind groups and the dispatch list for a pass of `n` patches.
     fn plan(&mut self, n: usize) -> Plan {
         let s = self.shapes;
-        let d = &self.ctx.device;
+        let (d, q) = (&self.ctx.device, &self.ctx.queue);
         let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
         let pp = per_patch_floats(&s, kt);
         let none = wgpu::BufferUsages::empty();
@@ -569,7 +570,7 @@ impl GpuNet {
         if let Some(h) = &self.friction {
             head(&mut ops, h, n * BANDS_LD + n * kt);
         }
-        let (uniforms, dispatches) = build(d, &mut self.pipes, ops);
+        let (uniforms, dispatches) = build(d, q, &mut self.pipes, ops);
         Plan {
             batch: n,
             input,

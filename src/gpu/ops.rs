@@ -20,7 +20,7 @@ fn run(
     let mut pipes = Pipelines::default();
     let st = staging(&ctx.device, (floats * 4) as u64);
     scoped(ctx, || {
-        let (_u, dispatches) = build(&ctx.device, &mut pipes, ops);
+        let (_u, dispatches) = build(&ctx.device, &ctx.queue, &mut pipes, ops);
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
@@ -92,13 +92,13 @@ pub fn conv(
     x: &[f32],
     y0: &[f32],
 ) -> Result<Vec<f32>, GpuFailure> {
-    let d = &ctx.device;
+    let (d, q) = (&ctx.device, &ctx.queue);
     let so = c.out_side();
-    let g = GpuGemm::new(d, "w", &pack_conv(c.conv));
+    let g = GpuGemm::new(d, q, "w", &pack_conv(c.conv));
     let pre = c
         .pre
-        .map(|a| upload(d, "pre", &pack_affine(a)))
-        .unwrap_or_else(|| upload(d, "pre", &[0.0; 4]));
+        .map(|a| upload(d, q, "pre", &pack_affine(a)))
+        .unwrap_or_else(|| upload(d, q, "pre", &[0.0; 4]));
     let xb = buffer_with(ctx, x);
     let yb = buffer_with(ctx, y0);
     let op = conv_op(
@@ -140,14 +140,14 @@ pub fn linear(
     act: Act,
     path: FcPath,
 ) -> Result<Vec<f32>, GpuFailure> {
-    let d = &ctx.device;
+    let (d, q) = (&ctx.device, &ctx.queue);
     let ldi = padded_channels(l.inp);
     let mut xp = vec![0.0; rows * ldi];
     for r in 0..rows {
         xp[r * ldi..r * ldi + l.inp].copy_from_slice(&x[r * l.inp..(r + 1) * l.inp]);
     }
-    let g = GpuGemm::new(d, "w", &pack_linear(l));
-    let dummy = upload(d, "dummy", &[0.0; 4]);
+    let g = GpuGemm::new(d, q, "w", &pack_linear(l));
+    let dummy = upload(d, q, "dummy", &[0.0; 4]);
     let xb = buffer_with(ctx, &xp);
     let yb = buffer_with(ctx, &vec![0.0; rows * l.out]);
     let op = fc_op(&g, &dummy, &xb, ldi, &yb, l.out, 0, rows, act, path);
