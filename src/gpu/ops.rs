@@ -111,7 +111,13 @@ pub fn conv(
             hi: c.side,
             wi: c.side,
             ldi: c.ldi,
-            seg0_len: c.segs.0,
+            // One segment covering every channel: its padding to 4 reads the buffer's own
+            // next channels (zero weights).
+            seg0_len: if c.segs.0 >= c.conv.shape[1] {
+                padded_channels(c.conv.shape[1])
+            } else {
+                c.segs.0
+            },
             seg0_off: c.segs.1,
             seg1_off: c.segs.2,
             cin_pad: padded_channels(c.conv.shape[1]),
