@@ -42,17 +42,26 @@ pub fn run(a: Args) -> Result<()> {
         .collect();
     engine.run_tensor(&input, b)?;
     let mut times = Vec::with_capacity(a.iters as usize);
+    let mut kernel = Vec::new();
+    let mut backend = engine.backend();
     for _ in 0..a.iters {
         let t = Instant::now();
-        std::hint::black_box(engine.run_tensor(&input, b)?);
+        let out = std::hint::black_box(engine.run_tensor(&input, b)?);
         times.push(t.elapsed().as_secs_f64());
+        backend = out.backend;
+        if let Some(ms) = engine.gpu_stats().and_then(|s| s.kernel_ms) {
+            kernel.push(ms);
+        }
     }
     times.sort_by(f64::total_cmp);
+    kernel.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
+    let stats = engine.gpu_stats();
     let gflop = shapes.flops_per_patch() * b as f64 / 1e9;
     let out = serde_json::json!({
         "what": "network",
-        "backend": engine.backend().name(),
+        "backend": backend.name(),
+        "backend_note": engine.note(),
         "batch": b,
         "input_size": s,
         "iters": a.iters,
@@ -60,6 +69,12 @@ pub fn run(a: Args) -> Result<()> {
         "ms_per_batch_min": times[0] * 1e3,
         "patches_per_s": b as f64 / median,
         "gflop_per_s": gflop / median,
+        // GPU only: dispatches in one forward pass, passes (chunks) per batch, and the
+        // median GPU time of the passes from timestamp queries (null without them).
+        "dispatches_per_pass": stats.map(|s| s.dispatches_per_pass),
+        "passes_per_batch": stats.map(|s| s.passes),
+        "kernel_ms": kernel.get(kernel.len() / 2),
+        "kernel_patches_per_s": kernel.get(kernel.len() / 2).map(|ms| b as f64 / (ms / 1e3)),
         "threads": rayon::current_num_threads(),
         "avx512": crate::cpu::gemm::has_avx512(),
         "peak_rss_mib": peak_rss_mib(),
