@@ -585,7 +585,7 @@ impl GpuNet {
         }
     }
 
-    /// Dispatches one pass of `batch` patches records (building its plan if needed).
+    /// How many dispatches one pass of `batch` patches records (building its plan if needed).
     pub fn dispatches_for(&mut self, batch: usize) -> usize {
         let n = batch.min(self.chunk);
         if !self.plans.contains_key(&n) {
