@@ -112,7 +112,8 @@ impl Engine {
     pub fn new(weights: Weights, choice: BackendChoice) -> Result<Engine> {
         let ctx = match choice {
             BackendChoice::Cpu => Err(Error::Gpu("not requested".into())),
-            _ => GpuContext::shared(),
+            BackendChoice::Auto => GpuContext::for_auto(),
+            BackendChoice::Gpu => GpuContext::shared(),
         };
         Engine::with_gpu_context(weights, choice, ctx)
     }

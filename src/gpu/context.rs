@@ -104,6 +104,30 @@ impl GpuContext {
             .map_err(|m| Error::Gpu(m.trim_start_matches("GPU: ").to_string()))
     }
 
+    /// The context `--backend auto` may use: [`GpuContext::shared`], except that a software
+    /// adapter (a CPU-emulated driver such as lavapipe/llvmpipe) is declined, since the CPU
+    /// path is far faster than emulation; `--backend gpu` still runs on it. Set
+    /// `RSNET_AUTO_SOFTWARE_GPU=1` to let `auto` take a software adapter too.
+    pub fn for_auto() -> Result<Arc<GpuContext>> {
+        let ctx = GpuContext::shared()?;
+        let allow = std::env::var("RSNET_AUTO_SOFTWARE_GPU")
+            .map(|v| v == "1")
+            .unwrap_or(false);
+        if ctx.is_software() && !allow {
+            return Err(Error::Gpu(format!(
+                "the only adapter, {}, is a software (CPU-emulated) driver, slower than the CPU path \
+                 (--backend gpu uses it anyway)",
+                ctx.info.name
+            )));
+        }
+        Ok(ctx)
+    }
+
+    /// Whether the adapter is a CPU-emulated driver (lavapipe, llvmpipe, WARP, SwiftShader).
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
     /// A one-line description: adapter name, backend, driver.
     pub fn describe(&self) -> String {
         format!(

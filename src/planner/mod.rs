@@ -107,7 +107,7 @@ pub fn new_planner(
             let ctx = crate::gpu::GpuContext::shared()?;
             Ok(Box::new(GpuPlanner::new(ctx, cfg, map)?))
         }
-        BackendArg::Auto => match crate::gpu::GpuContext::shared() {
+        BackendArg::Auto => match crate::gpu::GpuContext::for_auto() {
             Ok(ctx) => Ok(Box::new(GpuPlanner::new(ctx, cfg, map)?)),
             Err(e) => {
                 eprintln!("rsnet: no GPU ({e}); planning on the CPU");
