@@ -420,64 +420,40 @@ fn parse_number(s: &str) -> Option<f64> {
     }
 }
 
-fn unquote(s: &str) -> String {
-    let s = s.trim();
-    if s.len() >= 2
-        && ((s.starts_with('"') && s.ends_with('"')) || (s.starts_with('\'') && s.ends_with('\'')))
-    {
-        s[1..s.len() - 1].to_string()
-    } else {
-        s.to_string()
-    }
-}
-
-/// Parses the flat YAML of `map_server` files (top-level `key: value`, flow lists, `#`
-/// comments). Map files need nothing more, and a full YAML crate would be one more
-/// dependency for six keys; anything outside the subset is a clear error, not a guess.
+/// Reads a `map_server` YAML file (via `serde_norway`) into its top-level fields: scalars and
+/// lists of scalars, which is all map files hold; nested mappings are a clear error.
 fn parse_flat_yaml(text: &str) -> std::result::Result<Doc, String> {
+    use serde_norway::Value as Y;
+    let scalar = |v: &Y| -> Option<String> {
+        match v {
+            Y::String(s) => Some(s.clone()),
+            Y::Number(n) => Some(n.to_string()),
+            Y::Bool(b) => Some(b.to_string()),
+            Y::Null => Some(String::new()),
+            _ => None,
+        }
+    };
+    let root: Y = serde_norway::from_str(text).map_err(|e| format!("not valid YAML: {e}"))?;
+    let map = match root {
+        Y::Mapping(m) => m,
+        Y::Null => Default::default(),
+        _ => return Err("expected `key: value` fields at the top level".into()),
+    };
     let mut out = BTreeMap::new();
-    for (n, raw) in text.lines().enumerate() {
-        // Strip a comment that is not inside quotes.
-        let mut line = String::new();
-        let mut quote: Option<char> = None;
-        for ch in raw.chars() {
-            match (quote, ch) {
-                (None, '#') => break,
-                (None, '"') | (None, '\'') => quote = Some(ch),
-                (Some(q), c) if c == q => quote = None,
-                _ => {}
-            }
-            line.push(ch);
-        }
-        let line = line.trim_end();
-        if line.trim().is_empty() || line.trim() == "---" {
-            continue;
-        }
-        if line.starts_with(' ') || line.starts_with('\t') {
-            return Err(format!(
-                "line {}: nested YAML is not supported in map files: {raw:?}",
-                n + 1
-            ));
-        }
-        let (k, v) = line
-            .split_once(':')
-            .ok_or_else(|| format!("line {}: expected `key: value`, got {raw:?}", n + 1))?;
-        let v = v.trim();
-        let value = if let Some(inner) = v.strip_prefix('[') {
-            let inner = inner
-                .strip_suffix(']')
-                .ok_or_else(|| format!("line {}: unterminated list {v:?}", n + 1))?;
-            Value::List(
-                inner
-                    .split(',')
-                    .map(unquote)
-                    .filter(|s| !s.is_empty())
-                    .collect(),
-            )
-        } else {
-            Value::Scalar(unquote(v))
+    for (k, v) in map {
+        let key = scalar(&k).ok_or("a field name is not a plain string")?;
+        let value = match &v {
+            Y::Sequence(items) => Value::List(
+                items
+                    .iter()
+                    .map(|i| scalar(i).ok_or_else(|| format!("field `{key}` holds a nested value")))
+                    .collect::<std::result::Result<_, _>>()?,
+            ),
+            other => Value::Scalar(scalar(other).ok_or_else(|| {
+                format!("field `{key}`: nested values are not supported in map files")
+            })?),
         };
-        out.insert(k.trim().to_string(), value);
+        out.insert(key, value);
     }
     Ok(Doc(out))
 }
@@ -497,7 +473,11 @@ mod tests {
         assert_eq!(d.numbers("origin").unwrap(), vec![-1.5, 2.0, 0.0]);
         assert!(d.number("resolution").is_ok());
         assert!(d.scalar("missing").unwrap_err().contains("missing field"));
-        assert!(parse_flat_yaml("origin:\n  - 1\n").is_err());
+        let block = parse_flat_yaml("origin:\n  - 1\n  - .nan\n").unwrap();
+        assert_eq!(block.numbers("origin").unwrap()[0], 1.0);
+        assert!(block.numbers("origin").unwrap()[1].is_nan());
+        assert!(parse_flat_yaml("origin:\n  x: 1\n").is_err());
+        assert!(parse_flat_yaml("image: [unterminated\n").is_err());
         assert!(d.number("origin").is_err());
     }
 
