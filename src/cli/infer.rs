@@ -36,6 +36,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let labels = engine.weights().meta.labels.clone();
     let trained = engine.weights().meta.trained;
+    let ood = crate::ood::OodStats::from_meta(&engine.weights().meta)?;
     let bar = indicatif::ProgressBar::new(a.images.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} patches {per_sec} {eta}")
@@ -82,6 +83,10 @@ pub fn run(a: Args) -> Result<()> {
             }
             if let Some(mu) = out.friction(i) {
                 obj["friction"] = json!(mu);
+            }
+            if let Some(st) = &ood {
+                let score = st.score(out.spectrum(i))?;
+                obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
             }
             writeln!(lock, "{obj}").map_err(|e| Error::Other(format!("writing stdout: {e}")))?;
             if let Some(d) = &a.plot {

@@ -6,6 +6,8 @@ pub mod bench;
 pub mod bench_network;
 pub mod common;
 pub mod convert;
+pub mod eval;
+pub mod finetune;
 pub mod gridworld;
 pub mod infer;
 pub mod plan;
@@ -24,6 +26,10 @@ enum Command {
     Infer(infer::Args),
     /// Convert a PyTorch checkpoint or reference safetensors into the engine's weights file.
     Convert(convert::Args),
+    /// Evaluate weights on a dataset directory: spectral MSE, terrain accuracy, friction MAE, OOD AUROC.
+    Eval(eval::Args),
+    /// Retrain the terrain or friction head on spectra from the frozen network (no PyTorch).
+    Finetune(finetune::Args),
     /// Plan a trajectory over a cost map with Smooth MPPI.
     Plan(plan::Args),
     /// The paper's grid world: geometry-only vs terrain-aware MPPI.
@@ -39,6 +45,8 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Infer(a) => infer::run(a),
         Command::Convert(a) => convert::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Finetune(a) => finetune::run(a),
         Command::Plan(a) => plan::run(a),
         Command::Gridworld(a) => gridworld::run(a),
         Command::Bench(b) => bench::run(b),
