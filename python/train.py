@@ -1,8 +1,11 @@
 """Train RS-Net on the stand-in dataset (SPEC.md §1 training, paper §III-B).
 
-Stage 1, spectral pretraining: MSE between predicted and target spectra.
-Stage 2, joint training: L = α·L_task + (1-α)·L_spec, α = 0.7, with
-L_task = cross-entropy (terrain head) + L1 (friction head). Adam.
+Stage 1, spectral pretraining: MSE between predicted and target spectra (lr 1e-3).
+Stage 2, heads: the task heads alone on the pretrained spectra (L_task, lr 1e-3).
+Stage 3, joint training: L = α·L_task + (1-α)·L_spec, α = 0.7, with
+L_task = cross-entropy (terrain head) + L1 (friction head), at lr 1e-4: at 1e-3 the task
+term (≈1) swamps the spectral MSE (≈0.005) and the spectra degrade 8× within 10 epochs.
+Adam with cosine decay in every stage; batch 32.
 
 --freeze-backbone (default on a CPU): the DenseNet stem/block1/transition1/block2 is a
 seeded random initialisation (torchvision's init, torch.manual_seed(seed)) whose BatchNorm
@@ -227,10 +230,10 @@ def main():
         for p in model.backbone.parameters():
             p.requires_grad_(False)
         key = {"n": len(rows), "seed": a.seed, "files": rows[0]["file"] + rows[-1]["file"], "spec": float(spec.sum()),
-               "f16": bool(a.f16_stats), "torch": torch.__version__}
+               "f16": bool(a.f16_stats), "torch": str(torch.__version__)}
         xf = None
         if a.cache and os.path.exists(a.cache):
-            c = torch.load(a.cache)
+            c = torch.load(a.cache, weights_only=False)  # our own cache file
             if c.get("key") == key:
                 xf = c["xf"].float()
                 print("x_f from cache %s" % a.cache)
