@@ -78,6 +78,23 @@ fn infer_with_the_builtin_default_prints_an_untrained_spectrum() {
 }
 
 #[test]
+fn infer_uses_the_bundled_trained_default() {
+    let (code, stdout, stderr) = run(Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["infer", "--backend", "cpu"])
+        .arg(data("preprocess_src.png")));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!stderr.contains("untrained"), "{stderr}");
+    let l: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(l["trained"], true);
+    assert_eq!(l["spectrum"].as_array().unwrap().len(), 1550);
+    let probs = l["terrain"]["probabilities"].as_object().unwrap();
+    assert!(probs.len() >= 2, "the default has a terrain head");
+    let mu = l["friction"].as_f64().unwrap();
+    assert!((0.0..=1.5).contains(&mu), "{mu}");
+}
+
+#[test]
 fn converted_checkpoint_runs_with_heads_and_labels() {
     let dir = tempfile::tempdir().unwrap();
     let w = tiny_engine_file(dir.path());

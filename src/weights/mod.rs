@@ -219,13 +219,14 @@ pub fn seeded(seed: u32, input_size: usize) -> Result<Weights> {
     })
 }
 
-/// Where the bundled default file is looked for: `$RSNET_WEIGHTS_DIR`, the current
-/// directory, next to the executable (and two levels up, for `target/release/rsnet`), and
-/// the source tree this binary was built from.
+/// Where the bundled default file is looked for: only `$RSNET_WEIGHTS_DIR` when that is
+/// set; otherwise the current directory, next to the executable (and two levels up, for
+/// `target/release/rsnet`), and the source tree this binary was built from.
 pub fn default_candidates() -> Vec<PathBuf> {
     let mut v = Vec::new();
     if let Some(d) = std::env::var_os("RSNET_WEIGHTS_DIR") {
         v.push(PathBuf::from(d).join("rsnet-default.safetensors"));
+        return v;
     }
     v.push(PathBuf::from(DEFAULT_FILE));
     if let Ok(exe) = std::env::current_exe() {
