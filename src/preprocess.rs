@@ -1,4 +1,4 @@
-//! Image → network input (SPEC §1): RGB8, bilinear resize to the input size, [0,1],
+//! Image → network input (SPEC §1): RGB8, bilinear resize to the input size, \[0,1\],
 //! `(x − 0.5)/0.5`, CHW.
 //!
 //! The resize reproduces PIL's antialiased bilinear filter (what torchvision's `Resize`

@@ -89,7 +89,7 @@ fn device_lost_mid_run_falls_back_under_auto_and_errors_under_gpu() {
     assert_eq!(before.backend, Backend::Gpu);
     ctx.device.destroy();
 
-    let err = forced.run_tensor(&x, 2).err().expect("gpu must fail");
+    let err = forced.run_tensor(&x, 2).expect_err("gpu must fail");
     assert!(matches!(err, Error::Gpu(_)), "{err}");
     eprintln!("--backend gpu after destroy: {err}");
 

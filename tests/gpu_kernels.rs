@@ -125,7 +125,7 @@ fn case<'a>(conv: &'a FoldedConv, batch: usize, side: usize) -> ConvCase<'a> {
     ConvCase {
         batch,
         side,
-        ldi: (ci + 3) / 4 * 4,
+        ldi: ci.div_ceil(4) * 4,
         segs: (ci, 0, 0),
         conv,
         stride: 1,

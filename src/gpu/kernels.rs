@@ -319,7 +319,7 @@ pub fn fc_op(
     act: Act,
     path: FcPath,
 ) -> OpSpec {
-    assert!(ldi % 4 == 0 && ldi >= g.k);
+    assert!(ldi.is_multiple_of(4) && ldi >= g.k);
     match path {
         FcPath::Gemv => {
             assert!(rows <= GEMV_MAX_ROWS);
@@ -384,7 +384,12 @@ pub fn max_pool_op(
     ldo: usize,
     co0: usize,
 ) -> OpSpec {
-    assert!(c % 4 == 0 && ldi % 4 == 0 && ldo % 4 == 0 && co0 % 4 == 0);
+    assert!(
+        c.is_multiple_of(4)
+            && ldi.is_multiple_of(4)
+            && ldo.is_multiple_of(4)
+            && co0.is_multiple_of(4)
+    );
     let (ho, wo) = ((hi - 1) / 2 + 1, (wi - 1) / 2 + 1);
     let total = batch * ho * wo * c / 4;
     let p = PoolParams {

@@ -25,7 +25,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Row stride of the spectrum and fc1 outputs on the device (1550 rounded to vec4s).
-pub const BANDS_LD: usize = (BANDS + 3) / 4 * 4;
+pub const BANDS_LD: usize = BANDS.div_ceil(4) * 4;
 /// The most patches one pass holds, whatever the limits allow (bounds device memory).
 pub const CHUNK_CAP: usize = 128;
 
@@ -131,7 +131,7 @@ impl GpuNet {
                     .max()
                     .unwrap() as u64
                     * 4,
-                lim.max_storage_buffer_binding_size as u64,
+                lim.max_storage_buffer_binding_size,
                 lim.max_buffer_size,
                 CHUNK_CAP,
             );
@@ -164,7 +164,7 @@ impl GpuNet {
         })?;
         let (mut net, chunk) = net;
         chunk.map_err(|m| GpuFailure::new(super::failure::FailureKind::Other, m))?;
-        let binding = ctx.limits.max_storage_buffer_binding_size as u64;
+        let binding = ctx.limits.max_storage_buffer_binding_size;
         if net.fc1.bytes() > binding {
             return Err(GpuFailure::new(
                 super::failure::FailureKind::Other,

@@ -5,7 +5,7 @@
 //! `h1 = hash4(s, c, k, 2t)`, `h2 = hash4(s, c, k, 2t+1)`,
 //! `u1 = ((h1 >> 8) + 1) · 2⁻²⁴ ∈ (0, 1]`, `u2 = (h2 >> 8) · 2⁻²⁴ ∈ [0, 1)`,
 //! `r = sqrt(−2 · ln_poly(u1))`, `φ = 2π·u2 − π`, `(z_v, z_ω) = (r · cos φ, r · sin φ)` with
-//! the polynomial [`sincos_pi`](super::dynamics::sincos_pi) and [`ln_poly`]. Both members of the
+//! the polynomial [`sincos_pi`] and [`ln_poly`]. Both members of the
 //! Box–Muller pair are used (one per control channel), so a step costs two hashes.
 //!
 //! `hash4`'s first three words are the same for all steps of a sample, so they are hashed
