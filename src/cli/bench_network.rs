@@ -1,7 +1,6 @@
 //! `rsnet bench network`: throughput of the spectral network; the last line is JSON.
 
-use super::common::{open_engine, WeightsArgs};
-use super::BackendArg;
+use super::common::{open_engine, EngineArgs};
 use crate::error::Result;
 use std::time::Instant;
 
@@ -9,10 +8,7 @@ use std::time::Instant;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(flatten)]
-    weights: WeightsArgs,
-    /// Backend: auto, cpu or gpu.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    backend: BackendArg,
+    engine: EngineArgs,
     /// Patches per batch.
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
     batch: u32,
@@ -31,9 +27,9 @@ pub fn peak_rss_mib() -> Option<f64> {
 
 /// Runs the benchmark.
 pub fn run(a: Args) -> Result<()> {
-    let w = a.weights.load()?;
+    let w = a.engine.weights.load()?;
     let shapes = w.params.shapes();
-    let mut engine = open_engine(w, a.backend)?;
+    let mut engine = open_engine(w, a.engine.backend)?;
     let b = a.batch as usize;
     let s = engine.input_size();
     // A deterministic non-constant input (values do not change the work done).

@@ -64,3 +64,21 @@ pub fn open_engine(w: Weights, b: super::BackendArg) -> Result<Engine> {
     }
     Ok(e)
 }
+
+/// `--weights`, `--labels` and `--backend`: what every subcommand that runs the network takes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EngineArgs {
+    #[command(flatten)]
+    /// Which weights.
+    pub weights: WeightsArgs,
+    /// Backend: auto (a hardware GPU if usable, else the CPU), cpu or gpu.
+    #[arg(long, value_enum, default_value_t = super::BackendArg::Auto)]
+    pub backend: super::BackendArg,
+}
+
+impl EngineArgs {
+    /// Loads the weights and opens the engine, telling stderr what runs.
+    pub fn open(&self) -> Result<Engine> {
+        open_engine(self.weights.load()?, self.backend)
+    }
+}

@@ -3,8 +3,7 @@
 //! and per-class accuracy, friction MAE, and, when the weights carry OOD statistics and the
 //! dataset has held-out rows, the OOD score's AUROC. The same figures as `python/evaluate.py`.
 
-use super::common::{open_engine, WeightsArgs};
-use super::BackendArg;
+use super::common::{open_engine, EngineArgs};
 use crate::error::{Error, Result};
 use crate::finetune::{predict, Dataset};
 use crate::model::config::BANDS;
@@ -19,10 +18,7 @@ pub struct Args {
     #[arg(value_name = "DATASET_DIR")]
     data: PathBuf,
     #[command(flatten)]
-    weights: WeightsArgs,
-    /// Backend: auto (GPU if usable, else CPU), cpu or gpu.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    backend: BackendArg,
+    engine: EngineArgs,
     /// Split(s) scored, comma-separated.
     #[arg(long, default_value = "val", value_delimiter = ',')]
     split: Vec<String>,
@@ -65,7 +61,7 @@ pub fn run(a: Args) -> Result<()> {
         .into_iter()
         .filter(|i| !va.contains(i))
         .collect();
-    let weights = a.weights.load()?;
+    let weights = a.engine.weights.load()?;
     let labels = weights.meta.labels.clone();
     let ood = OodStats::from_meta(&weights.meta)?;
     // Every scored row's class must be a class of the terrain head.
@@ -87,7 +83,7 @@ pub fn run(a: Args) -> Result<()> {
         ),
         None => None,
     };
-    let mut engine = open_engine(weights, a.backend)?;
+    let mut engine = open_engine(weights, a.engine.backend)?;
     let all: Vec<usize> = va.iter().chain(&ho).copied().collect();
     let bar = indicatif::ProgressBar::new(all.len() as u64);
     bar.set_style(

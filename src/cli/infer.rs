@@ -1,7 +1,6 @@
 //! `rsnet infer`: spectra (and terrain class, friction) for image files, one JSON line each.
 
-use super::common::{open_engine, WeightsArgs};
-use super::BackendArg;
+use super::common::{open_engine, EngineArgs};
 use crate::error::{Error, Result};
 use crate::preprocess::load_image;
 use serde_json::json;
@@ -12,10 +11,7 @@ use std::path::PathBuf;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(flatten)]
-    weights: WeightsArgs,
-    /// Backend: auto (GPU if usable, else CPU), cpu or gpu.
-    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
-    backend: BackendArg,
+    engine: EngineArgs,
     /// Patches per batch.
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
     batch: u32,
@@ -29,8 +25,8 @@ pub struct Args {
 
 /// Runs `rsnet infer`.
 pub fn run(a: Args) -> Result<()> {
-    let weights = a.weights.load()?;
-    let mut engine = open_engine(weights, a.backend)?;
+    let weights = a.engine.weights.load()?;
+    let mut engine = open_engine(weights, a.engine.backend)?;
     if let Some(d) = &a.plot {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }
