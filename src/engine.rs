@@ -62,6 +62,8 @@ pub struct Engine {
     backend: Backend,
     /// Why the engine runs on the CPU when the GPU was acceptable (for the user's stderr).
     note: Option<String>,
+    /// Preprocessed input of `run_images`, reused across calls.
+    input_buf: Vec<f32>,
 }
 
 /// Outputs of one batch with per-patch accessors.
@@ -175,6 +177,7 @@ impl Engine {
             gpu,
             choice,
             note,
+            input_buf: Vec::new(),
         })
     }
 
@@ -265,11 +268,14 @@ impl Engine {
     /// Runs a batch of RGB images (any sizes; each is resized to the input size).
     pub fn run_images(&mut self, images: &[Rgb8]) -> Result<BatchOutputs> {
         let s = self.input_size();
-        let mut input = Vec::with_capacity(images.len() * 3 * s * s);
+        let mut input = std::mem::take(&mut self.input_buf);
+        input.clear();
         for img in images {
             to_input(img, s, &mut input);
         }
-        self.run_tensor(&input, images.len())
+        let out = self.run_tensor(&input, images.len());
+        self.input_buf = input;
+        out
     }
 
     /// Runs one patch on the CPU and returns its intermediate tensors (parity checks).

@@ -79,6 +79,8 @@ pub struct GpuNet {
     plans: HashMap<usize, Plan>,
     chunk: usize,
     last: PassStats,
+    /// Host staging of the channels-last input, reused across passes.
+    host_in: Vec<f32>,
 }
 
 /// fc1's input row stride: the flattened features rounded to vec4s.
@@ -158,6 +160,7 @@ impl GpuNet {
                 plans: HashMap::new(),
                 chunk: chunk.as_ref().map_or(1, |c| *c),
                 last: PassStats::default(),
+                host_in: Vec::new(),
                 ctx: ctx.clone(),
             };
             (net, chunk)
@@ -244,7 +247,9 @@ impl GpuNet {
         let ctx = self.ctx.clone();
         // NCHW → channels-last with the 3 channels padded to 4 (vec4 loads in the stem).
         let hw = s.input * s.input;
-        let mut nhwc = vec![0.0f32; n * hw * 4];
+        let mut nhwc = std::mem::take(&mut self.host_in);
+        nhwc.clear();
+        nhwc.resize(n * hw * 4, 0.0);
         for b in 0..n {
             let src = &x[b * 3 * hw..(b + 1) * 3 * hw];
             let dst = &mut nhwc[b * hw * 4..(b + 1) * hw * 4];
@@ -265,6 +270,7 @@ impl GpuNet {
             let plan = &self.plans[&n];
             ctx.queue
                 .write_buffer(&plan.input, 0, bytemuck::cast_slice(&nhwc));
+            self.host_in = std::mem::take(&mut nhwc);
             let mut enc = ctx
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
