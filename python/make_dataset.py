@@ -4,7 +4,8 @@ VAST is not available, so each sample is *rendered*: a measured reflectance spec
 (earthlib) is seen through a real camera's spectral sensitivity (colour-science, NPL
 measurements of a Nikon D5100 and a Sigma SD Merrill) under a varied illuminant (CIE
 daylights, A, fluorescents, black bodies) with imperfect white balance, a varied exposure,
-a real grey-level texture (scikit-image CC0 textures) and shot/read noise, then gamma
+a grey-level texture of the material's kind (python/textures.py: scikit-image CC0
+photographs for grass, gravel and tile, procedural ones for the rest) and shot/read noise, then gamma
 encoded and quantised to an 8-bit RGB PNG. Its target is the same reflectance resampled to
 the 1550 bands of SPEC §1 (427.6-1061.6 nm, linear grid) and clamped to [0, 1] - what VAST's
 dark/white-normalised counts estimate.
@@ -30,6 +31,8 @@ import shutil
 
 import numpy as np
 from PIL import Image
+
+import textures
 
 BANDS = 1550
 WL_FIRST, WL_LAST = 427.6, 1061.6
@@ -63,7 +66,6 @@ MU = {
 
 ILLUMINANTS = ["D50", "D55", "D65", "D75", "A", "FL2", "FL7", "FL11", "bb2800", "bb4000", "bb5500", "bb7500"]
 CAMERAS = ["Nikon 5100 (NPL)", "Sigma SDMerill (NPL)"]
-TEXTURES = ["grass", "gravel", "brick"]
 
 
 def wavelength_grid():
@@ -104,38 +106,14 @@ def render_setup():
     return wl, cams, ills
 
 
-def load_textures():
-    import skimage.data as sd
-
-    out = {}
-    for t in TEXTURES:
-        a = getattr(sd, t)().astype(np.float32)
-        out[t] = a / a.mean()
-    return out
-
-
-def texture_patch(rng, textures, size):
-    name = TEXTURES[rng.integers(len(TEXTURES))]
-    t = textures[name]
-    crop = int(rng.integers(size // 2, size * 3))
-    y, x = rng.integers(0, t.shape[0] - crop), rng.integers(0, t.shape[1] - crop)
-    c = t[y:y + crop, x:x + crop]
-    c = np.asarray(Image.fromarray(c, mode="F").resize((size, size), Image.BILINEAR), dtype=np.float32)
-    c = np.rot90(c, int(rng.integers(4)))
-    if rng.random() < 0.5:
-        c = c[:, ::-1]
-    c = c / c.mean()
-    amp = rng.uniform(0.15, 0.5)
-    return np.clip(1.0 + amp * (c - 1.0), 0.05, None), name
-
-
 def srgb_encode(v):
     v = np.clip(v, 0, 1)
     return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1 / 2.4) - 0.055)
 
 
-def render(rng, refl_vis, cams, ills, textures, size):
-    """refl_vis: reflectance on the 400..700/5 nm grid. Returns (uint8 [H,W,3], info)."""
+def render(rng, refl_vis, cams, ills, texture, size):
+    """refl_vis: reflectance on the 400..700/5 nm grid; texture(rng) -> (field, name).
+    Returns (uint8 [H,W,3], info)."""
     cam = CAMERAS[rng.integers(len(CAMERAS))]
     ill = ILLUMINANTS[rng.integers(len(ILLUMINANTS))]
     S, E = cams[cam], ills[ill]
@@ -144,7 +122,7 @@ def render(rng, refl_vis, cams, ills, textures, size):
     wb_err = np.exp(rng.normal(0, 0.06, 3))  # imperfect auto white balance
     exposure = float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
     lin = rgb * wb_err * exposure * 1.6  # 1.6: a mid-grey (18 %) lands near sRGB 0.45
-    tex, tname = texture_patch(rng, textures, size)
+    tex, tname = texture(rng)
     img = tex[:, :, None] * lin[None, None, :]
     # shot noise (full well ~ 2000 e- at 1.0) + read noise
     full_well = rng.uniform(800, 4000)
@@ -172,12 +150,15 @@ def main():
     ap.add_argument("--val-frac", type=float, default=0.3)
     ap.add_argument("--subset", default=None, help="also write a small subset (val + heldout rows) here")
     ap.add_argument("--subset-per-class", type=int, default=8)
+    ap.add_argument("--textures", choices=("material", "random"), default="material",
+                    help="material: each class its own kind of texture (python/textures.py); "
+                         "random: one of three photographs for any class (no texture cue; ablation)")
     a = ap.parse_args()
 
     rng = np.random.default_rng(a.seed)
     wl_e, meta, refl = load_earthlib()
     wl_r, cams, ills = render_setup()
-    textures = load_textures()
+    photos = textures.load_photos()
     grid = wavelength_grid().astype(np.float64)
 
     if os.path.isdir(a.out):
@@ -204,7 +185,11 @@ def main():
         for k, s in enumerate(assign):
             r = np.clip(refl[s].astype(np.float64), 0, None)
             r_vis = np.interp(wl_r, wl_e, r)
-            img, info = render(rng, r_vis, cams, ills, textures, a.size)
+            if a.textures == "material":
+                tex = lambda g: textures.material_texture(g, cls, photos, a.size)  # noqa: E731
+            else:
+                tex = lambda g: textures.random_texture(g, photos, a.size)  # noqa: E731
+            img, info = render(rng, r_vis, cams, ills, tex, a.size)
             target = np.clip(np.interp(grid, wl_e, r), 0, 1).astype("<f4")
             fname = "img/%s_%04d.png" % (cls, k)
             Image.fromarray(img, "RGB").save(os.path.join(a.out, fname), optimize=False)
@@ -246,7 +231,8 @@ def write(out, rows, targets, a, counts, subset_of=None):
         "mu": {k: {"value": v[0], "source": v[1]} for k, v in MU.items()},
         "target": "earthlib reflectance, linearly interpolated to the 1550-band grid, clamped to [0,1]",
         "sources": {"spectra": "earthlib 1.1.0 (MIT)", "cameras": "colour-science 0.4.7 (BSD-3), NPL camera sensitivities",
-                    "textures": "scikit-image 0.26 data grass/gravel/brick (CC0)"},
+                    "textures": "scikit-image 0.26 data grass/gravel/brick (CC0) and python/textures.py procedural"},
+        "texture_mode": a.textures,
     }
     if subset_of:
         meta["subset_of"] = subset_of
