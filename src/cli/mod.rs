@@ -10,6 +10,7 @@ pub mod eval;
 pub mod finetune;
 pub mod gridworld;
 pub mod infer;
+pub mod map;
 pub mod plan;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
@@ -24,6 +25,8 @@ pub struct Cli {
 enum Command {
     /// Predict spectra (and terrain class, friction) for image patches: one JSON line each.
     Infer(infer::Args),
+    /// Terrain, friction and OOD maps of an image (per segment), and a ground cost map for `plan`.
+    Map(map::Args),
     /// Convert a PyTorch checkpoint or reference safetensors into the engine's weights file.
     Convert(convert::Args),
     /// Evaluate weights on a dataset directory: spectral MSE, terrain accuracy, friction MAE, OOD AUROC.
@@ -44,6 +47,7 @@ pub fn main() -> i32 {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Infer(a) => infer::run(a),
+        Command::Map(a) => map::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Finetune(a) => finetune::run(a),

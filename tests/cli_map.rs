@@ -1,0 +1,207 @@
+//! `rsnet map` end to end with the bundled weights: a two-material image and its mask give
+//! one result per segment equal to `rsnet infer` on the same pixels, maps aligned with the
+//! image, and a cost map `rsnet plan` reads whose cells carry the classes' costs; grid and
+//! camera modes; bad input is a clear error.
+
+use rsnet::planner::CostMap;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn rsnet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// The first validation patch of `class` in the committed test subset.
+fn patch(class: &str) -> PathBuf {
+    let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
+    let line = idx
+        .lines()
+        .skip(1)
+        .find(|l| l.split(',').nth(1) == Some(class))
+        .unwrap_or_else(|| panic!("no {class} row"));
+    root()
+        .join("data/test_subset")
+        .join(line.split(',').next().unwrap())
+}
+
+/// Two 64×64 patches side by side, and the mask: 7 on the left, 9 on the right.
+fn two_patch_scene(dir: &Path, left: &Path, right: &Path) -> (PathBuf, PathBuf) {
+    let a = image::open(left).unwrap().to_rgb8();
+    let b = image::open(right).unwrap().to_rgb8();
+    let mut img = image::RgbImage::new(128, 64);
+    image::imageops::replace(&mut img, &a, 0, 0);
+    image::imageops::replace(&mut img, &b, 64, 0);
+    let mask = image::GrayImage::from_fn(128, 64, |x, _| image::Luma([if x < 64 { 7 } else { 9 }]));
+    let (ip, mp) = (dir.join("scene.png"), dir.join("mask.png"));
+    img.save(&ip).unwrap();
+    mask.save(&mp).unwrap();
+    (ip, mp)
+}
+
+fn infer_one(p: &Path) -> Value {
+    let o = rsnet(&["infer", "--backend", "cpu", p.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(String::from_utf8(o.stdout).unwrap().lines().next().unwrap()).unwrap()
+}
+
+#[test]
+fn segments_match_infer_and_the_cost_map_carries_class_costs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (left, right) = (patch("grass"), patch("sand"));
+    let (img, mask) = two_patch_scene(dir.path(), &left, &right);
+    let out = dir.path().join("out");
+    let o = rsnet(&[
+        "map",
+        img.to_str().unwrap(),
+        "--segments",
+        mask.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--resolution",
+        "0.1",
+        "--costs",
+        "sand=200",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: Value =
+        serde_json::from_str(String::from_utf8(o.stdout).unwrap().lines().last().unwrap()).unwrap();
+    assert_eq!(summary["segments"], 2);
+    assert_eq!(summary["classified"], 2);
+    let doc: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let segs = doc["segment_results"].as_array().unwrap();
+    let labels: Vec<String> = serde_json::from_value(doc["labels"].clone()).unwrap();
+    let costs: Vec<u8> = serde_json::from_value(doc["class_costs"].clone()).unwrap();
+    assert_eq!(costs[labels.iter().position(|l| l == "sand").unwrap()], 200);
+
+    let costmap = CostMap::load(out.join("costmap.yaml")).unwrap();
+    assert_eq!((costmap.width(), costmap.height()), (128, 64));
+    assert!((costmap.resolution() - 0.1).abs() < 1e-6);
+    for (seg, src, x) in [(&segs[0], &left, 0usize), (&segs[1], &right, 64)] {
+        assert_eq!(seg["square"]["side"], 64, "{seg}");
+        assert_eq!(seg["square"]["x"], x as u64);
+        // the square is exactly the source patch: infer on it must agree
+        let want = infer_one(src);
+        let label = seg["label"].as_u64().unwrap() as usize;
+        assert_eq!(labels[label], want["terrain"]["label"].as_str().unwrap());
+        let (a, b) = (
+            seg["friction"].as_f64().unwrap(),
+            want["friction"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-5, "friction {a} vs {b}");
+        let (a, b) = (
+            seg["ood"].as_f64().unwrap(),
+            want["ood"]["score"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-3 * b.abs().max(1.0), "ood {a} vs {b}");
+        let outlier = seg["outlier"].as_bool().unwrap();
+        let cost = if outlier { 255 } else { costs[label] };
+        // top-down: image column x → map x, the image's rows flipped
+        assert_eq!(costmap.get(x + 10, 5), cost);
+        assert_eq!(costmap.get(x + 50, 60), cost);
+    }
+    // per-pixel maps are aligned with the image
+    let ids = image::open(out.join("label_ids.png")).unwrap().to_luma8();
+    assert_eq!(ids.dimensions(), (128, 64));
+    assert_eq!(ids.get_pixel(3, 3).0[0] as u64, segs[0]["label"].as_u64().unwrap());
+    assert_eq!(ids.get_pixel(100, 60).0[0] as u64, segs[1]["label"].as_u64().unwrap());
+    let sid = image::open(out.join("segment_ids.png")).unwrap().to_luma16();
+    assert_eq!((sid.get_pixel(3, 3).0[0], sid.get_pixel(127, 0).0[0]), (0, 1));
+    let spectra = std::fs::read(out.join("spectra.f32")).unwrap();
+    assert_eq!(spectra.len(), 2 * 1550 * 4);
+    for f in ["labels.png", "friction.png", "ood.png", "overview.png", "costmap.png"] {
+        let i = image::open(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(i.width() >= 128, "{f}");
+    }
+    // the cost map plans
+    let o = rsnet(&[
+        "plan",
+        "--map",
+        out.join("costmap.yaml").to_str().unwrap(),
+        "--start",
+        "0.5,3.2,0",
+        "--goal",
+        "12,3.2",
+        "--backend",
+        "cpu",
+        "--iters",
+        "3",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn grid_and_camera_modes() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = image::RgbImage::from_fn(100, 70, |x, y| image::Rgb([(x * 2) as u8, (y * 3) as u8, 90]));
+    let ip = dir.path().join("ramp.png");
+    img.save(&ip).unwrap();
+    let out = dir.path().join("grid");
+    let o = rsnet(&[
+        "map",
+        ip.to_str().unwrap(),
+        "--cell",
+        "50",
+        "--min-side",
+        "25",
+        "--backend",
+        "cpu",
+        "--camera",
+        "80,80,50,35,1.0,30",
+        "--ground",
+        "4,2,0.1",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: Value =
+        serde_json::from_str(String::from_utf8(o.stdout).unwrap().lines().last().unwrap()).unwrap();
+    // 2 × 2 cells; the bottom row is 20 px high, under --min-side 25
+    assert_eq!((s["segments"].as_u64(), s["classified"].as_u64()), (Some(4), Some(2)));
+    assert_eq!(s["costmap"]["width"], 40);
+    assert_eq!(s["costmap"]["height"], 40);
+    let m = CostMap::load(out.join("costmap.yaml")).unwrap();
+    assert_eq!(m.cost_at(0.05, 0.0), 255, "under the camera is out of view");
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = patch("grass");
+    let small = dir.path().join("small_mask.png");
+    image::GrayImage::new(10, 10).save(&small).unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec!["--segments".into(), small.display().to_string()],
+            "10×10 but the image",
+        ),
+        (vec!["--costs".into(), "sand".into()], "not CLASS=N"),
+        (vec!["--costs".into(), "lava=3".into()], "not a class"),
+        (vec!["--camera".into(), "1,2,3".into()], "--camera"),
+        (vec!["--resolution".into(), "0".into()], "--resolution"),
+    ];
+    for (extra, msg) in cases {
+        let mut args: Vec<String> = vec!["map".into(), p.display().to_string(), "--backend".into(), "cpu".into()];
+        args.extend(extra);
+        args.extend(["-o".into(), dir.path().join("o").display().to_string()]);
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = rsnet(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{a:?}: {err}");
+        assert!(err.contains(msg), "{a:?}: {err}");
+    }
+    let o = rsnet(&["map", "no/such.png", "-o", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no/such.png"));
+}
