@@ -21,7 +21,7 @@ import torch
 
 import baselines
 from rsnet_ref import RSNet
-from train import auroc, load_images, load_index, ood_score, select
+from train import auroc, load_images, load_index, ood_score, select, xf_stats
 
 
 def load_rsnet(path):
@@ -42,17 +42,18 @@ def load_rsnet(path):
 
 
 def run_rsnet(model, x, batch=16):
-    spec, probs, mu = [], [], []
+    spec, probs, mu, feats = [], [], [], []
     with torch.no_grad():
         for i in range(0, len(x), batch):
             o = model.forward_all(x[i:i + batch])
             spec.append(o["spectrum"])
+            feats.append(xf_stats(o["xf"]))
             if "terrain_probs" in o:
                 probs.append(o["terrain_probs"])
             if "friction" in o:
                 mu.append(o["friction"])
     cat = lambda v: torch.cat(v).numpy() if v else None  # noqa: E731
-    return cat(spec), cat(probs), cat(mu)
+    return cat(spec), cat(probs), cat(mu), cat(feats)
 
 
 def confusion_png(path, cm, labels, title):
@@ -117,7 +118,7 @@ def main():
 
     model, wmeta, labels = load_rsnet(a.weights)
     x224 = load_images(a.data, [rows[i] for i in va + ho], 224)
-    s_all, p_all, mu_all = run_rsnet(model, x224)
+    s_all, p_all, mu_all, f_all = run_rsnet(model, x224)
     nv = len(va)
     y = spec[va]
     mse = ((s_all[:nv] - y) ** 2).mean(1)
@@ -170,7 +171,7 @@ def main():
             ", %.4f (held-out classes)" % r["friction_mae_heldout"] if ho else ""))
     if "ood" in wmeta and ho:
         st = json.loads(wmeta["ood"])
-        sc = ood_score(st, s_all)
+        sc = ood_score(st, f_all)
         r["ood_auroc"] = auroc(sc[:nv], sc[nv:])
         r["ood_auroc_per_class"] = {}
         for c in meta["heldout_classes"]:

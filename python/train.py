@@ -15,7 +15,7 @@ No ImageNet weights can be had offline. --end-to-end trains every layer from the
 (meant for a GPU: --device cuda).
 
 Exports the reference state-dict layout (SPEC §1) as safetensors with metadata labels,
-trained, source and "ood" (OOD statistics of the predicted spectra, see ood_stats), then:
+trained, source and "ood" (OOD statistics of the x_f texture statistics, see ood_stats), then:
     target/release/rsnet convert OUT.safetensors -o weights/rsnet-default.safetensors --f16
 
     python python/train.py                    # data/generated -> out/rsnet-trained.safetensors
@@ -109,39 +109,59 @@ def cached_features(model, images, batch=16, desc="backbone"):
 
 
 # --------------------------------------------------------------------------- OOD --
-def ood_stats(spectra, classes, labels, k=8):
-    """PCA (k components) of training-set predicted spectra; per-class means and the pooled
-    within-class covariance inverse in that projection. score(s) = min_c Mahalanobis
-    distance of P(s - mean) to class c. Stored as the JSON metadata value "ood"."""
-    s = spectra.astype(np.float64)
-    mean = s.mean(0)
-    _, _, vt = np.linalg.svd(s - mean, full_matrices=False)
+def xf_stats(xf):
+    """Texture statistics of x_f [B,160,H,W]: per-channel mean, then population std -> [B,320]
+    (what the engine returns with every pass: rsnet::model::config::XF_STATS)."""
+    return torch.cat([xf.mean((2, 3)), xf.std((2, 3), unbiased=False)], 1)
+
+
+OOD_FORMAT = "xf-stats-relative-mahalanobis-v2"
+
+
+def ood_stats(feats, classes, labels, var_kept=0.99):
+    """Relative Mahalanobis statistics (Ren et al. 2021, arXiv 2106.09022) of the training
+    split's x_f statistics (src/ood.rs): standardise, project on the first k principal
+    components (the smallest k keeping `var_kept` of the variance - fixed in advance, not
+    tuned on the held-out classes), per-class means, pooled within-class covariance, and the
+    training split as one background class. score = min_c d_c - d_0 (squared distances).
+    Stored as the JSON metadata value "ood"."""
+    f = feats.astype(np.float64)
+    mean, scale = f.mean(0), f.std(0) + 1e-6
+    x = (f - mean) / scale
+    _, sv, vt = np.linalg.svd(x, full_matrices=False)
+    ev = np.cumsum(sv ** 2) / np.sum(sv ** 2)
+    k = int(np.searchsorted(ev, var_kept)) + 1
     comp = vt[:k]
-    z = (s - mean) @ comp.T
+    z = x @ comp.T
     cm = np.stack([z[classes == c].mean(0) for c in range(len(labels))])
     resid = z - cm[classes]
-    cov = resid.T @ resid / max(1, len(z) - len(labels)) + 1e-6 * np.eye(k)
-    ci = np.linalg.inv(cov)
-    d = np.stack([np.einsum("ni,ij,nj->n", z - m, ci, z - m) for m in cm], 1)
-    score = np.sqrt(d.min(1))
-    return {
-        "version": 1, "kind": "pca-mahalanobis-min", "k": k, "labels": list(labels),
-        "mean": [float("%.7g" % v) for v in mean],
-        "components": [[float("%.7g" % v) for v in row] for row in comp],
+    ci = np.linalg.inv(resid.T @ resid / len(z) + 1e-6 * np.eye(k))
+    bm = z.mean(0)
+    bci = np.linalg.inv(np.cov(z.T) + 1e-6 * np.eye(k))
+    st = {
+        "format": OOD_FORMAT, "k": k, "var_kept": var_kept, "labels": list(labels),
+        "mean": [float("%.9g" % v) for v in mean],
+        "scale": [float("%.9g" % v) for v in scale],
+        "components": [[float("%.9g" % v) for v in row] for row in comp],
         "class_means": [[float("%.9g" % v) for v in row] for row in cm],
         "cov_inv": [[float("%.9g" % v) for v in row] for row in ci],
-        "train_p95": float(np.percentile(score, 95)), "train_p99": float(np.percentile(score, 99)),
+        "background_mean": [float("%.9g" % v) for v in bm],
+        "background_cov_inv": [[float("%.9g" % v) for v in row] for row in bci],
     }
+    score = ood_score(st, f)
+    st["train_p95"] = float(np.percentile(score, 95))
+    st["train_p99"] = float(np.percentile(score, 99))
+    return st
 
 
-def ood_score(stats, spectra):
-    mean = np.asarray(stats["mean"])
-    comp = np.asarray(stats["components"])
-    cm = np.asarray(stats["class_means"])
-    ci = np.asarray(stats["cov_inv"])
-    z = (spectra.astype(np.float64) - mean) @ comp.T
-    d = np.stack([np.einsum("ni,ij,nj->n", z - m, ci, z - m) for m in cm], 1)
-    return np.sqrt(d.min(1))
+def ood_score(stats, feats):
+    """The score of each row of x_f statistics [N,320] (same arithmetic as src/ood.rs)."""
+    x = (feats.astype(np.float64) - np.asarray(stats["mean"])) / np.asarray(stats["scale"])
+    z = x @ np.asarray(stats["components"]).T
+    ci, bci = np.asarray(stats["cov_inv"]), np.asarray(stats["background_cov_inv"])
+    d = np.stack([np.einsum("ni,ij,nj->n", z - m, ci, z - m) for m in np.asarray(stats["class_means"])], 1)
+    bz = z - np.asarray(stats["background_mean"])
+    return d.min(1) - np.einsum("ni,ij,nj->n", bz, bci, bz)
 
 
 def auroc(neg, pos):
@@ -304,13 +324,18 @@ def main():
     run_stage("joint", a.joint_epochs, joint=True, lr=a.joint_lr)
     minutes = (time.time() - t0) / 60
 
-    # OOD statistics from the training split's predicted spectra (with f16-rounded weights).
+    # OOD statistics from the training split's x_f statistics (f16-rounded backbone, as bundled).
     model.eval()
     if a.f16_stats:
         round_f16_(model)  # the backbone already is; cached x_f stays exact
     with torch.no_grad():
-        pred = torch.cat([spectra_of(torch.tensor(tr[i:i + 64])).cpu() for i in range(0, len(tr), 64)]).numpy()
-    stats = ood_stats(pred, np.array([cidx[rows[i]["class"]] for i in tr]), labels)
+        if a.end_to_end:
+            feats = torch.cat([xf_stats(backbone_features(model, imgs[torch.tensor(tr[i:i + 64])].to(dev))).cpu()
+                               for i in range(0, len(tr), 64)]).numpy()
+        else:
+            feats = xf_stats(xf[torch.tensor(tr)]).numpy()
+    stats = ood_stats(feats, np.array([cidx[rows[i]["class"]] for i in tr]), labels)
+    print("OOD statistics: k = %d, training p99 %.2f" % (stats["k"], stats["train_p99"]))
     vm, vacc, vmae = evaluate(va)
     summary = {"val_mse": vm, "val_acc": vacc, "val_mu_mae": vmae, "train_minutes": round(minutes, 1)}
     print(json.dumps(summary))

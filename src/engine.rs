@@ -105,6 +105,12 @@ impl BatchOutputs {
     pub fn friction(&self, i: usize) -> Option<f32> {
         self.raw.friction.as_ref().map(|f| f[i])
     }
+    /// Patch `i`'s texture statistics of x_f (`XF_STATS` values: per-channel means, then
+    /// standard deviations), the input of the OOD score ([`crate::ood`]).
+    pub fn xf_stats(&self, i: usize) -> &[f32] {
+        use crate::model::config::XF_STATS;
+        &self.raw.xf_stats[i * XF_STATS..(i + 1) * XF_STATS]
+    }
 }
 
 impl Engine {

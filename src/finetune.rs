@@ -197,12 +197,19 @@ pub struct Predictions {
     pub k: usize,
     /// Friction, when the weights have a friction head.
     pub friction: Option<Vec<f32>>,
+    /// x_f texture statistics (the OOD score's input), `n × XF_STATS`.
+    pub xf_stats: Vec<f32>,
 }
 
 impl Predictions {
     /// Row `j`'s predicted spectrum.
     pub fn spectrum(&self, j: usize) -> &[f32] {
         &self.spectra[j * BANDS..(j + 1) * BANDS]
+    }
+    /// Row `j`'s x_f texture statistics.
+    pub fn xf_stats(&self, j: usize) -> &[f32] {
+        use crate::model::config::XF_STATS;
+        &self.xf_stats[j * XF_STATS..(j + 1) * XF_STATS]
     }
 }
 
@@ -223,6 +230,7 @@ pub fn predict(
         let out = engine.run_images(&imgs)?;
         for j in 0..out.len() {
             p.spectra.extend_from_slice(out.spectrum(j));
+            p.xf_stats.extend_from_slice(out.xf_stats(j));
             if let Some(pr) = out.terrain_probs(j) {
                 p.k = pr.len();
                 p.probs.get_or_insert_with(Vec::new).extend_from_slice(pr);

@@ -1,42 +1,69 @@
-//! Out-of-distribution score: how far a predicted spectrum lies from the training classes.
+//! Out-of-distribution score: how far a patch lies from the training classes.
 //!
-//! `python/train.py` projects the training split's predicted spectra onto their first k
-//! principal components and stores, in the weights metadata under the key `"ood"` (a JSON
-//! string), the mean spectrum, the k components, each training class's mean in the
-//! projection and the inverse of the pooled within-class covariance. The score of a spectrum
-//! s is the smallest Mahalanobis distance `min_c √((z - μ_c)ᵀ Σ⁻¹ (z - μ_c))`,
-//! `z = P (s - mean)`. Training patches score about √k on average; `train_p95` and
-//! `train_p99` are the 95th/99th percentiles of the training split's scores.
+//! The score works on the texture statistics of the backbone's fused features x_f (each of
+//! its 160 channels' mean and standard deviation over the 28 × 28 pixels,
+//! [`BatchOutputs::xf_stats`](crate::engine::BatchOutputs::xf_stats)), which every pass returns
+//! beside the spectrum. It is the *relative* Mahalanobis distance of Ren et al. 2021
+//! (arXiv 2106.09022): with z the standardised statistics projected on the first k principal
+//! components of the training split,
+//! `score = min_c (z − μ_c)ᵀ Σ⁻¹ (z − μ_c) − (z − μ₀)ᵀ Σ₀⁻¹ (z − μ₀)`,
+//! Σ the pooled within-class covariance, μ₀/Σ₀ the training split as one class. The second
+//! term removes what every patch shares (lighting, exposure), which the plain distance
+//! mistakes for novelty.
+//!
+//! Why not the predicted spectrum: the spectral head is trained to map every input onto a
+//! training class's spectrum, so an unseen material comes out looking like a seen one — on
+//! the bundled model a spectrum-projection score separates the held-out classes at AUROC
+//! ≈ 0.54, these statistics at ≈ 0.8 (`weights/README.md`).
+//!
+//! `python/train.py` fits the statistics on the training split and stores them in the
+//! weights metadata under `"ood"` (a JSON string, [`OodStats`]); `train_p95`/`train_p99`
+//! are percentiles of the training split's scores (above p99: an outlier).
 
 use crate::error::{Error, Result};
-use crate::model::config::BANDS;
+use crate::model::config::XF_STATS;
 use crate::weights::WeightsMeta;
 
 /// The metadata key the statistics are stored under.
 pub const META_KEY: &str = "ood";
+/// The statistics format this build reads.
+pub const FORMAT: &str = "xf-stats-relative-mahalanobis-v2";
 
 /// OOD statistics as stored with the weights.
 #[derive(Clone, Debug, serde::Deserialize, serde::Serialize)]
 pub struct OodStats {
+    /// [`FORMAT`].
+    pub format: String,
     /// Projection dimension.
     pub k: usize,
     /// Training classes the means belong to.
     #[serde(default)]
     pub labels: Vec<String>,
-    /// Mean predicted training spectrum (1550).
+    /// Mean of the training split's x_f statistics (`XF_STATS`).
     pub mean: Vec<f64>,
-    /// Principal components, k × 1550.
+    /// Their standard deviations (the standardisation before projecting).
+    pub scale: Vec<f64>,
+    /// Principal components, k × `XF_STATS`.
     pub components: Vec<Vec<f64>>,
     /// Per-class means in the projection, C × k.
     pub class_means: Vec<Vec<f64>>,
     /// Inverse pooled within-class covariance, k × k.
     pub cov_inv: Vec<Vec<f64>>,
+    /// Mean of the training split in the projection (k).
+    pub background_mean: Vec<f64>,
+    /// Inverse covariance of the training split in the projection, k × k.
+    pub background_cov_inv: Vec<Vec<f64>>,
     /// 95th percentile of the training split's scores.
-    #[serde(default)]
     pub train_p95: f64,
     /// 99th percentile of the training split's scores.
-    #[serde(default)]
     pub train_p99: f64,
+}
+
+fn quad(m: &[Vec<f64>], d: &[f64]) -> f64 {
+    m.iter()
+        .zip(d)
+        .map(|(row, di)| di * row.iter().zip(d).map(|(a, b)| a * b).sum::<f64>())
+        .sum()
 }
 
 impl OodStats {
@@ -53,53 +80,85 @@ impl OodStats {
     pub fn parse(s: &str) -> Result<OodStats> {
         let bad =
             |m: String| Error::Other(format!("OOD statistics (weights metadata \"ood\"): {m}"));
-        let st: OodStats = serde_json::from_str(s).map_err(|e| bad(e.to_string()))?;
-        if st.k == 0 || st.components.len() != st.k {
+        let v: serde_json::Value = serde_json::from_str(s).map_err(|e| bad(e.to_string()))?;
+        match v.get("format").and_then(|f| f.as_str()) {
+            Some(FORMAT) => {}
+            Some(f) => {
+                return Err(bad(format!(
+                    "format \"{f}\", this build reads \"{FORMAT}\""
+                )))
+            }
+            None => {
+                return Err(bad(format!(
+                    "no \"format\" (statistics of the predicted spectra from before 2026-12; \
+                     this build reads \"{FORMAT}\": re-run python/train.py)"
+                )))
+            }
+        }
+        let st: OodStats = serde_json::from_value(v).map_err(|e| bad(e.to_string()))?;
+        let k = st.k;
+        let square = |m: &[Vec<f64>]| m.len() == k && m.iter().all(|r| r.len() == k);
+        if k == 0 || st.components.len() != k {
             return Err(bad(format!(
-                "k = {} but {} components",
-                st.k,
+                "k = {k} but {} components",
                 st.components.len()
             )));
         }
-        if st.mean.len() != BANDS || st.components.iter().any(|c| c.len() != BANDS) {
-            return Err(bad(format!("mean and components must have {BANDS} values")));
+        if st.mean.len() != XF_STATS
+            || st.scale.len() != XF_STATS
+            || st.components.iter().any(|c| c.len() != XF_STATS)
+        {
+            return Err(bad(format!(
+                "mean, scale and components must have {XF_STATS} values"
+            )));
         }
-        if st.class_means.is_empty() || st.class_means.iter().any(|c| c.len() != st.k) {
+        if st.scale.iter().any(|s| !(*s > 0.0)) {
+            return Err(bad("scale must be > 0".into()));
+        }
+        if st.class_means.is_empty() || st.class_means.iter().any(|c| c.len() != k) {
             return Err(bad("class_means must be C × k with C ≥ 1".into()));
         }
-        if st.cov_inv.len() != st.k || st.cov_inv.iter().any(|c| c.len() != st.k) {
-            return Err(bad("cov_inv must be k × k".into()));
+        if !square(&st.cov_inv) || !square(&st.background_cov_inv) || st.background_mean.len() != k
+        {
+            return Err(bad(
+                "cov_inv and background_cov_inv must be k × k, background_mean k".into(),
+            ));
         }
         Ok(st)
     }
 
-    /// The score of one spectrum (1550 values; other lengths are an error).
-    pub fn score(&self, spectrum: &[f32]) -> Result<f32> {
-        if spectrum.len() != BANDS {
+    /// The score of one patch from its x_f statistics (`XF_STATS` values; other lengths and
+    /// non-finite values are an error).
+    pub fn score(&self, xf_stats: &[f32]) -> Result<f32> {
+        if xf_stats.len() != XF_STATS {
             return Err(Error::Input(format!(
-                "OOD score: spectrum has {} values, expected {BANDS}",
-                spectrum.len()
+                "OOD score: {} feature statistics, expected {XF_STATS}",
+                xf_stats.len()
             )));
         }
+        if xf_stats.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Input(
+                "OOD score: non-finite feature statistics".into(),
+            ));
+        }
+        let x: Vec<f64> = xf_stats
+            .iter()
+            .zip(self.mean.iter().zip(&self.scale))
+            .map(|(v, (m, s))| (*v as f64 - m) / s)
+            .collect();
         let z: Vec<f64> = self
             .components
             .iter()
-            .map(|c| {
-                c.iter()
-                    .zip(spectrum.iter().zip(&self.mean))
-                    .map(|(p, (s, m))| p * (*s as f64 - m))
-                    .sum()
-            })
+            .map(|c| c.iter().zip(&x).map(|(p, v)| p * v).sum())
             .collect();
-        let mut best = f64::INFINITY;
-        for mu in &self.class_means {
-            let d: Vec<f64> = z.iter().zip(mu).map(|(a, b)| a - b).collect();
-            let q: f64 = (0..self.k)
-                .map(|i| d[i] * (0..self.k).map(|j| self.cov_inv[i][j] * d[j]).sum::<f64>())
-                .sum();
-            best = best.min(q.max(0.0));
-        }
-        Ok(best.sqrt() as f32)
+        let diff = |mu: &[f64]| -> Vec<f64> { z.iter().zip(mu).map(|(a, b)| a - b).collect() };
+        let near = self
+            .class_means
+            .iter()
+            .map(|mu| quad(&self.cov_inv, &diff(mu)))
+            .fold(f64::INFINITY, f64::min);
+        let background = quad(&self.background_cov_inv, &diff(&self.background_mean));
+        Ok((near - background) as f32)
     }
 }
 

@@ -114,13 +114,30 @@ fn segments_match_infer_and_the_cost_map_carries_class_costs() {
     // per-pixel maps are aligned with the image
     let ids = image::open(out.join("label_ids.png")).unwrap().to_luma8();
     assert_eq!(ids.dimensions(), (128, 64));
-    assert_eq!(ids.get_pixel(3, 3).0[0] as u64, segs[0]["label"].as_u64().unwrap());
-    assert_eq!(ids.get_pixel(100, 60).0[0] as u64, segs[1]["label"].as_u64().unwrap());
-    let sid = image::open(out.join("segment_ids.png")).unwrap().to_luma16();
-    assert_eq!((sid.get_pixel(3, 3).0[0], sid.get_pixel(127, 0).0[0]), (0, 1));
+    assert_eq!(
+        ids.get_pixel(3, 3).0[0] as u64,
+        segs[0]["label"].as_u64().unwrap()
+    );
+    assert_eq!(
+        ids.get_pixel(100, 60).0[0] as u64,
+        segs[1]["label"].as_u64().unwrap()
+    );
+    let sid = image::open(out.join("segment_ids.png"))
+        .unwrap()
+        .to_luma16();
+    assert_eq!(
+        (sid.get_pixel(3, 3).0[0], sid.get_pixel(127, 0).0[0]),
+        (0, 1)
+    );
     let spectra = std::fs::read(out.join("spectra.f32")).unwrap();
     assert_eq!(spectra.len(), 2 * 1550 * 4);
-    for f in ["labels.png", "friction.png", "ood.png", "overview.png", "costmap.png"] {
+    for f in [
+        "labels.png",
+        "friction.png",
+        "ood.png",
+        "overview.png",
+        "costmap.png",
+    ] {
         let i = image::open(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(i.width() >= 128, "{f}");
     }
@@ -144,7 +161,9 @@ fn segments_match_infer_and_the_cost_map_carries_class_costs() {
 #[test]
 fn grid_and_camera_modes() {
     let dir = tempfile::tempdir().unwrap();
-    let img = image::RgbImage::from_fn(100, 70, |x, y| image::Rgb([(x * 2) as u8, (y * 3) as u8, 90]));
+    let img = image::RgbImage::from_fn(100, 70, |x, y| {
+        image::Rgb([(x * 2) as u8, (y * 3) as u8, 90])
+    });
     let ip = dir.path().join("ramp.png");
     img.save(&ip).unwrap();
     let out = dir.path().join("grid");
@@ -168,7 +187,10 @@ fn grid_and_camera_modes() {
     let s: Value =
         serde_json::from_str(String::from_utf8(o.stdout).unwrap().lines().last().unwrap()).unwrap();
     // 2 × 2 cells; the bottom row is 20 px high, under --min-side 25
-    assert_eq!((s["segments"].as_u64(), s["classified"].as_u64()), (Some(4), Some(2)));
+    assert_eq!(
+        (s["segments"].as_u64(), s["classified"].as_u64()),
+        (Some(4), Some(2))
+    );
     assert_eq!(s["costmap"]["width"], 40);
     assert_eq!(s["costmap"]["height"], 40);
     let m = CostMap::load(out.join("costmap.yaml")).unwrap();
@@ -192,7 +214,12 @@ fn bad_input_is_a_clear_error() {
         (vec!["--resolution".into(), "0".into()], "--resolution"),
     ];
     for (extra, msg) in cases {
-        let mut args: Vec<String> = vec!["map".into(), p.display().to_string(), "--backend".into(), "cpu".into()];
+        let mut args: Vec<String> = vec![
+            "map".into(),
+            p.display().to_string(),
+            "--backend".into(),
+            "cpu".into(),
+        ];
         args.extend(extra);
         args.extend(["-o".into(), dir.path().join("o").display().to_string()]);
         let a: Vec<&str> = args.iter().map(String::as_str).collect();

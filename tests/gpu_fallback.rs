@@ -69,7 +69,7 @@ fn auto_picks_the_gpu_when_there_is_one() {
     let out = e.run_tensor(&input(1), 1).unwrap();
     assert_eq!(out.backend, Backend::Gpu);
     let st = e.gpu_stats().unwrap();
-    assert_eq!(st.dispatches_per_pass, 50);
+    assert_eq!(st.dispatches_per_pass, 51); // 43 layers + x_f statistics + 2 heads × 3 + softmax
     assert_eq!(st.passes, 1);
 }
 

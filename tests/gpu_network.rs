@@ -51,6 +51,17 @@ fn compare(what: &str, gpu: &Outputs, cpu: &Outputs) {
     );
     assert!(m > 0.0, "{what}: reference spectrum is all zero");
     assert!(e <= 1e-3 * m, "{what}: spectrum error {e} > 1e-3 × {m}");
+    assert_eq!(
+        gpu.xf_stats.len(),
+        cpu.xf_stats.len(),
+        "{what}: x_f statistics"
+    );
+    let (e, m) = max_err(&gpu.xf_stats, &cpu.xf_stats);
+    eprintln!("{what}: x_f statistics max|ref| {m:.4} max err {e:.3e}");
+    assert!(
+        m > 0.0 && e <= 1e-3 * m,
+        "{what}: x_f statistics error {e} > 1e-3 × {m}"
+    );
     if let (Some(g), Some(c)) = (&gpu.terrain_probs, &cpu.terrain_probs) {
         let (e, _) = max_err(g, c);
         eprintln!("{what}: terrain probs max err {e:.3e}");

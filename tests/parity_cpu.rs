@@ -9,6 +9,21 @@ use rsnet::model::fold::Folded;
 use rsnet::model::{HeadSpec, Params};
 use safetensors::SafeTensors;
 
+/// Per-channel mean and population std of an NCHW tensor's images (what the OOD score reads),
+/// computed here in f64 from the PyTorch golden.
+fn channel_stats(x: &[f32], channels: usize) -> Vec<f32> {
+    let px = x.len() / channels;
+    let mut out = vec![0.0; 2 * channels];
+    for c in 0..channels {
+        let v = &x[c * px..(c + 1) * px];
+        let m = v.iter().map(|&a| a as f64).sum::<f64>() / px as f64;
+        let var = v.iter().map(|&a| (a as f64 - m).powi(2)).sum::<f64>() / px as f64;
+        out[c] = m as f32;
+        out[channels + c] = var.sqrt() as f32;
+    }
+    out
+}
+
 #[test]
 fn cpu_matches_pytorch_at_64_with_heads() {
     let bytes = golden_bytes("golden_64.safetensors");
@@ -31,6 +46,13 @@ fn cpu_matches_pytorch_at_64_with_heads() {
     check("stem", &taps.stem, &first(tensor(&st, "stem")), 1e-4);
     check("x8", &taps.x8, &first(tensor(&st, "x8")), 1e-4);
     check("xf", &taps.xf, &first(tensor(&st, "xf")), 1e-4);
+    let xf = tensor(&st, "xf");
+    let half = xf.len() / 2;
+    let want: Vec<f32> = [&xf[..half], &xf[half..]]
+        .iter()
+        .flat_map(|img| channel_stats(img, 160))
+        .collect();
+    check("xf_stats", &out.xf_stats, &want, 1e-4);
     check("spectrum", &out.spectrum, &tensor(&st, "spectrum"), 1e-4);
     check(
         "terrain_probs",
@@ -65,5 +87,11 @@ fn cpu_matches_pytorch_at_224() {
     check("stem", &taps.stem, &tensor(&st, "stem"), 1e-4);
     check("x8", &taps.x8, &tensor(&st, "x8"), 1e-4);
     check("xf", &taps.xf, &tensor(&st, "xf"), 1e-4);
+    check(
+        "xf_stats",
+        &out.xf_stats,
+        &channel_stats(&tensor(&st, "xf"), 160),
+        1e-4,
+    );
     check("spectrum", &out.spectrum, &tensor(&st, "spectrum"), 1e-4);
 }

@@ -194,7 +194,7 @@ pub fn run(a: Args) -> Result<()> {
         text.push(format!("held-out classes spectral MSE: {hm:.5}"));
         if let Some(st) = &ood {
             let sc = (0..all.len())
-                .map(|j| st.score(p.spectrum(j)))
+                .map(|j| st.score(p.xf_stats(j)))
                 .collect::<Result<Vec<f32>>>()?;
             let au = auroc(&sc[..nv], &sc[nv..]);
             let mut per = serde_json::Map::new();

@@ -81,7 +81,7 @@ pub fn run(a: Args) -> Result<()> {
                 obj["friction"] = json!(mu);
             }
             if let Some(st) = &ood {
-                let score = st.score(out.spectrum(i))?;
+                let score = st.score(out.xf_stats(i))?;
                 obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
             }
             writeln!(lock, "{obj}").map_err(|e| Error::Other(format!("writing stdout: {e}")))?;

@@ -71,7 +71,11 @@ fn floats(s: &str, n: usize, what: &str) -> Result<Vec<f32>> {
         .split(',')
         .map(|t| t.trim().parse::<f32>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| Error::Input(format!("{what}: expected {n} comma-separated numbers, got \"{s}\"")))?;
+        .map_err(|_| {
+            Error::Input(format!(
+                "{what}: expected {n} comma-separated numbers, got \"{s}\""
+            ))
+        })?;
     if v.len() != n || v.iter().any(|x| !x.is_finite()) {
         return Err(Error::Input(format!(
             "{what}: expected {n} finite comma-separated numbers, got \"{s}\""
@@ -85,11 +89,13 @@ fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
         .iter()
         .filter(|s| !s.trim().is_empty())
         .map(|s| {
-            let (n, c) = s.split_once('=').ok_or_else(|| {
-                Error::Input(format!("--costs: \"{s}\" is not CLASS=N"))
-            })?;
+            let (n, c) = s
+                .split_once('=')
+                .ok_or_else(|| Error::Input(format!("--costs: \"{s}\" is not CLASS=N")))?;
             let c: u8 = c.trim().parse().map_err(|_| {
-                Error::Input(format!("--costs: cost in \"{s}\" must be an integer 0..=255"))
+                Error::Input(format!(
+                    "--costs: cost in \"{s}\" must be an integer 0..=255"
+                ))
             })?;
             Ok((n.trim().to_string(), c))
         })
@@ -179,7 +185,9 @@ pub fn run(a: Args) -> Result<()> {
         None => Segmentation::grid(image.width, image.height, a.cell as usize)?,
     };
     if seg.count() == 0 {
-        return Err(Error::Input("the mask has no segments (all background)".into()));
+        return Err(Error::Input(
+            "the mask has no segments (all background)".into(),
+        ));
     }
     if seg.count() >= u16::MAX as usize {
         return Err(Error::Input(format!(
@@ -227,13 +235,23 @@ pub fn run(a: Args) -> Result<()> {
         .segmentation
         .ids()
         .iter()
-        .map(|&i| if i == perception::segments::NONE { u16::MAX } else { i as u16 })
+        .map(|&i| {
+            if i == perception::segments::NONE {
+                u16::MAX
+            } else {
+                i as u16
+            }
+        })
         .collect();
     png_luma16(&out.join("segment_ids.png"), w, h, seg_ids)?;
     let mut label_ids = Vec::with_capacity(w * h);
     for y in 0..h {
         for x in 0..w {
-            label_ids.push(maps.at(x, y).and_then(|s| s.label).map_or(255u8, |l| l as u8));
+            label_ids.push(
+                maps.at(x, y)
+                    .and_then(|s| s.label)
+                    .map_or(255u8, |l| l as u8),
+            );
         }
     }
     png_luma8(&out.join("label_ids.png"), w, h, label_ids)?;

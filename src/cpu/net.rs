@@ -64,6 +64,8 @@ pub struct Outputs {
     pub terrain_probs: Option<Vec<f32>>,
     /// `batch` friction coefficients, when the weights have a friction head.
     pub friction: Option<Vec<f32>>,
+    /// `batch × XF_STATS` texture statistics of x_f (per-channel mean, then std).
+    pub xf_stats: Vec<f32>,
 }
 
 /// Buffers of one forward pass, kept between calls (allocated for the largest batch seen).
@@ -81,6 +83,7 @@ pub struct Workspace {
     head_a: Vec<f32>,
     head_b: Vec<f32>,
     head_out: Vec<f32>,
+    xf_stats: Vec<f32>,
     batch_cap: usize,
     input: usize,
 }
@@ -125,6 +128,7 @@ impl Workspace {
             self.head_a = vec![0.0; rows * HEAD_HIDDEN[0]];
             self.head_b = vec![0.0; rows * HEAD_HIDDEN[1]];
             self.head_out = vec![0.0; rows * 8];
+            self.xf_stats = vec![0.0; batch * XF_STATS];
         }
     }
 }
@@ -332,6 +336,10 @@ impl CpuNet {
         for d in &self.block2 {
             dense_layer(d, s.x8, BLOCK2_CH, &mut ws.block2, &mut ws.bott2);
         }
+        xf_channel_stats(
+            &ws.block2[..xs * xs * BLOCK2_CH],
+            &mut ws.xf_stats[n * XF_STATS..(n + 1) * XF_STATS],
+        );
         if let Some(t) = taps {
             t.stem = stem_tap.unwrap_or_default();
             t.x8 = nchw(&ws.block2, xs, BLOCK2_CH, &[(0, TRANS1_CH)]);
@@ -439,6 +447,7 @@ impl CpuNet {
             spectrum,
             terrain_probs,
             friction,
+            xf_stats: ws.xf_stats[..batch * XF_STATS].to_vec(),
         }
     }
 }
@@ -544,6 +553,23 @@ fn max_pool_3x3_s2(src: &[f32], w: usize, dst: &mut [f32], wo: usize, ldd: usize
 }
 
 /// Copies channel segments of a channels-last buffer (side `w`, stride `ld`) out as CHW.
+/// x_f's per-channel mean and population standard deviation over its pixels (two passes:
+/// the one-pass formula loses digits when the mean is large against the spread). `block2`
+/// is the channels-last block-2 buffer of one image; x_f is its channels 0..128 and the
+/// last 32.
+fn xf_channel_stats(block2: &[f32], out: &mut [f32]) {
+    let pixels = block2.len() / BLOCK2_CH;
+    let inv = 1.0 / pixels as f32;
+    let chans = (0..TRANS1_CH).chain(BLOCK2_CH - GROWTH..BLOCK2_CH);
+    for (c, ch) in chans.enumerate() {
+        let px = || block2.chunks_exact(BLOCK2_CH).map(|p| p[ch]);
+        let mean = px().sum::<f32>() * inv;
+        let var = px().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv;
+        out[c] = mean;
+        out[FUSE_CH + c] = var.sqrt();
+    }
+}
+
 fn nchw(buf: &[f32], w: usize, ld: usize, segs: &[(usize, usize)]) -> Vec<f32> {
     let c_total: usize = segs.iter().map(|s| s.1).sum();
     let mut out = vec![0.0; c_total * w * w];

@@ -85,6 +85,19 @@ struct SoftmaxParams {
     stride: u32,
 }
 
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct StatsParams {
+    batch: u32,
+    pixels: u32,
+    ld: u32,
+    seg0: u32,
+    seg1_off: u32,
+    channels: u32,
+    out_base: u32,
+    pad: u32,
+}
+
 /// The largest parameter block (bytes); uniform slots are this, rounded to the offset
 /// alignment.
 pub const MAX_PARAMS: usize = std::mem::size_of::<ConvParams>();
@@ -427,6 +440,39 @@ pub fn softmax_op(v: &wgpu::Buffer, rows: usize, k: usize, base: usize, stride: 
         params: bytemuck::bytes_of(&p).to_vec(),
         bufs: vec![v.clone()],
         groups: [u(rows.div_ceil(64)).max(1), 1, 1],
+    }
+}
+
+/// Per-channel mean and std over `pixels` pixels of x_f, read in place from `x` (pixel
+/// stride `ld`: channels `0..seg0` then `seg1_off..`), written at `out_base` of `y` as
+/// `batch` rows of `2 · channels` (means, then standard deviations).
+#[allow(clippy::too_many_arguments)]
+pub fn channel_stats_op(
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    batch: usize,
+    pixels: usize,
+    ld: usize,
+    seg0: usize,
+    seg1_off: usize,
+    channels: usize,
+    out_base: usize,
+) -> OpSpec {
+    let p = StatsParams {
+        batch: u(batch),
+        pixels: u(pixels),
+        ld: u(ld),
+        seg0: u(seg0),
+        seg1_off: u(seg1_off),
+        channels: u(channels),
+        out_base: u(out_base),
+        pad: 0,
+    };
+    OpSpec {
+        key: PipeKey::ChannelStats,
+        params: bytemuck::bytes_of(&p).to_vec(),
+        bufs: vec![x.clone(), y.clone()],
+        groups: [u((batch * channels).div_ceil(64)).max(1), 1, 1],
     }
 }
 

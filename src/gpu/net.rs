@@ -88,6 +88,12 @@ fn feats_ld(s: &Shapes) -> usize {
     round_up(s.flatten(), 4)
 }
 
+/// Where the x_f statistics start in the output buffer (after the spectra, the terrain
+/// probabilities and the friction values of `n` patches).
+fn stats_base(n: usize, k_terrain: usize) -> usize {
+    n * (BANDS_LD + k_terrain + 1)
+}
+
 /// Floats per patch of each activation buffer (input, scratch, block 1, block 2, reduce1,
 /// features, fc1, heads, outputs).
 fn per_patch_floats(s: &Shapes, k_terrain: usize) -> [usize; 9] {
@@ -100,7 +106,7 @@ fn per_patch_floats(s: &Shapes, k_terrain: usize) -> [usize; 9] {
         feats_ld(s),
         BANDS_LD,
         HEAD_HIDDEN[0] + HEAD_HIDDEN[1],
-        BANDS_LD + k_terrain + 1,
+        BANDS_LD + k_terrain + 1 + XF_STATS,
     ]
 }
 
@@ -219,11 +225,13 @@ impl GpuNet {
             spectrum: Vec::with_capacity(batch * BANDS),
             terrain_probs: self.terrain.as_ref().map(|_| Vec::new()),
             friction: self.friction.as_ref().map(|_| Vec::new()),
+            xf_stats: Vec::with_capacity(batch * XF_STATS),
         };
         let mut stats = PassStats::default();
         for (start, n) in chunks(batch, self.chunk) {
             let (o, ms, d) = self.run_chunk(&input[start * img..(start + n) * img], n)?;
             out.spectrum.extend_from_slice(&o.spectrum);
+            out.xf_stats.extend_from_slice(&o.xf_stats);
             if let (Some(a), Some(b)) = (out.terrain_probs.as_mut(), o.terrain_probs) {
                 a.extend(b);
             }
@@ -325,6 +333,7 @@ impl GpuNet {
                 .as_ref()
                 .map(|_| vals[tb..tb + n * kt].to_vec()),
             friction: self.friction.as_ref().map(|_| vals[fb..fb + n].to_vec()),
+            xf_stats: vals[stats_base(n, kt)..stats_base(n, kt) + n * XF_STATS].to_vec(),
         };
         Ok((out, kernel_ms, plan.dispatches.len()))
     }
@@ -345,7 +354,7 @@ impl GpuNet {
         let h1 = storage(d, "fc1", n * pp[6], none);
         let head_a = storage(d, "head_a", n * HEAD_HIDDEN[0], none);
         let head_b = storage(d, "head_b", n * HEAD_HIDDEN[1], none);
-        let out_floats = n * BANDS_LD + n * kt + n;
+        let out_floats = stats_base(n, kt) + n * XF_STATS;
         let out = storage(d, "outputs", out_floats, wgpu::BufferUsages::COPY_SRC);
         let timestamps = self.ctx.has_timestamps().then(|| {
             let q = d.create_query_set(&wgpu::QuerySetDescriptor {
@@ -467,6 +476,17 @@ impl GpuNet {
             },
         ));
         dense_block(&mut ops, &self.block2, &block2, s.x8, BLOCK2_CH);
+        ops.push(channel_stats_op(
+            &block2,
+            &out,
+            n,
+            s.x8 * s.x8,
+            BLOCK2_CH,
+            TRANS1_CH,
+            BLOCK2_CH - GROWTH,
+            FUSE_CH,
+            stats_base(n, kt),
+        ));
         // reduce1 reads x_f in place: channels 0..128 and the last 32 of block 2.
         ops.push(conv_op(
             &self.reduce1,

@@ -13,6 +13,8 @@ pub const FC_WGSL: &str = include_str!("../../shaders/fc.wgsl");
 pub const POOL_WGSL: &str = include_str!("../../shaders/pool.wgsl");
 /// Row softmax.
 pub const SOFTMAX_WGSL: &str = include_str!("../../shaders/softmax.wgsl");
+/// Per-channel mean and standard deviation of x_f (OOD features).
+pub const STATS_WGSL: &str = include_str!("../../shaders/stats.wgsl");
 
 /// One compiled pipeline: the kernel and its substituted tile constant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -31,6 +33,8 @@ pub enum PipeKey {
     MaxPool,
     /// `softmax_rows`.
     Softmax,
+    /// `channel_stats`.
+    ChannelStats,
 }
 
 fn substitute(src: &str, decl: &str, value: u32) -> String {
@@ -55,6 +59,7 @@ impl PipeKey {
             ),
             PipeKey::MaxPool => POOL_WGSL.to_string(),
             PipeKey::Softmax => SOFTMAX_WGSL.to_string(),
+            PipeKey::ChannelStats => STATS_WGSL.to_string(),
         }
     }
 
@@ -65,6 +70,7 @@ impl PipeKey {
             PipeKey::Gemv { .. } => "fc_gemv",
             PipeKey::MaxPool => "max_pool_3x3_s2",
             PipeKey::Softmax => "softmax_rows",
+            PipeKey::ChannelStats => "channel_stats",
         }
     }
 
@@ -81,6 +87,7 @@ impl PipeKey {
         );
         v.push(PipeKey::MaxPool);
         v.push(PipeKey::Softmax);
+        v.push(PipeKey::ChannelStats);
         v
     }
 }
@@ -141,6 +148,7 @@ mod tests {
         validate("activation.wgsl", ACTIVATION_WGSL);
         validate("pool.wgsl", POOL_WGSL);
         validate("softmax.wgsl", SOFTMAX_WGSL);
+        validate("stats.wgsl", STATS_WGSL);
         validate("conv.wgsl", &format!("{ACTIVATION_WGSL}\n{CONV_WGSL}"));
         validate("fc.wgsl", &format!("{ACTIVATION_WGSL}\n{FC_WGSL}"));
     }
@@ -175,6 +183,7 @@ mod tests {
             "fc.wgsl",
             "pool.wgsl",
             "softmax.wgsl",
+            "stats.wgsl",
         ];
         for e in std::fs::read_dir(dir).unwrap() {
             let name = e.unwrap().file_name().to_string_lossy().into_owned();

@@ -24,6 +24,9 @@ pub const TRANS1_CH: usize = 128;
 pub const BLOCK2_CH: usize = TRANS1_CH + BLOCK2_LAYERS * GROWTH;
 /// Channels of the fused tensor x_f = x_8 ⊕ denselayer12's 32 outputs.
 pub const FUSE_CH: usize = TRANS1_CH + GROWTH;
+/// Texture statistics of x_f each pass also returns: every channel's mean over its pixels,
+/// then every channel's standard deviation (population), for the OOD score (`crate::ood`).
+pub const XF_STATS: usize = 2 * FUSE_CH;
 /// reduce1 output channels.
 pub const REDUCE1_CH: usize = 64;
 /// reduce2 output channels.

@@ -156,7 +156,10 @@ mod tests {
         // axis at 30° down from 1 m: ground at x = 1/tan 30°
         let x = 1.0 / c.pitch.tan();
         let (u, v) = c.project(x, 0.0).unwrap();
-        assert!((u - 320.0).abs() < 1e-3 && (v - 240.0).abs() < 1e-3, "{u} {v}");
+        assert!(
+            (u - 320.0).abs() < 1e-3 && (v - 240.0).abs() < 1e-3,
+            "{u} {v}"
+        );
         // left of the robot is left in the image; farther is higher in the image
         assert!(c.project(x, 0.5).unwrap().0 < 320.0);
         assert!(c.project(2.0 * x, 0.0).unwrap().1 < 240.0);

@@ -285,9 +285,25 @@ mod tests {
     #[test]
     fn crop_copies_the_square() {
         let img = Rgb8::new(4, 3, (0..36).collect()).unwrap();
-        let c = crop(&img, Square { x: 1, y: 1, side: 2 }).unwrap();
+        let c = crop(
+            &img,
+            Square {
+                x: 1,
+                y: 1,
+                side: 2,
+            },
+        )
+        .unwrap();
         assert_eq!(c.data, vec![15, 16, 17, 18, 19, 20, 27, 28, 29, 30, 31, 32]);
-        assert!(crop(&img, Square { x: 3, y: 0, side: 2 }).is_err());
+        assert!(crop(
+            &img,
+            Square {
+                x: 3,
+                y: 0,
+                side: 2
+            }
+        )
+        .is_err());
     }
 
     #[test]

@@ -265,7 +265,14 @@ mod tests {
         assert_eq!(seg.count(), 3 * 2);
         assert_eq!(seg.id(9, 6), 5);
         let sq = seg.largest_squares();
-        assert_eq!(sq[0], Some(Square { x: 0, y: 0, side: 4 }));
+        assert_eq!(
+            sq[0],
+            Some(Square {
+                x: 0,
+                y: 0,
+                side: 4
+            })
+        );
         assert_eq!(sq[2].unwrap().side, 2); // the 2-wide last column
         assert_eq!(sq[5].unwrap().side, 2); // 2 × 3 corner cell
         assert!(Segmentation::grid(10, 7, 0).is_err());
