@@ -112,7 +112,7 @@ impl OodStats {
                 "mean, scale and components must have {XF_STATS} values"
             )));
         }
-        if st.scale.iter().any(|s| !(*s > 0.0)) {
+        if st.scale.iter().any(|s| s.is_nan() || *s <= 0.0) {
             return Err(bad("scale must be > 0".into()));
         }
         if st.class_means.is_empty() || st.class_means.iter().any(|c| c.len() != k) {

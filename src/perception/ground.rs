@@ -107,9 +107,10 @@ pub fn ground_grid(
             resolution,
         } => {
             camera.validate()?;
-            if !(range > 0.0 && half_width > 0.0 && resolution > 0.0)
-                || !(range.is_finite() && half_width.is_finite())
-            {
+            let ok = [range, half_width, resolution]
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0);
+            if !ok {
                 return Err(Error::Input(format!(
                     "ground grid range {range} m, half width {half_width} m, resolution {resolution} m must be finite and > 0"
                 )));

@@ -238,7 +238,7 @@ mod tests {
                 .map(|i| {
                     let (x, y) = (i % w, i / w);
                     let r = crate::rng::hash4(seed, x as u32, y as u32, 0);
-                    if r % 9 == 0 {
+                    if r.is_multiple_of(9) {
                         r % 3
                     } else {
                         ((x / 4 + y / 5) % 3) as u32
