@@ -149,6 +149,30 @@ def tiny_checkpoint_bytes(sd16):
     return out.getvalue()
 
 
+def ood_fit_golden(n_per_class=24, classes=4, probes=16, var_kept=0.9):
+    """Synthetic x_f statistics with class structure (low-rank class means + correlated noise),
+    train.py's ood_stats fitted on them and its scores of the fitting and of probe rows."""
+    from train import ood_score, ood_stats
+
+    g = np.random.default_rng(5)
+    d = 320  # rsnet::model::config::XF_STATS
+    basis = g.normal(0, 1, (12, d))
+    means = g.normal(0, 2, (classes, 12)) @ basis
+    mix = g.normal(0, 1, (d, d)) * 0.05 + np.eye(d)
+    n = n_per_class * classes
+    cls = np.repeat(np.arange(classes), n_per_class)
+    noise = g.normal(0, 1, (n, 12)) @ basis + g.normal(0, 0.3, (n, d))
+    fit = (means[cls] + noise @ mix + 5.0).astype(np.float32)
+    probe = (g.normal(0, 3, (probes, 12)) @ basis + g.normal(0, 0.3, (probes, d)) + 5.0).astype(np.float32)
+    st = ood_stats(fit, cls, ["c%d" % i for i in range(classes)], var_kept=var_kept)
+    tensors = {"features_fit": torch.from_numpy(fit), "classes": torch.from_numpy(cls.astype(np.float32)),
+               "features_probe": torch.from_numpy(probe),
+               "scores_fit": torch.from_numpy(ood_score(st, fit).astype(np.float32)),
+               "scores_probe": torch.from_numpy(ood_score(st, probe).astype(np.float32))}
+    return tensors, {"k": st["k"], "var_kept": var_kept, "train_p95": repr(st["train_p95"]),
+                     "train_p99": repr(st["train_p99"]), "classes": classes}
+
+
 def main():
     ap = argparse.ArgumentParser()
     here = os.path.dirname(os.path.abspath(__file__))
@@ -208,6 +232,10 @@ def main():
              {"resize": "torchvision resize bilinear antialias=True", "mean": "0.5", "std": "0.5",
               "torch": torch.__version__})
     stats("golden_preprocess", t, report)
+
+    # --- OOD statistics fit (src/ood.rs OodStats::fit vs train.py ood_stats)
+    t = save(os.path.join(out, "golden_ood_fit.safetensors"), *ood_fit_golden())
+    stats("golden_ood_fit", t, report)
 
     # --- probe
     with open(os.path.join(out, "seeded_probe.json"), "w") as f:

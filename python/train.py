@@ -122,7 +122,7 @@ def ood_stats(feats, classes, labels, var_kept=0.99):
     """Relative Mahalanobis statistics (Ren et al. 2021, arXiv 2106.09022) of the training
     split's x_f statistics (src/ood.rs): standardise, project on the first k principal
     components (the smallest k keeping `var_kept` of the variance - fixed in advance, not
-    tuned on the held-out classes), per-class means, pooled within-class covariance, and the
+    tuned on the held-out classes - and at most (n - C)/2), per-class means, pooled within-class covariance, and the
     training split as one background class. score = min_c d_c - d_0 (squared distances).
     Stored as the JSON metadata value "ood"."""
     f = feats.astype(np.float64)
@@ -130,7 +130,8 @@ def ood_stats(feats, classes, labels, var_kept=0.99):
     x = (f - mean) / scale
     _, sv, vt = np.linalg.svd(x, full_matrices=False)
     ev = np.cumsum(sv ** 2) / np.sum(sv ** 2)
-    k = int(np.searchsorted(ev, var_kept)) + 1
+    # at most (n - C) / 2 components, so the within-class covariance stays estimable
+    k = max(1, min(int(np.searchsorted(ev, var_kept)) + 1, (len(f) - len(labels)) // 2))
     comp = vt[:k]
     z = x @ comp.T
     cm = np.stack([z[classes == c].mean(0) for c in range(len(labels))])
@@ -249,7 +250,12 @@ def main():
     if not a.end_to_end:
         for p in model.backbone.parameters():
             p.requires_grad_(False)
+        import hashlib
+
+        img_hash = hashlib.sha256(b"".join(open(os.path.join(a.data, rows[i]["file"]), "rb").read()
+                                           for i in range(0, len(rows), 97))).hexdigest()
         key = {"n": len(rows), "seed": a.seed, "files": rows[0]["file"] + rows[-1]["file"], "spec": float(spec.sum()),
+               "images": img_hash, "textures": meta.get("texture_mode"),
                "f16": bool(a.f16_stats), "torch": str(torch.__version__)}
         xf = None
         if a.cache and os.path.exists(a.cache):

@@ -162,6 +162,113 @@ impl OodStats {
     }
 }
 
+/// numpy's default percentile (linear interpolation between order statistics).
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    let pos = (sorted.len() - 1) as f64 * q / 100.0;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (pos - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
+impl OodStats {
+    /// Fits the statistics on `features` (`n × XF_STATS`, row i of class `classes[i]` <
+    /// `labels.len()`), keeping the smallest k whose components explain `var_kept` of the
+    /// variance, at most (n − C)/2 — `python/train.py`'s `ood_stats`, so `rsnet finetune`
+    /// can refit them for new classes without Python.
+    pub fn fit(
+        features: &[f32],
+        classes: &[usize],
+        labels: Vec<String>,
+        var_kept: f64,
+    ) -> Result<OodStats> {
+        use nalgebra::{DMatrix, DVector, SymmetricEigen};
+        let (n, d, c) = (classes.len(), XF_STATS, labels.len());
+        let bad = |m: String| Error::Input(format!("fitting OOD statistics: {m}"));
+        if features.len() != n * d || n < 2 || c == 0 {
+            return Err(bad(format!(
+                "{} values for {n} rows of {d} (need ≥ 2 rows and ≥ 1 class)",
+                features.len()
+            )));
+        }
+        if features.iter().any(|v| !v.is_finite()) {
+            return Err(bad("non-finite features".into()));
+        }
+        let mut count = vec![0usize; c];
+        for &k in classes {
+            *count
+                .get_mut(k)
+                .ok_or_else(|| bad(format!("class {k} of {c}")))? += 1;
+        }
+        if let Some(e) = count.iter().position(|&m| m == 0) {
+            return Err(bad(format!("class \"{}\" has no rows", labels[e])));
+        }
+        let x = DMatrix::from_row_slice(n, d, features).map(f64::from);
+        let mean: Vec<f64> = (0..d).map(|j| x.column(j).mean()).collect();
+        let scale: Vec<f64> = (0..d)
+            .map(|j| x.column(j).map(|v| (v - mean[j]).powi(2)).mean().sqrt() + 1e-6)
+            .collect();
+        let z = DMatrix::from_fn(n, d, |i, j| (x[(i, j)] - mean[j]) / scale[j]);
+        // principal axes: eigenvectors of zᵀz, largest eigenvalue first
+        let eig = SymmetricEigen::new(z.transpose() * &z);
+        let mut order: Vec<usize> = (0..d).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let ev: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i].max(0.0)).collect();
+        let total: f64 = ev.iter().sum();
+        let mut acc = 0.0;
+        let by_var = ev
+            .iter()
+            .position(|v| {
+                acc += v;
+                acc / total >= var_kept
+            })
+            .map_or(d, |i| i + 1);
+        let k = by_var.min((n.saturating_sub(c)) / 2).max(1);
+        let comp = DMatrix::from_fn(k, d, |r, j| eig.eigenvectors[(j, order[r])]);
+        let p = &z * comp.transpose(); // n × k
+        let mut cm = DMatrix::zeros(c, k);
+        for i in 0..n {
+            let mut row = cm.row_mut(classes[i]);
+            row += p.row(i) / count[classes[i]] as f64;
+        }
+        let resid = DMatrix::from_fn(n, k, |i, j| p[(i, j)] - cm[(classes[i], j)]);
+        let eye = DMatrix::<f64>::identity(k, k);
+        let within = resid.transpose() * &resid / n as f64 + &eye * 1e-6;
+        let bm: DVector<f64> = DVector::from_fn(k, |j, _| p.column(j).mean());
+        let centred = DMatrix::from_fn(n, k, |i, j| p[(i, j)] - bm[j]);
+        let background = centred.transpose() * &centred / (n - 1) as f64 + &eye * 1e-6;
+        let inv = |m: DMatrix<f64>, what: &str| {
+            m.try_inverse()
+                .ok_or_else(|| bad(format!("{what} covariance is singular")))
+        };
+        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
+            (0..m.nrows())
+                .map(|i| m.row(i).iter().copied().collect())
+                .collect()
+        };
+        let mut st = OodStats {
+            format: FORMAT.into(),
+            k,
+            labels,
+            mean,
+            scale,
+            components: rows(&comp),
+            class_means: rows(&cm),
+            cov_inv: rows(&inv(within, "within-class")?),
+            background_mean: bm.iter().copied().collect(),
+            background_cov_inv: rows(&inv(background, "background")?),
+            train_p95: 0.0,
+            train_p99: 0.0,
+        };
+        let mut s: Vec<f64> = features
+            .chunks_exact(d)
+            .map(|f| st.score(f).map(f64::from))
+            .collect::<Result<_>>()?;
+        s.sort_by(f64::total_cmp);
+        st.train_p95 = percentile(&s, 95.0);
+        st.train_p99 = percentile(&s, 99.0);
+        Ok(st)
+    }
+}
+
 /// Area under the ROC curve of `pos` against `neg`: P(score_pos > score_neg), ties half.
 pub fn auroc(neg: &[f32], pos: &[f32]) -> f64 {
     if neg.is_empty() || pos.is_empty() {

@@ -91,5 +91,10 @@ fn cli_finetune_writes_loadable_weights_with_new_labels() {
         Some(vec!["green".to_string(), "mineral".to_string()])
     );
     assert!(w.meta.trained && w.params.friction.is_some());
-    assert!(w.meta.extra.contains_key("ood") && w.meta.extra.contains_key("finetune_terrain"));
+    assert!(w.meta.extra.contains_key("finetune_terrain"));
+    // OOD statistics refitted for the new classes
+    let st = rsnet::ood::OodStats::from_meta(&w.meta).unwrap().unwrap();
+    assert_eq!(st.labels, ["green", "mineral"]);
+    assert_eq!(st.class_means.len(), 2);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("OOD statistics refitted"));
 }

@@ -220,6 +220,28 @@ pub fn run(a: Args) -> Result<()> {
         Task::Terrain => {
             w.params.terrain = Some(head);
             w.meta.labels = Some(labels.clone());
+            // The OOD statistics describe the classes the head knows: refit them on the
+            // training rows for the new classes (the frozen backbone's features are unchanged).
+            let Targets::Classes { y, .. } = targets(&tr) else {
+                unreachable!("terrain targets are classes")
+            };
+            let feats = &p.xf_stats[..nt * crate::model::config::XF_STATS];
+            match crate::ood::OodStats::fit(feats, &y, labels.clone(), 0.99) {
+                Ok(st) => {
+                    eprintln!(
+                        "rsnet: OOD statistics refitted on the {nt} training patches (k = {}, p99 {:.2})",
+                        st.k, st.train_p99
+                    );
+                    w.meta.extra.insert(
+                        crate::ood::META_KEY.to_string(),
+                        serde_json::to_string(&st).expect("statistics serialise"),
+                    );
+                }
+                Err(e) => {
+                    eprintln!("rsnet: warning: the new weights carry no OOD statistics ({e})");
+                    w.meta.extra.remove(crate::ood::META_KEY);
+                }
+            }
         }
         Task::Friction => w.params.friction = Some(head),
     }

@@ -16,10 +16,12 @@ pub struct Args {
     #[command(flatten)]
     engine: EngineArgs,
     /// Segment mask (PNG, same size as the image): each distinct value is one segment, e.g.
-    /// SAM's masks saved as an index image (8/16-bit grey or RGB). Default: a grid of --cell.
+    /// SAM's masks saved as an index image: 8/16-bit grey, or RGB(A) read as
+    /// `r<<16 | g<<8 | b` (alpha ignored). Default: a grid of --cell.
     #[arg(long, value_name = "MASK")]
     segments: Option<PathBuf>,
-    /// Mask value that belongs to no segment (unsegmented pixels).
+    /// Mask value that belongs to no segment (unsegmented pixels; for RGB masks
+    /// `r<<16 | g<<8 | b`).
     #[arg(long, value_name = "VALUE", requires = "segments")]
     background: Option<u32>,
     /// Side of the grid cells (pixels) when no --segments mask is given.
@@ -40,14 +42,19 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = OutlierCost::Unknown)]
     outliers: OutlierCost,
     /// Top-down projection: metres per image pixel (the default projection).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, conflicts_with = "camera")]
     resolution: f32,
     /// Camera projection onto flat ground instead: `fx,fy,cx,cy,height_m,pitch_deg`
     /// (pinhole, looking forward, pitched down).
     #[arg(long, value_name = "FX,FY,CX,CY,H,PITCH", allow_hyphen_values = true)]
     camera: Option<String>,
     /// Ground grid for --camera: `range_m,half_width_m,resolution_m`.
-    #[arg(long, default_value = "8,4,0.05", value_name = "RANGE,HALF_WIDTH,RES")]
+    #[arg(
+        long,
+        default_value = "8,4,0.05",
+        value_name = "RANGE,HALF_WIDTH,RES",
+        requires = "camera"
+    )]
     ground: String,
     /// Output directory (created).
     #[arg(short, long, value_name = "DIR")]
@@ -203,6 +210,12 @@ pub fn run(a: Args) -> Result<()> {
             engine.weights().origin
         ))
     })?;
+    if labels.len() > 254 {
+        return Err(Error::Input(format!(
+            "{} terrain classes: label_ids.png holds at most 254 (255 = none)",
+            labels.len()
+        )));
+    }
     let mut rules = CostRules::for_labels(&labels, &overrides)?;
     if a.outliers == OutlierCost::Class {
         rules.outlier = None;
@@ -268,8 +281,15 @@ pub fn run(a: Args) -> Result<()> {
     };
     png("labels.png", render::labels_rgb(&maps))?;
     png("friction.png", render::friction_rgb(&maps))?;
-    if let Some(st) = &ood {
-        png("ood.png", render::ood_rgb(&maps, st.train_p99))?;
+    match &ood {
+        Some(st) => png("ood.png", render::ood_rgb(&maps, st.train_p99))?,
+        // no statistics: leave no ood.png from an earlier run behind
+        None => match std::fs::remove_file(out.join("ood.png")) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(Error::io(out.join("ood.png"), e))
+            }
+            _ => {}
+        },
     }
     render::overview_png(
         &out.join("overview.png"),

@@ -552,7 +552,6 @@ fn max_pool_3x3_s2(src: &[f32], w: usize, dst: &mut [f32], wo: usize, ldd: usize
         });
 }
 
-/// Copies channel segments of a channels-last buffer (side `w`, stride `ld`) out as CHW.
 /// x_f's per-channel mean and population standard deviation over its pixels (two passes:
 /// the one-pass formula loses digits when the mean is large against the spread). `block2`
 /// is the channels-last block-2 buffer of one image; x_f is its channels 0..128 and the
@@ -570,6 +569,7 @@ fn xf_channel_stats(block2: &[f32], out: &mut [f32]) {
     }
 }
 
+/// Copies channel segments of a channels-last buffer (side `w`, stride `ld`) out as CHW.
 fn nchw(buf: &[f32], w: usize, ld: usize, segs: &[(usize, usize)]) -> Vec<f32> {
     let c_total: usize = segs.iter().map(|s| s.1).sum();
     let mut out = vec![0.0; c_total * w * w];

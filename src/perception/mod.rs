@@ -74,7 +74,7 @@ pub struct SegmentResult {
     pub probabilities: Option<Vec<f32>>,
     /// Predicted friction coefficient.
     pub friction: Option<f32>,
-    /// OOD score of the spectrum (see [`crate::ood`]).
+    /// OOD score of the patch's x_f texture statistics (see [`crate::ood`]).
     pub ood: Option<f32>,
     /// Whether the OOD score is above the training split's 99th percentile.
     pub outlier: bool,

@@ -86,9 +86,10 @@ pub fn friction_rgb(maps: &TerrainMaps) -> Vec<u8> {
     })
 }
 
-/// OOD score per pixel on the ramp, 0 … 2 × `p99` (the outlier threshold is mid-ramp).
+/// OOD score per pixel on the ramp, 0 … 2 × `p99` (the outlier threshold is mid-ramp; a
+/// non-positive `p99`, possible for a relative distance, ramps over 0 … 1 instead).
 pub fn ood_rgb(maps: &TerrainMaps, p99: f64) -> Vec<u8> {
-    let scale = if p99 > 0.0 { 0.5 / p99 as f32 } else { 0.0 };
+    let scale = if p99 > 0.0 { 0.5 / p99 as f32 } else { 1.0 };
     per_pixel(maps, |x, y| {
         maps.at(x, y)
             .and_then(|s| s.ood)
