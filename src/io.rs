@@ -1,5 +1,16 @@
 //! File output helpers.
 
+/// Encodes `img` as PNG and writes it with [`write_atomic`].
+pub fn write_png_atomic(path: &std::path::Path, img: &image::DynamicImage) -> crate::Result<()> {
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| crate::Error::Image {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+    write_atomic(path, &png)
+}
+
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename, so a
 /// reader never sees a half-written file and a failure leaves the old file intact.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> crate::Result<()> {

@@ -8,7 +8,7 @@ use crate::perception::segments::Segmentation;
 use crate::perception::{self, render, CostRules, MapOptions};
 use crate::preprocess::load_image;
 use serde_json::json;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `rsnet map`.
 #[derive(clap::Args, Debug)]
@@ -144,29 +144,6 @@ fn projection(a: &Args) -> Result<Projection> {
     }
 }
 
-fn png_luma16(path: &Path, w: usize, h: usize, px: Vec<u16>) -> Result<()> {
-    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)
-        .expect("size matches");
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?;
-    crate::io::write_atomic(path, &png)
-}
-
-fn png_luma8(path: &Path, w: usize, h: usize, px: Vec<u8>) -> Result<()> {
-    let img = image::GrayImage::from_raw(w as u32, h as u32, px).expect("size matches");
-    let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?;
-    crate::io::write_atomic(path, &png)
-}
-
 /// Runs `rsnet map`.
 pub fn run(a: Args) -> Result<()> {
     // Check everything cheap before loading weights or running the network.
@@ -256,7 +233,9 @@ pub fn run(a: Args) -> Result<()> {
             }
         })
         .collect();
-    png_luma16(&out.join("segment_ids.png"), w, h, seg_ids)?;
+    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids)
+        .expect("one id per pixel");
+    crate::io::write_png_atomic(&out.join("segment_ids.png"), &seg_ids.into())?;
     let mut label_ids = Vec::with_capacity(w * h);
     for y in 0..h {
         for x in 0..w {
@@ -267,7 +246,9 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
-    png_luma8(&out.join("label_ids.png"), w, h, label_ids)?;
+    let label_ids =
+        image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
+    crate::io::write_png_atomic(&out.join("label_ids.png"), &label_ids.into())?;
     let spectra: Vec<u8> = maps.spectra.iter().flat_map(|v| v.to_le_bytes()).collect();
     crate::io::write_atomic(&out.join("spectra.f32"), &spectra)?;
     let cost = ground_grid(&proj, w, h, |x, y| rules.cost(&maps, x, y))?;

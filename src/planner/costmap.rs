@@ -352,13 +352,7 @@ impl CostMap {
                 img.put_pixel(ix as u32, row as u32, image::Luma([self.get(ix, iy)]));
             }
         }
-        let mut png = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-            .map_err(|e| Error::Image {
-                path: png_path.clone(),
-                msg: e.to_string(),
-            })?;
-        crate::cli::write_atomic(&png_path, &png)?;
+        crate::io::write_png_atomic(&png_path, &img.into())?;
         let yaml = format!(
             "image: {png_name}\nresolution: {}\norigin: [{}, {}, 0.0]\nmode: raw\nnegate: 0\n\
              occupied_thresh: 0.65\nfree_thresh: 0.196\nwidth: {}\nheight: {}\n",
