@@ -122,7 +122,10 @@ pub fn read_mapped(
                 GpuFailure::new(FailureKind::Other, format!("waiting for the GPU: {e}"))
             }
         })?;
-    match rx.try_recv() {
+    // The map callback may run on another thread that polls the same device (several
+    // engines sharing one context): our poll can return before that thread has invoked it,
+    // so wait for the callback rather than expecting it to have run already.
+    match rx.recv_timeout(std::time::Duration::from_secs(60)) {
         Ok(Ok(())) => {}
         Ok(Err(e)) => {
             return Err(if ctx.is_lost() {
