@@ -44,6 +44,15 @@ impl Rgb8 {
 /// Reads a PNG or JPEG (any colour type, converted to RGB8). Declared sizes above
 /// [`MAX_PIXELS`] or [`MAX_SIDE`] are refused before the pixels are decoded.
 pub fn load_image(path: &Path) -> Result<Rgb8> {
+    let img = decode_checked(path)?.into_rgb8();
+    let (w, h) = img.dimensions();
+    Rgb8::new(w as usize, h as usize, img.into_raw())
+}
+
+/// Decodes a PNG or JPEG as it is stored (any colour type), refusing declared sizes above
+/// [`MAX_PIXELS`] or [`MAX_SIDE`] before the pixels are decoded. Every image the crate reads
+/// (patches, segment masks) comes through here.
+pub fn decode_checked(path: &Path) -> Result<image::DynamicImage> {
     let err = |m: String| Error::Image {
         path: path.to_path_buf(),
         msg: m,
@@ -75,12 +84,9 @@ pub fn load_image(path: &Path) -> Result<Rgb8> {
     limits.max_image_height = Some(MAX_SIDE);
     limits.max_alloc = Some(MAX_PIXELS * 8);
     reader.limits(limits);
-    let img = reader
+    reader
         .decode()
-        .map_err(|e| err(format!("cannot decode: {e}")))?
-        .into_rgb8();
-    let (w, h) = img.dimensions();
-    Rgb8::new(w as usize, h as usize, img.into_raw())
+        .map_err(|e| err(format!("cannot decode: {e}")))
 }
 
 const PRECISION_BITS: u32 = 32 - 8 - 2;

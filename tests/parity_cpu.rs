@@ -28,15 +28,7 @@ fn channel_stats(x: &[f32], channels: usize) -> Vec<f32> {
 fn cpu_matches_pytorch_at_64_with_heads() {
     let bytes = golden_bytes("golden_64.safetensors");
     let st = SafeTensors::deserialize(&bytes).unwrap();
-    let p = Params::seeded(
-        1234,
-        64,
-        HeadSpec {
-            terrain: Some(4),
-            friction: true,
-        },
-    )
-    .unwrap();
+    let p = common::golden64_params();
     let net = CpuNet::new(&Folded::new(&p));
     let mut ws = Workspace::default();
     let mut taps = Taps::default();

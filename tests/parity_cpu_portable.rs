@@ -6,7 +6,6 @@ mod common;
 use common::{check, golden_bytes, tensor};
 use rsnet::cpu::{CpuNet, Workspace};
 use rsnet::model::fold::Folded;
-use rsnet::model::{HeadSpec, Params};
 use safetensors::SafeTensors;
 
 #[test]
@@ -16,15 +15,7 @@ fn portable_kernels_match_pytorch() {
     assert!(!rsnet::cpu::gemm::has_avx512());
     let bytes = golden_bytes("golden_64.safetensors");
     let st = SafeTensors::deserialize(&bytes).unwrap();
-    let p = Params::seeded(
-        1234,
-        64,
-        HeadSpec {
-            terrain: Some(4),
-            friction: true,
-        },
-    )
-    .unwrap();
+    let p = common::golden64_params();
     let out = CpuNet::new(&Folded::new(&p)).forward(
         &mut Workspace::default(),
         &tensor(&st, "input"),

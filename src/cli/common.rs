@@ -82,3 +82,28 @@ impl EngineArgs {
         open_engine(self.weights.load()?, self.backend)
     }
 }
+
+/// A progress bar over `len` items: `[label ]bar pos/len unit rate eta`.
+pub fn progress_bar(len: u64, label: &str, unit: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    let sep = if label.is_empty() { "" } else { " " };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{label}{sep}{{bar:40}} {{pos}}/{{len}} {unit} {{per_sec}} {{eta}}"
+        ))
+        .expect("template"),
+    );
+    bar
+}
+
+/// `n` comma-separated finite numbers given to `--flag`, or an error naming the flag.
+pub fn parse_floats(s: &str, n: usize, flag: &str) -> Result<Vec<f32>> {
+    let v: std::result::Result<Vec<f32>, _> =
+        s.split(',').map(|t| t.trim().parse::<f32>()).collect();
+    match v {
+        Ok(v) if v.len() == n && v.iter().all(|x| x.is_finite()) => Ok(v),
+        _ => Err(crate::Error::Input(format!(
+            "--{flag} must be {n} finite comma-separated numbers (got {s:?})"
+        ))),
+    }
+}

@@ -85,13 +85,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     let mut engine = open_engine(weights, a.engine.backend)?;
     let all: Vec<usize> = va.iter().chain(&ho).copied().collect();
-    let bar = indicatif::ProgressBar::new(all.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "eval {bar:40} {pos}/{len} patches {per_sec} {eta}",
-        )
-        .expect("template"),
-    );
+    let bar = super::common::progress_bar(all.len() as u64, "eval", "patches");
     let p = predict(&mut engine, &ds, &all, a.batch as usize, Some(&bar))?;
     bar.finish_and_clear();
     let nv = va.len();

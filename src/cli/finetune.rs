@@ -160,13 +160,7 @@ pub fn run(a: Args) -> Result<()> {
     // Spectra from the frozen network.
     let mut engine = super::common::open_engine(weights, a.backend)?;
     let all: Vec<usize> = tr.iter().chain(&va).copied().collect();
-    let bar = indicatif::ProgressBar::new(all.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "spectra {bar:40} {pos}/{len} patches {per_sec} {eta}",
-        )
-        .expect("template"),
-    );
+    let bar = super::common::progress_bar(all.len() as u64, "spectra", "patches");
     let p = predict(&mut engine, &ds, &all, 16, Some(&bar))?;
     bar.finish_and_clear();
     let nt = tr.len();

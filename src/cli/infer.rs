@@ -33,11 +33,7 @@ pub fn run(a: Args) -> Result<()> {
     let labels = engine.weights().meta.labels.clone();
     let trained = engine.weights().meta.trained;
     let ood = crate::ood::OodStats::from_meta(&engine.weights().meta)?;
-    let bar = indicatif::ProgressBar::new(a.images.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} patches {per_sec} {eta}")
-            .expect("template"),
-    );
+    let bar = super::common::progress_bar(a.images.len() as u64, "", "patches");
     let stdout = std::io::stdout();
     let mut failures = 0usize;
     for (chunk_i, chunk) in a.images.chunks(a.batch as usize).enumerate() {

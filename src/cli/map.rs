@@ -1,7 +1,7 @@
 //! `rsnet map`: an image (and optionally its segment mask) → terrain, friction and OOD maps
 //! aligned with the image, and a ground cost map `rsnet plan` reads.
 
-use super::common::EngineArgs;
+use super::common::{parse_floats, EngineArgs};
 use crate::error::{Error, Result};
 use crate::perception::ground::{ground_grid, PinholeCamera, Projection};
 use crate::perception::segments::Segmentation;
@@ -73,24 +73,6 @@ pub enum OutlierCost {
     Class,
 }
 
-fn floats(s: &str, n: usize, what: &str) -> Result<Vec<f32>> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|_| {
-            Error::Input(format!(
-                "{what}: expected {n} comma-separated numbers, got \"{s}\""
-            ))
-        })?;
-    if v.len() != n || v.iter().any(|x| !x.is_finite()) {
-        return Err(Error::Input(format!(
-            "{what}: expected {n} finite comma-separated numbers, got \"{s}\""
-        )));
-    }
-    Ok(v)
-}
-
 fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
     items
         .iter()
@@ -123,8 +105,8 @@ fn projection(a: &Args) -> Result<Projection> {
             })
         }
         Some(c) => {
-            let v = floats(c, 6, "--camera")?;
-            let g = floats(&a.ground, 3, "--ground")?;
+            let v = parse_floats(c, 6, "camera")?;
+            let g = parse_floats(&a.ground, 3, "ground")?;
             let camera = PinholeCamera {
                 fx: v[0],
                 fy: v[1],
@@ -205,17 +187,11 @@ pub fn run(a: Args) -> Result<()> {
         min_side: a.min_side,
         batch: a.batch as usize,
     };
-    let n_todo = seg
-        .largest_squares()
-        .iter()
-        .filter(|s| s.is_some_and(|s| s.side >= opts.min_side.max(1)))
-        .count();
-    let bar = indicatif::ProgressBar::new(n_todo as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} segments {per_sec} {eta}")
-            .expect("template"),
-    );
-    let maps = perception::map_image(&mut engine, &image, seg, &opts, |n| bar.inc(n as u64))?;
+    let bar = super::common::progress_bar(0, "", "segments");
+    let maps = perception::map_image(&mut engine, &image, seg, &opts, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
     bar.finish_and_clear();
 
     let (w, h) = (image.width, image.height);

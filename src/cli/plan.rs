@@ -1,5 +1,6 @@
 //! `rsnet plan` (one planning problem → trajectory JSON) and `rsnet bench planner`.
 
+use crate::cli::common::parse_floats;
 use crate::cli::BackendArg;
 use crate::planner::{self, CostMap, PlannerConfig, State};
 use crate::{Error, Result};
@@ -55,17 +56,6 @@ pub struct BenchArgs {
     /// Timed cycles (after 10 warm-up cycles).
     #[arg(long, default_value_t = 200)]
     pub iters: usize,
-}
-
-fn parse_floats(s: &str, n: usize, what: &str) -> Result<Vec<f32>> {
-    let v: std::result::Result<Vec<f32>, _> =
-        s.split(',').map(|t| t.trim().parse::<f32>()).collect();
-    match v {
-        Ok(v) if v.len() == n => Ok(v),
-        _ => Err(Error::Planner(format!(
-            "--{what} must be {n} comma-separated numbers (got {s:?})"
-        ))),
-    }
 }
 
 /// Runs `rsnet plan`.

@@ -40,7 +40,14 @@ impl PinholeCamera {
             Ok(())
         } else {
             Err(Error::Input(format!(
-                "camera {self:?}: focal lengths and height must be > 0, |pitch| < 90°, all finite"
+                "camera: focal lengths and height must be finite and > 0 and |pitch| < 90° \
+                 (got fx {}, fy {}, cx {}, cy {}, height {} m, pitch {}°)",
+                self.fx,
+                self.fy,
+                self.cx,
+                self.cy,
+                self.height,
+                self.pitch.to_degrees()
             )))
         }
     }

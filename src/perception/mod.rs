@@ -126,14 +126,14 @@ pub fn crop(image: &Rgb8, sq: Square) -> Result<Rgb8> {
 }
 
 /// Classifies every segment of `image`: its largest square is cropped, resized to the
-/// network input and run through `engine` in batches; `progress` is called with the number
-/// of patches done after each batch.
+/// network input and run through `engine` in batches; `progress(done, total)` is called
+/// before the first batch and after each one, with patches done and patches to do.
 pub fn map_image(
     engine: &mut Engine,
     image: &Rgb8,
     seg: Segmentation,
     opts: &MapOptions,
-    mut progress: impl FnMut(usize),
+    mut progress: impl FnMut(usize, usize),
 ) -> Result<TerrainMaps> {
     if (seg.width(), seg.height()) != (image.width, image.height) {
         return Err(Error::Input(format!(
@@ -181,6 +181,7 @@ pub fn map_image(
         .collect();
     let b = crate::model::config::BANDS;
     let mut spectra = Vec::with_capacity(todo.len() * b);
+    progress(0, todo.len());
     for chunk in todo.chunks(opts.batch.max(1)) {
         let crops = chunk
             .iter()
@@ -206,7 +207,7 @@ pub fn map_image(
                 s.outlier = f64::from(score) > st.train_p99;
             }
         }
-        progress(chunk.len());
+        progress(spectra.len() / b, todo.len());
     }
     Ok(TerrainMaps {
         segmentation: seg,

@@ -92,18 +92,14 @@ impl Segmentation {
         })
     }
 
-    /// Reads a mask image (8- or 16-bit grey, or RGB with value `r<<16 | g<<8 | b`).
+    /// Reads a mask image (8- or 16-bit grey, or RGB with value `r<<16 | g<<8 | b`), with the
+    /// same size limits as patches ([`crate::preprocess::decode_checked`]).
     pub fn load(path: &Path, background: Option<u32>) -> Result<Self> {
         let err = |m: String| Error::Image {
             path: path.to_path_buf(),
             msg: m,
         };
-        let img = image::ImageReader::open(path)
-            .map_err(|e| Error::io(path, e))?
-            .with_guessed_format()
-            .map_err(|e| err(format!("cannot read: {e}")))?
-            .decode()
-            .map_err(|e| err(format!("cannot decode the mask: {e}")))?;
+        let img = crate::preprocess::decode_checked(path)?;
         let (w, h) = (img.width() as usize, img.height() as usize);
         let values: Vec<u32> = match &img {
             image::DynamicImage::ImageLuma8(g) => g.pixels().map(|p| p.0[0] as u32).collect(),

@@ -59,3 +59,17 @@ pub fn check(name: &str, got: &[f32], want: &[f32], tol: f32) {
     eprintln!("{name}: max abs error {e:.2e} × max|ref|");
     assert!(e <= tol, "{name}: max abs error {e} × max|ref| > {tol}");
 }
+
+/// The parameters `golden_64.safetensors` was computed with (python/make_goldens.py): seeded-v1
+/// seed 1234, input 64, a 4-class terrain head and a friction head.
+pub fn golden64_params() -> rsnet::model::Params {
+    rsnet::model::Params::seeded(
+        1234,
+        64,
+        rsnet::model::HeadSpec {
+            terrain: Some(4),
+            friction: true,
+        },
+    )
+    .unwrap()
+}
