@@ -51,14 +51,18 @@ pub fn spectra_png(path: &Path, title: &str, series: &[(&str, &[f32])]) -> Resul
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 20))
             .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
+            .x_label_area_size(48)
+            .y_label_area_size(70)
             .build_cartesian_2d(wavelength_nm(0)..wavelength_nm(BANDS - 1), 0f32..ymax)
             .map_err(|e| draw(e.to_string()))?;
         chart
             .configure_mesh()
             .x_desc("wavelength (nm)")
-            .y_desc("normalised counts")
+            .y_desc("predicted reflectance (normalised counts, 0–1)")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.2}"))
+            .axis_desc_style(("sans-serif", 15))
+            .label_style(("sans-serif", 13))
             .draw()
             .map_err(|e| draw(e.to_string()))?;
         for (i, (name, s)) in series.iter().enumerate() {

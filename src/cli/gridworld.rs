@@ -38,9 +38,13 @@ pub struct Args {
     /// Terrain weight (cost per metre on a cell of cost 252).
     #[arg(long)]
     pub w_terrain: Option<f32>,
-    /// Write a PNG of the last episode: map, a sample of rollouts, both paths.
-    #[arg(long)]
+    /// Write a PNG of one episode (--plot-episode): map in metres, cost colour bar, 60 sampled
+    /// rollouts, both planners' paths, legend.
+    #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
+    /// Which episode --plot shows, 1..=episodes (default: the last).
+    #[arg(long, value_name = "N")]
+    pub plot_episode: Option<u32>,
     /// Print `{"baseline": {...}, "terrain_aware": {...}}` instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -50,6 +54,13 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         return Err(Error::Planner("--episodes must be at least 1".into()));
+    }
+    let shown = a.plot_episode.unwrap_or(a.episodes);
+    if !(1..=a.episodes).contains(&shown) {
+        return Err(Error::Input(format!(
+            "--plot-episode must be between 1 and --episodes ({}), got {shown}",
+            a.episodes
+        )));
     }
     let d = if a.vanilla {
         PlannerConfig::vanilla()
@@ -80,7 +91,7 @@ pub fn run(a: Args) -> Result<()> {
     );
     let (start, goal) = (gw::world_start(), gw::world_goal());
     let (mut eb, mut ea): (Vec<Episode>, Vec<Episode>) = (Vec::new(), Vec::new());
-    let mut last_map = free.clone();
+    let mut shown_map = free.clone();
     for ep in 0..a.episodes {
         let truth = gw::world_map(gw::patch_center(a.seed, ep));
         eb.push(gw::run_episode(
@@ -100,39 +111,73 @@ pub fn run(a: Args) -> Result<()> {
             gw::TIME_LIMIT_S,
         )?);
         bar.inc(1);
-        last_map = truth;
+        if ep + 1 == shown {
+            shown_map = truth;
+        }
     }
     bar.finish_and_clear();
     if let Some(out) = &a.plot {
         // A sample of one cycle's rollouts from the start (CPU planner: same samples).
-        let mut cp = CpuPlanner::new(cfg.clone(), &last_map)?;
+        let mut cp = CpuPlanner::new(cfg.clone(), &shown_map)?;
         let mut plan_start = start;
-        for _ in 0..20 {
+        const CYCLES: usize = 20;
+        for _ in 0..CYCLES {
             let p = cp.plan(plan_start, goal)?;
             plan_start = p.trajectory[1];
         }
-        let rollouts: Vec<_> = (0..cfg.samples.min(60))
+        let n_roll = cfg.samples.min(60);
+        let rollouts: Vec<_> = (0..n_roll)
             .map(|i| cp.sample_trajectory(i * (cfg.samples / 60).max(1), plan_start))
             .collect();
-        let (pb, pa) = (&eb.last().unwrap().path, &ea.last().unwrap().path);
-        plot::render(
-            &last_map,
-            &rollouts,
-            &[
-                plot::PathSpec {
-                    poses: pb,
-                    rgb: [40, 80, 230],
-                },
-                plot::PathSpec {
-                    poses: pa,
-                    rgb: [230, 40, 40],
-                },
-            ],
-            Some(start),
-            Some(goal),
-            960,
-            out,
-        )?;
+        let (b, t) = (&eb[shown as usize - 1], &ea[shown as usize - 1]);
+        let outcome = |e: &Episode| {
+            if e.success {
+                format!(
+                    "goal in {:.1} s,\n{:.1} m on the patch, path cost {:.1}",
+                    e.time_s, e.patch_distance_m, e.path_cost
+                )
+            } else if e.entered_lethal {
+                "hit an obstacle".to_string()
+            } else {
+                format!("no goal in {:.0} s", gw::TIME_LIMIT_S)
+            }
+        };
+        let paths = [
+            plot::PathSpec {
+                poses: &b.path,
+                rgb: [40, 80, 230],
+                width: 3,
+                label: format!("geometry-only: {}", outcome(b)),
+            },
+            plot::PathSpec {
+                poses: &t.path,
+                rgb: [230, 40, 40],
+                width: 3,
+                label: format!("terrain-aware: {}", outcome(t)),
+            },
+        ];
+        let scene = plot::Scene {
+            title: format!(
+                "Grid world, episode {shown} of {} (seed {}): patch of cost {}, {}",
+                a.episodes,
+                a.seed,
+                gw::PATCH_COST,
+                if a.vanilla {
+                    "vanilla MPPI"
+                } else {
+                    "Smooth MPPI"
+                }
+            ),
+            rollouts: &rollouts,
+            rollout_label: format!(
+                "{n_roll} of {} sampled rollouts\n(terrain-aware, cycle {CYCLES})",
+                cfg.samples
+            ),
+            paths: &paths,
+            start: Some(start),
+            goal: Some(goal),
+        };
+        plot::render(&shown_map, &scene, 960, out)?;
     }
     let (sb, sa) = (Summary::of(&eb), Summary::of(&ea));
     if a.json {

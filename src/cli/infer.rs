@@ -1,11 +1,15 @@
-//! `rsnet infer`: spectra (and terrain class, friction) for image files, one JSON line each.
+//! `rsnet infer`: spectra (and terrain class, friction, OOD score) for image files: one
+//! human line each on a terminal, one JSON line each when piped, with `--json`, or into
+//! `--output FILE.jsonl`.
 
 use super::common::{open_engine, EngineArgs};
+use crate::engine::BatchOutputs;
 use crate::error::{Error, Result};
+use crate::model::config::wavelength_nm;
+use crate::ood::OodStats;
 use crate::preprocess::load_image;
-use serde_json::json;
-use std::io::Write;
-use std::path::PathBuf;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `rsnet infer`.
 #[derive(clap::Args, Debug)]
@@ -18,6 +22,17 @@ pub struct Args {
     /// Write a PNG plot of each spectrum into this directory.
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
+    /// Print one JSON line per image on stdout (the default when stdout is not a terminal
+    /// and there is no --output).
+    #[arg(long, conflicts_with = "summary")]
+    json: bool,
+    /// Print one human-readable line per image on stdout (the default on a terminal and
+    /// with --output).
+    #[arg(long)]
+    summary: bool,
+    /// Also write the JSON lines into this file (written atomically when the run ends).
+    #[arg(long, short = 'o', value_name = "FILE.jsonl")]
+    output: Option<PathBuf>,
     /// PNG or JPEG patches (any size; each is resized to the network input).
     #[arg(required = true, value_name = "IMAGE")]
     images: Vec<PathBuf>,
@@ -32,9 +47,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     let labels = engine.weights().meta.labels.clone();
     let trained = engine.weights().meta.trained;
-    let ood = crate::ood::OodStats::from_meta(&engine.weights().meta)?;
+    let ood = OodStats::from_meta(&engine.weights().meta)?;
+    let mut sink = Sink::new(&a)?;
     let bar = super::common::progress_bar(a.images.len() as u64, "", "patches");
-    let stdout = std::io::stdout();
     let mut failures = 0usize;
     for (chunk_i, chunk) in a.images.chunks(a.batch as usize).enumerate() {
         let mut imgs = Vec::new();
@@ -56,52 +71,17 @@ pub fn run(a: Args) -> Result<()> {
             continue;
         }
         let out = engine.run_images(&imgs)?;
-        let mut lock = stdout.lock();
         for (i, p) in paths.iter().enumerate() {
-            let mut obj = json!({
-                "image": p.display().to_string(),
-                "backend": out.backend.name(),
-                "trained": trained,
-                "spectrum": out.spectrum(i),
-            });
-            if let (Some(probs), Some(labels)) = (out.terrain_probs(i), &labels) {
-                let k = out.terrain_class(i).expect("non-empty head");
-                let map: serde_json::Map<String, serde_json::Value> = labels
-                    .iter()
-                    .zip(probs)
-                    .map(|(l, p)| (l.clone(), json!(p)))
-                    .collect();
-                obj["terrain"] = json!({"label": labels[k], "probabilities": map});
-            }
-            if let Some(mu) = out.friction(i) {
-                obj["friction"] = json!(mu);
-            }
-            if let Some(st) = &ood {
-                let score = st.score(out.xf_stats(i))?;
-                obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
-            }
-            writeln!(lock, "{obj}").map_err(|e| Error::Other(format!("writing stdout: {e}")))?;
+            let rec = Record::new(p, &out, i, trained, labels.as_deref(), ood.as_ref())?;
+            bar.suspend(|| sink.write(&rec))?;
             if let Some(d) = &a.plot {
-                let stem = p
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                let file = d.join(format!(
-                    "{:04}_{stem}.spectrum.png",
-                    chunk_i * a.batch as usize + i
-                ));
-                let title = format!(
-                    "{} — predicted spectrum{}",
-                    p.display(),
-                    if trained { "" } else { " (untrained weights)" }
-                );
-                crate::plot::spectra_png(&file, &title, &[("", out.spectrum(i))])?;
+                plot_spectrum(d, chunk_i * a.batch as usize + i, p, &rec)?;
             }
         }
-        drop(lock);
         bar.inc(chunk.len() as u64);
     }
     bar.finish_and_clear();
+    sink.finish()?;
     if failures > 0 {
         return Err(Error::Other(format!(
             "{failures} of {} images could not be read",
@@ -109,4 +89,207 @@ pub fn run(a: Args) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// Writes `DIR/NNNN_<stem>.spectrum.png`: the spectrum against wavelength, titled with the
+/// image and what the heads say about it.
+fn plot_spectrum(dir: &Path, index: usize, path: &Path, rec: &Record) -> Result<()> {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let file = dir.join(format!("{index:04}_{stem}.spectrum.png"));
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| rec.image.clone());
+    let mut what = vec![];
+    if let Some((label, p)) = rec.top_class() {
+        what.push(format!("{label} (p {p:.2})"));
+    }
+    if let Some(mu) = rec.friction {
+        what.push(format!("μ {mu:.2}"));
+    }
+    if rec.ood.as_ref().is_some_and(|o| o.outlier) {
+        what.push("OOD outlier".into());
+    }
+    if !rec.trained {
+        what.push("untrained weights".into());
+    }
+    let title = if what.is_empty() {
+        format!("{name}: predicted spectrum")
+    } else {
+        format!("{name}: predicted spectrum — {}", what.join(", "))
+    };
+    crate::plot::spectra_png(&file, &title, &[("", rec.spectrum)])
+}
+
+/// One image's result: the JSON line's fields, in the order they are printed (the spectrum
+/// last, so the start of a line stays readable).
+#[derive(serde::Serialize)]
+struct Record<'a> {
+    image: String,
+    backend: &'static str,
+    trained: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    terrain: Option<Terrain<'a>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    friction: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ood: Option<Ood>,
+    spectrum: &'a [f32],
+}
+
+#[derive(serde::Serialize)]
+struct Terrain<'a> {
+    label: &'a str,
+    /// Class name → probability, in the head's class order.
+    #[serde(serialize_with = "serialize_probabilities")]
+    probabilities: (&'a [String], &'a [f32]),
+}
+
+fn serialize_probabilities<S: serde::Serializer>(
+    p: &(&[String], &[f32]),
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    s.collect_map(p.0.iter().zip(p.1))
+}
+
+#[derive(serde::Serialize)]
+struct Ood {
+    score: f32,
+    train_p99: f64,
+    outlier: bool,
+}
+
+impl<'a> Record<'a> {
+    fn new(
+        path: &Path,
+        out: &'a BatchOutputs,
+        i: usize,
+        trained: bool,
+        labels: Option<&'a [String]>,
+        ood: Option<&OodStats>,
+    ) -> Result<Record<'a>> {
+        let terrain = match (out.terrain_probs(i), out.terrain_class(i), labels) {
+            (Some(probs), Some(k), Some(labels)) => Some(Terrain {
+                label: &labels[k],
+                probabilities: (labels, probs),
+            }),
+            _ => None,
+        };
+        let ood = match ood {
+            Some(st) => {
+                let score = st.score(out.xf_stats(i))?;
+                Some(Ood {
+                    score,
+                    train_p99: st.train_p99,
+                    outlier: f64::from(score) > st.train_p99,
+                })
+            }
+            None => None,
+        };
+        Ok(Record {
+            image: path.display().to_string(),
+            backend: out.backend.name(),
+            trained,
+            terrain,
+            friction: out.friction(i),
+            ood,
+            spectrum: out.spectrum(i),
+        })
+    }
+
+    /// The predicted class and its probability.
+    fn top_class(&self) -> Option<(&str, f32)> {
+        let t = self.terrain.as_ref()?;
+        let k = t.probabilities.0.iter().position(|l| l == t.label)?;
+        Some((t.label, t.probabilities.1[k]))
+    }
+
+    /// The JSON line (f32 values printed as f32: `0.05`, not `0.05000000074505806`).
+    fn json(&self) -> String {
+        serde_json::to_string(self).expect("plain data")
+    }
+
+    /// One line for a person: file, class and its probability, μ, OOD verdict, the
+    /// spectrum's range, mean and peak.
+    fn summary(&self) -> String {
+        let mut parts = vec![];
+        if let Some((label, p)) = self.top_class() {
+            parts.push(format!("{label} (p {p:.2})"));
+        }
+        if let Some(mu) = self.friction {
+            parts.push(format!("μ {mu:.2}"));
+        }
+        if let Some(o) = &self.ood {
+            let verdict = if o.outlier {
+                "OUTLIER, above"
+            } else {
+                "in distribution, p99"
+            };
+            parts.push(format!("OOD {:.2} ({verdict} {:.2})", o.score, o.train_p99));
+        }
+        let (lo, hi, peak) = self.spectrum.iter().enumerate().fold(
+            (f32::INFINITY, f32::NEG_INFINITY, 0usize),
+            |(lo, hi, pk), (b, &v)| {
+                let pk = if v > hi { b } else { pk };
+                (lo.min(v), hi.max(v), pk)
+            },
+        );
+        let mean = self.spectrum.iter().sum::<f32>() / self.spectrum.len() as f32;
+        parts.push(format!(
+            "spectrum {lo:.3}–{hi:.3} (mean {mean:.3}, peak at {:.0} nm)",
+            wavelength_nm(peak)
+        ));
+        let untrained = if self.trained {
+            ""
+        } else {
+            "  [untrained weights: not meaningful]"
+        };
+        format!("{}: {}{untrained}", self.image, parts.join(", "))
+    }
+}
+
+/// Where results go: stdout (JSON lines or human lines) and the `--output` file.
+struct Sink {
+    stdout_json: bool,
+    file: Option<crate::io::AtomicFile>,
+}
+
+impl Sink {
+    fn new(a: &Args) -> Result<Sink> {
+        let piped = !std::io::stdout().is_terminal();
+        Ok(Sink {
+            stdout_json: a.json || (piped && !a.summary && a.output.is_none()),
+            file: a
+                .output
+                .as_deref()
+                .map(crate::io::AtomicFile::create)
+                .transpose()?,
+        })
+    }
+
+    fn write(&mut self, rec: &Record) -> Result<()> {
+        let json = rec.json();
+        if let Some(f) = &mut self.file {
+            f.write_all(json.as_bytes())?;
+            f.write_all(b"\n")?;
+        }
+        let line = if self.stdout_json {
+            json
+        } else {
+            rec.summary()
+        };
+        writeln!(std::io::stdout().lock(), "{line}")
+            .map_err(|e| Error::Other(format!("writing stdout: {e}")))
+    }
+
+    /// Publishes the `--output` file (also after unreadable images: it holds the others).
+    fn finish(&mut self) -> Result<()> {
+        match self.file.take() {
+            Some(f) => f.commit(),
+            None => Ok(()),
+        }
+    }
 }

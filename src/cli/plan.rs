@@ -2,6 +2,7 @@
 
 use crate::cli::common::parse_floats;
 use crate::cli::BackendArg;
+use crate::planner::plot::{PathSpec, Scene};
 use crate::planner::{self, CostMap, PlannerConfig, State};
 use crate::{Error, Result};
 use std::path::PathBuf;
@@ -36,8 +37,9 @@ pub struct Args {
     /// Vanilla MPPI instead of Smooth MPPI.
     #[arg(long)]
     pub vanilla: bool,
-    /// Also write a PNG of the map, the best rollout and the plan.
-    #[arg(long)]
+    /// Also write a PNG of the map (axes in metres, cost colour bar), the best rollout, the
+    /// plan, start and goal.
+    #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
 }
 
@@ -94,30 +96,74 @@ pub fn run(a: Args) -> Result<()> {
     for _ in 1..a.iters {
         plan = p.plan(start, goal)?;
     }
+    let desc = p.backend();
+    let backend = BackendFields::of(&desc);
     if let Some(out) = &a.plot {
         let best = plan.best_trajectory.clone().unwrap_or_default();
-        planner::plot::render(
-            &map,
-            &[best],
-            &[planner::plot::PathSpec {
+        let paths = [
+            PathSpec {
                 poses: &plan.trajectory,
                 rgb: [220, 30, 30],
-            }],
-            Some(start),
-            Some(goal),
-            800,
-            out,
-        )?;
+                width: 5,
+                label: "plan (the optimised controls)".into(),
+            },
+            PathSpec {
+                poses: &best,
+                rgb: [40, 80, 230],
+                width: 2,
+                label: format!("best sampled rollout (cost {:.1})", plan.min_cost),
+            },
+        ];
+        let map_name = a
+            .map
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let scene = Scene {
+            title: format!(
+                "rsnet plan on {map_name}: {}, K = {}, T = {} × {} s, {} iterations",
+                variant_title(cfg.variant),
+                cfg.samples,
+                cfg.horizon,
+                cfg.dt,
+                a.iters
+            ),
+            rollouts: &[],
+            rollout_label: String::new(),
+            paths: &paths,
+            start: Some(start),
+            goal: Some(goal),
+        };
+        planner::plot::render(&map, &scene, 800, out)?;
     }
-    let json = serde_json::json!({
-        "backend": p.backend(),
-        "variant": planner::cpu::variant_name(cfg.variant),
-        "dt": cfg.dt,
-        "min_cost": plan.min_cost,
-        "control": plan.control,
-        "controls": plan.controls,
-        "trajectory": plan.trajectory,
-    });
+    // A struct keeps the field order; serde_json prints its f32 fields as f32 (`0.05`).
+    #[derive(serde::Serialize)]
+    struct Out<'a> {
+        #[serde(flatten)]
+        backend: BackendFields<'a>,
+        variant: &'static str,
+        samples: usize,
+        horizon: usize,
+        iters: usize,
+        dt: f32,
+        min_cost: f32,
+        control: planner::Control,
+        controls: &'a [planner::Control],
+        trajectory: &'a [State],
+    }
+    let out = Out {
+        backend,
+        variant: planner::cpu::variant_name(cfg.variant),
+        samples: cfg.samples,
+        horizon: cfg.horizon,
+        iters: a.iters,
+        dt: cfg.dt,
+        min_cost: plan.min_cost,
+        control: plan.control,
+        controls: &plan.controls,
+        trajectory: &plan.trajectory,
+    };
+    let json = serde_json::to_string(&out).expect("plain data");
     println!("{json}");
     Ok(())
 }
@@ -136,9 +182,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         return Err(Error::Planner("--iters must be at least 1".into()));
     }
     let mut p = planner::new_planner(a.backend, cfg, &map)?;
-    let backend = p.backend();
+    let desc = p.backend();
     eprintln!(
-        "rsnet bench planner: {backend}, K={} T={}",
+        "rsnet bench planner: {desc}, K={} T={}",
         a.samples, a.horizon
     );
     for _ in 0..10 {
@@ -155,9 +201,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let median = times[times.len() / 2];
     // A struct keeps the field order (what, backend, samples, horizon, …, ms_per_cycle).
     #[derive(serde::Serialize)]
-    struct Out {
+    struct Out<'a> {
         what: &'static str,
-        backend: String,
+        #[serde(flatten)]
+        backend: BackendFields<'a>,
         samples: usize,
         horizon: usize,
         iters: usize,
@@ -167,7 +214,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     }
     let out = Out {
         what: "planner",
-        backend,
+        backend: BackendFields::of(&desc),
         samples: a.samples,
         horizon: a.horizon,
         iters: a.iters,
@@ -177,4 +224,41 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     };
     println!("{}", serde_json::to_string(&out).expect("plain data"));
     Ok(())
+}
+
+/// `"backend": "cpu"` or `"gpu"` as `rsnet infer` prints it, plus `"threads"` (CPU) or
+/// `"adapter"` (GPU), from the planner's one-line description (`cpu (2 threads)`,
+/// `gpu <adapter>`).
+#[derive(serde::Serialize, Debug, PartialEq)]
+pub(crate) struct BackendFields<'a> {
+    backend: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    threads: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    adapter: Option<&'a str>,
+}
+
+impl<'a> BackendFields<'a> {
+    pub(crate) fn of(desc: &'a str) -> BackendFields<'a> {
+        match desc.strip_prefix("gpu") {
+            Some(rest) => BackendFields {
+                backend: "gpu",
+                threads: None,
+                adapter: Some(rest.trim()).filter(|s| !s.is_empty()),
+            },
+            None => BackendFields {
+                backend: "cpu",
+                threads: Some(rayon::current_num_threads()),
+                adapter: None,
+            },
+        }
+    }
+}
+
+/// The variant's name in a picture's title.
+fn variant_title(v: planner::Variant) -> &'static str {
+    match v {
+        planner::Variant::Smooth => "Smooth MPPI",
+        planner::Variant::Vanilla => "vanilla MPPI",
+    }
 }
