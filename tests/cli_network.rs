@@ -227,6 +227,163 @@ fn bench_network_ends_with_a_json_line() {
     assert!(last["ms_per_batch"].as_f64().unwrap() > 0.0);
 }
 
+/// `rsnet` in the source tree with the bundled default weights (trained, with heads and OOD
+/// statistics).
+fn rsnet_bundled() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rsnet"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env_remove("RSNET_WEIGHTS_DIR");
+    c
+}
+
+fn subset(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data/test_subset/img")
+        .join(name)
+}
+
+/// Significant digits of a JSON number token (`0.0123` → 3, `3.4139893e-7` → 8).
+fn significant_digits(tok: &str) -> usize {
+    let mantissa = tok.split(['e', 'E']).next().unwrap();
+    let digits: String = mantissa.chars().filter(|c| c.is_ascii_digit()).collect();
+    digits
+        .trim_start_matches('0')
+        .trim_end_matches('0')
+        .len()
+        .max(1)
+}
+
+#[test]
+fn infer_summary_lines_agree_with_the_json_lines_written_to_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let jsonl = dir.path().join("results.jsonl");
+    let images = [subset("sand_0002.png"), subset("grass_0003.png")];
+    let (code, stdout, stderr) = run(rsnet_bundled()
+        .args(["infer", "--backend", "cpu", "--summary", "--output"])
+        .arg(&jsonl)
+        .args(&images));
+    assert_eq!(code, 0, "{stderr}");
+    // The file holds one JSON line per image; nothing else is left in the folder.
+    let text = std::fs::read_to_string(&jsonl).unwrap();
+    let recs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(recs.len(), 2);
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        1,
+        "no temporary file left"
+    );
+    // stdout: one human line per image, saying what the JSON says.
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 2, "{stdout}");
+    for (line, rec) in lines.iter().zip(&recs) {
+        assert!(!line.contains('{'), "a summary, not JSON: {line}");
+        let image = rec["image"].as_str().unwrap();
+        assert!(line.starts_with(&format!("{image}: ")), "{line}");
+        let label = rec["terrain"]["label"].as_str().unwrap();
+        let p = rec["terrain"]["probabilities"][label].as_f64().unwrap();
+        assert!(line.contains(&format!("{label} (p {p:.2})")), "{line}");
+        let mu = rec["friction"].as_f64().unwrap();
+        assert!(line.contains(&format!("μ {mu:.2}")), "{line}");
+        let ood = &rec["ood"];
+        let score = ood["score"].as_f64().unwrap();
+        assert!(line.contains(&format!("OOD {score:.2}")), "{line}");
+        assert_eq!(
+            line.contains("OUTLIER"),
+            ood["outlier"].as_bool().unwrap(),
+            "{line}"
+        );
+        let s: Vec<f64> = rec["spectrum"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let (lo, hi) = s
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+        assert!(
+            line.contains(&format!("spectrum {lo:.3}–{hi:.3}")),
+            "{line}"
+        );
+    }
+    // --json puts the same lines on stdout.
+    let (code, json_out, stderr) = run(rsnet_bundled()
+        .args(["infer", "--backend", "cpu", "--json"])
+        .args(&images));
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(json_out, text);
+}
+
+#[test]
+fn infer_json_numbers_are_printed_as_f32() {
+    let (code, stdout, stderr) = run(rsnet_bundled()
+        .args(["infer", "--backend", "cpu"])
+        .arg(subset("sand_0002.png")));
+    assert_eq!(code, 0, "{stderr}");
+    let line = stdout.trim();
+    // An f32 needs at most 9 significant digits; widened to f64 first it printed 17.
+    let body = line.split("\"spectrum\":[").nth(1).unwrap();
+    let body = &body[..body.find(']').unwrap()];
+    let toks: Vec<&str> = body.split(',').collect();
+    assert_eq!(toks.len(), 1550);
+    for t in toks {
+        assert!(significant_digits(t) <= 9, "{t}");
+        let v: f32 = t.parse().unwrap();
+        assert!(v >= 0.0 && v.is_finite(), "{t}");
+    }
+    let friction = line.split("\"friction\":").nth(1).unwrap();
+    let friction = &friction[..friction.find([',', '}']).unwrap()];
+    assert!(significant_digits(friction) <= 9, "{friction}");
+}
+
+#[test]
+fn usage_errors_exit_2_and_runtime_errors_exit_1() {
+    let img = subset("sand_0002.png");
+    for args in [
+        vec!["infer"],
+        vec!["infer", "--bogus", "x.png"],
+        vec!["infer", "--batch", "0", "x.png"],
+        vec!["infer", "--json", "--summary", img.to_str().unwrap()],
+        vec!["plan", "--map", "m.yaml"],
+        vec!["no-such-command"],
+    ] {
+        let (code, stdout, stderr) = run(rsnet_bundled().args(&args));
+        assert_eq!(code, 2, "{args:?}: {stderr}");
+        assert!(
+            stdout.is_empty() && stderr.contains("error"),
+            "{args:?}: {stderr}"
+        );
+    }
+    let (code, _, stderr) = run(rsnet_bundled().args(["infer", "--backend", "cpu", "missing.png"]));
+    assert_eq!(code, 1, "{stderr}");
+    assert!(
+        stderr.contains("rsnet: error:") && stderr.contains("missing.png"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn wrong_label_count_says_how_many_classes_the_head_has() {
+    let (code, stdout, stderr) = run(rsnet_bundled()
+        .args(["infer", "--backend", "cpu"])
+        .arg(subset("sand_0002.png")));
+    assert_eq!(code, 0, "{stderr}");
+    let rec: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let k = rec["terrain"]["probabilities"].as_object().unwrap().len();
+    assert_ne!(k, 2);
+    let (code, _, stderr) = run(rsnet_bundled()
+        .args(["infer", "--backend", "cpu", "--labels", "a,b"])
+        .arg(subset("sand_0002.png")));
+    assert_eq!(code, 1, "{stderr}");
+    assert!(
+        stderr.contains("2 names") && stderr.contains(&format!("has {k} classes")),
+        "{stderr}"
+    );
+}
+
 fn crc32(data: &[u8]) -> u32 {
     let mut c = 0xffff_ffffu32;
     for &b in data {

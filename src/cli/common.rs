@@ -28,8 +28,33 @@ impl WeightsArgs {
                 if let Some(l) = &self.labels {
                     // Re-check the override against the default's head.
                     let p = std::path::Path::new(&w.origin).to_path_buf();
-                    if w.params.terrain.as_ref().map(|h| h.outputs()) != Some(l.len()) {
-                        return Err(crate::Error::weights(p, format!("{} labels given but the default weights' terrain head does not have {} classes", l.len(), l.len())));
+                    match w.params.terrain.as_ref().map(|h| h.outputs()) {
+                        None => {
+                            return Err(crate::Error::weights(
+                                p,
+                                format!(
+                                    "--labels gives {} names but the default weights have no terrain head",
+                                    l.len()
+                                ),
+                            ))
+                        }
+                        Some(k) if k != l.len() => {
+                            let stored = w
+                                .meta
+                                .labels
+                                .as_ref()
+                                .map(|s| format!(" ({})", s.join(",")))
+                                .unwrap_or_default();
+                            return Err(crate::Error::weights(
+                                p,
+                                format!(
+                                    "--labels gives {} names ({}) but the default weights' terrain head has {k} classes{stored}",
+                                    l.len(),
+                                    l.join(",")
+                                ),
+                            ));
+                        }
+                        Some(_) => {}
                     }
                     w.meta.labels = Some(l.clone());
                 }
@@ -71,7 +96,7 @@ pub struct EngineArgs {
     #[command(flatten)]
     /// Which weights.
     pub weights: WeightsArgs,
-    /// Backend: auto (a hardware GPU if usable, else the CPU), cpu or gpu.
+    /// Where the network runs.
     #[arg(long, value_enum, default_value_t = super::BackendArg::Auto)]
     pub backend: super::BackendArg,
 }

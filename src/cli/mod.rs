@@ -15,7 +15,13 @@ pub mod plan;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
 #[derive(Parser, Debug)]
-#[command(name = "rsnet", version, about)]
+#[command(
+    name = "rsnet",
+    version,
+    about,
+    after_help = "Exit status: 0 success; 1 an error while running (printed as `rsnet: error: …`); \
+                  2 a usage error (unknown flag, bad value). Details: docs/cli.md."
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -23,7 +29,8 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Predict spectra (and terrain class, friction) for image patches: one JSON line each.
+    /// Predict spectra, terrain class, friction and OOD score for image patches: one line each
+    /// (human on a terminal, JSON when piped or with --json).
     Infer(infer::Args),
     /// Terrain, friction and OOD maps of an image (per segment), and a ground cost map for `plan`.
     Map(map::Args),
@@ -67,12 +74,15 @@ pub fn main() -> i32 {
 /// `--backend` values shared by every subcommand that computes.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum BackendArg {
-    /// The GPU when an adapter exists, else the CPU (and say so).
+    /// A hardware GPU when one is usable, else the CPU (and say why on stderr). Software
+    /// adapters (lavapipe/llvmpipe, WARP) are declined, being slower than the CPU path, unless
+    /// RSNET_AUTO_SOFTWARE_GPU=1.
     #[default]
     Auto,
     /// The multi-threaded CPU path.
     Cpu,
-    /// The wgpu/WGSL path; an error when no adapter exists.
+    /// The wgpu/WGSL path on any adapter, software ones included; an error when there is
+    /// none.
     Gpu,
 }
 

@@ -262,3 +262,21 @@ fn variant_title(v: planner::Variant) -> &'static str {
         planner::Variant::Vanilla => "vanilla MPPI",
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::BackendFields;
+
+    #[test]
+    fn backend_fields_split_the_planner_description() {
+        let cpu = BackendFields::of("cpu (2 threads)");
+        assert_eq!(cpu.backend, "cpu");
+        assert_eq!(cpu.threads, Some(rayon::current_num_threads()));
+        assert_eq!(cpu.adapter, None);
+        let gpu = BackendFields::of("gpu NVIDIA H100 (Vulkan)");
+        assert_eq!(
+            (gpu.backend, gpu.threads, gpu.adapter),
+            ("gpu", None, Some("NVIDIA H100 (Vulkan)"))
+        );
+    }
+}
