@@ -19,33 +19,64 @@ fn main() -> Result<(), rsnet::Error> {
         .map(|p| load_image(p.as_ref()))
         .collect::<Result<_, _>>()?;
     let patches = if images.is_empty() {
+        println!("[perception] no images given: 4 synthetic colour gradients stand in for camera patches");
         synthetic_patches(4)
     } else {
         images
     };
 
     let mut engine = Engine::new(weights, BackendChoice::Auto)?;
-    eprintln!(
-        "backend: {} {}",
+    let w = engine.weights();
+    println!(
+        "[perception] weights {} ({}), backend {}{}",
+        w.origin,
+        if w.meta.trained {
+            "trained"
+        } else {
+            "untrained: outputs not meaningful"
+        },
         engine.backend().name(),
-        engine.note().unwrap_or("")
+        engine.note().map(|n| format!(" ({n})")).unwrap_or_default()
     );
+    let labels = engine.weights().meta.labels.clone().unwrap_or_default();
+    let ood = rsnet::ood::OodStats::from_meta(&engine.weights().meta)?;
     for frame in 0..3 {
         let t = std::time::Instant::now();
         let out = engine.run_images(&patches)?;
-        let labels = engine.weights().meta.labels.clone();
-        for i in 0..out.len() {
-            let peak = out.spectrum(i).iter().cloned().fold(0f32, f32::max);
-            let class = out
-                .terrain_class(i)
-                .and_then(|k| labels.as_ref().map(|l| l[k].clone()));
-            println!("frame {frame} patch {i}: spectrum peak {peak:.3}, terrain {class:?}, friction {:?}", out.friction(i));
-        }
-        eprintln!(
-            "frame {frame}: {} patches in {:.1} ms",
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        println!(
+            "[perception] frame {frame}: {} patches in {ms:.1} ms ({:.1} Hz)",
             out.len(),
-            t.elapsed().as_secs_f64() * 1e3
+            1e3 / ms
         );
+        for i in 0..out.len() {
+            let terrain = match (out.terrain_class(i), out.terrain_probs(i)) {
+                (Some(k), Some(p)) => format!(
+                    "{} ({:.0} %)",
+                    labels.get(k).map_or("?", |s| s.as_str()),
+                    100.0 * p[k]
+                ),
+                _ => "no terrain head".into(),
+            };
+            let friction = out
+                .friction(i)
+                .map_or("no friction head".into(), |mu| format!("μ {mu:.2}"));
+            let novelty = match &ood {
+                Some(st) => {
+                    let s = st.score(out.xf_stats(i))?;
+                    if f64::from(s) > st.train_p99 {
+                        format!(", UNFAMILIAR surface (OOD {s:.1} > {:.1})", st.train_p99)
+                    } else {
+                        String::new()
+                    }
+                }
+                None => String::new(),
+            };
+            let peak = out.spectrum(i).iter().cloned().fold(0f32, f32::max);
+            println!(
+                "[perception]   patch {i}: {terrain}, {friction}, reflectance peak {peak:.2}{novelty}"
+            );
+        }
     }
     Ok(())
 }
