@@ -30,7 +30,8 @@ pub struct Args {
     /// with --output).
     #[arg(long)]
     summary: bool,
-    /// Also write the JSON lines into this file (written atomically when the run ends).
+    /// Also write the JSON lines into this file (its folder is created; the file is written
+    /// atomically when the run ends).
     #[arg(long, short = 'o', value_name = "FILE.jsonl")]
     output: Option<PathBuf>,
     /// PNG or JPEG patches (any size; each is resized to the network input).
@@ -75,7 +76,9 @@ pub fn run(a: Args) -> Result<()> {
             let rec = Record::new(p, &out, i, trained, labels.as_deref(), ood.as_ref())?;
             bar.suspend(|| sink.write(&rec))?;
             if let Some(d) = &a.plot {
-                plot_spectrum(d, chunk_i * a.batch as usize + i, p, &rec)?;
+                // Numbered by position on the command line, also when an earlier image failed.
+                let k = chunk.iter().position(|q| q == *p).unwrap_or(i);
+                plot_spectrum(d, chunk_i * a.batch as usize + k, p, &rec)?;
             }
         }
         bar.inc(chunk.len() as u64);
@@ -260,6 +263,11 @@ struct Sink {
 impl Sink {
     fn new(a: &Args) -> Result<Sink> {
         let piped = !std::io::stdout().is_terminal();
+        if let Some(dir) = a.output.as_deref().and_then(Path::parent) {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            }
+        }
         Ok(Sink {
             stdout_json: a.json || (piped && !a.summary && a.output.is_none()),
             file: a
