@@ -1,6 +1,8 @@
 //! `rsnet plan` and `rsnet gridworld` as a user runs them: the JSON they print, the pictures
 //! they draw, and their errors.
 
+mod common;
+
 use rsnet::planner::CostMap;
 use std::path::Path;
 use std::process::Command;
@@ -174,4 +176,46 @@ fn gridworld_plots_the_chosen_episode_with_both_planners() {
     ]);
     assert_eq!(code, 1);
     assert!(stderr.contains("--plot-episode"), "{stderr}");
+}
+
+#[test]
+fn plan_on_the_gpu_names_its_adapter_and_agrees_with_the_cpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let yaml = band_map(dir.path());
+    let plan = |backend: &str| -> serde_json::Value {
+        let (code, stdout, stderr) = rsnet(&[
+            "plan",
+            "--map",
+            yaml.to_str().unwrap(),
+            "--start",
+            "0.3,1.0,0",
+            "--goal",
+            "3.7,1.0",
+            "--backend",
+            backend,
+            "--samples",
+            "256",
+            "--horizon",
+            "40",
+            "--iters",
+            "2",
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        serde_json::from_str(stdout.trim()).unwrap()
+    };
+    let (g, c) = (plan("gpu"), plan("cpu"));
+    assert_eq!(g["backend"], "gpu");
+    assert!(!g["adapter"].as_str().unwrap().is_empty());
+    assert!(g.get("threads").is_none());
+    // Same noise on both backends: the same first command up to float reassociation.
+    for k in ["v", "w"] {
+        let (a, b) = (
+            g["control"][k].as_f64().unwrap(),
+            c["control"][k].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-3, "{k}: gpu {a} cpu {b}");
+    }
 }
