@@ -132,3 +132,31 @@ pub fn parse_floats(s: &str, n: usize, flag: &str) -> Result<Vec<f32>> {
         ))),
     }
 }
+
+/// An f32 as a JSON number with the f32's shortest digits (`0.05`). `json!(x)` widens an
+/// f32 to f64 first and prints `0.05000000074505806`; serialising a struct with f32 fields
+/// through `serde_json::to_string` needs no help.
+pub fn json_f32(x: f32) -> serde_json::Value {
+    // The f32's shortest decimal, read back as f64, prints with the same digits.
+    match serde_json::Number::from_f64(format!("{x}").parse::<f64>().unwrap_or(f64::NAN)) {
+        Some(n) => serde_json::Value::Number(n),
+        None => serde_json::Value::Null,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::json_f32;
+
+    #[test]
+    fn json_f32_prints_the_f32_digits() {
+        assert_eq!(json_f32(0.05).to_string(), "0.05");
+        assert_eq!(json_f32(-3.4139893e-7).to_string(), "-3.4139893e-7");
+        assert_eq!(json_f32(2.0).to_string(), "2.0");
+        assert_eq!(json_f32(f32::NAN), serde_json::Value::Null);
+        assert_eq!(
+            serde_json::json!(0.05f32).to_string(),
+            "0.05000000074505806"
+        );
+    }
+}
