@@ -1,5 +1,6 @@
-// Shared by the MPPI kernels (prepended to each): the uniform block and the math that the
-// CPU planner mirrors (src/planner/config.rs GpuParams, noise.rs, dynamics.rs).
+// Shared by the MPPI kernels (prepended to each): the uniform block and the stats block
+// (mirrored field for field by GpuParams in src/planner/config.rs and MppiStats in
+// src/planner/gpu.rs; a unit test compares names, offsets and sizes through naga).
 
 struct Params {
     samples: u32,
@@ -34,7 +35,15 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> P: Params;
 
+// What the weights kernel finds and the update kernel and the host read. The best sample's
+// index is a u32 (as float bits, indices below 2^23 would be subnormal floats, which GPUs
+// may flush to zero).
+struct Stats {
+    min_cost: f32,
+    best: u32,
+    weight_sum: f32,
+    _pad: u32,
+}
+
 // Layout of the `out` buffer the host reads back: [0, 2T) the new control sequence
-// (t*2 + channel), then 4 stats words (min cost, best sample as bits, weight sum, 0), then
-// [2T + 4, 4T + 4) the best sample's actions.
-const STATS_WORDS: u32 = 4u;
+// (t*2 + channel), then [2T, 4T) the best sample's actions.

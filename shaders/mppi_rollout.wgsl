@@ -82,8 +82,37 @@ fn cell_at(idx: u32) -> u32 {
     return (map_cells[idx >> 2u] >> ((idx & 3u) * 8u)) & 0xffu;
 }
 
+// The cost terms, one function each (Nav2's critics without the plugins), mirrored by the
+// functions of the same names in src/planner/cost.rs. A step's cost is added in this order:
+// smoothness, goal, then (terrain + lethal/unknown); the terminal goal term once at the end.
+
+// Smoothness: w_smooth·‖a_t − a_{t−1}‖² of the action change (dv, dω).
+fn smoothness_cost(dv: f32, dw: f32) -> f32 {
+    return P.w_smooth * (dv * dv + dw * dw);
+}
+
+// Goal (running): w_goal per metre of distance to the goal per second.
+fn goal_cost(d: f32) -> f32 {
+    return P.w_goal * d * P.dt;
+}
+
+// Goal (terminal): w_terminal per metre of distance left at the end of the horizon.
+fn terminal_cost(d: f32) -> f32 {
+    return P.w_terminal * d;
+}
+
+// Terrain: the cell's cost per metre (w_terrain·c/252 for c ≤ 252) times the metres driven.
+fn terrain_cost(cell: u32, dist: f32) -> f32 {
+    return lut[cell] * dist;
+}
+
+// Lethal/unknown: a per-step cost for inscribed, lethal (and off-map) or unknown cells.
+fn lethal_unknown_cost(cell: u32) -> f32 {
+    return lut[256u + cell];
+}
+
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn mppi_rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
     let k = gid.x;
     // No barriers in this kernel, so the early return is safe.
     if (k >= P.samples) {
@@ -135,7 +164,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         actions[(T + t) * K + k] = w;
         let dv = v - pv;
         let dw = w - pw;
-        c = c + P.w_smooth * (dv * dv + dw * dw);
+        c = c + smoothness_cost(dv, dw);
         pv = v;
         pw = w;
         // Translate, then rotate (sin θ, cos θ) by ω·dt (dynamics::step).
@@ -148,7 +177,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let dx = x - P.gx;
         let dy = y - P.gy;
         d = sqrt(dx * dx + dy * dy);
-        c = c + P.w_goal * d * dt;
+        c = c + goal_cost(d);
         let fx = floor((x - P.origin_x) * P.inv_res);
         let fy = floor((y - P.origin_y) * P.inv_res);
         let inside = fx >= 0.0 && fy >= 0.0 && fx < fw && fy < fh;
@@ -157,7 +186,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             cell = cell_at(u32(i32(fy)) * P.map_w + u32(i32(fx)));
         }
         let dist = abs(v) * dt;
-        c = c + (lut[cell] * dist + lut[256u + cell]);
+        c = c + (terrain_cost(cell, dist) + lethal_unknown_cost(cell));
     }
-    costs[k] = c + P.w_terminal * d;
+    costs[k] = c + terminal_cost(d);
 }

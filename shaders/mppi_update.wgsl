@@ -1,11 +1,11 @@
 // The weighted update: one workgroup per (channel, step) row i = ch*T + t sums
 // w_k · a_k[t][ch] over the K samples (strided partial sums, then a tree), writes the new
-// sequence and the best sample's action to `out`, and the next cycle's nominal — shifted by
+// sequence and the best sample's action (index `stats.best`) to `out`, and the next cycle's nominal — shifted by
 // one step with the last action repeated (warm start) unless P.shift == 0.
 
 @group(0) @binding(1) var<storage, read> actions: array<f32>;   // [(ch*T + t)*K + k]
 @group(0) @binding(2) var<storage, read> weights: array<f32>;
-@group(0) @binding(3) var<storage, read> stats: array<f32>;
+@group(0) @binding(3) var<storage, read> stats: Stats;
 @group(0) @binding(4) var<storage, read_write> nominal: array<f32>; // [t*2 + ch]
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
 
@@ -13,7 +13,7 @@ const WG: u32 = 256u;
 var<workgroup> s_acc: array<f32, 256>;
 
 @compute @workgroup_size(256)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+fn mppi_update(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     // One workgroup per row; the dispatch is exactly 2T workgroups, so `row` is uniform.
     let T = P.horizon;
     let K = P.samples;
@@ -38,8 +38,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     let a = s_acc[0];
     out[t * 2u + ch] = a;
-    let best = bitcast<u32>(stats[1]);
-    out[2u * T + STATS_WORDS + t * 2u + ch] = actions[base + best];
+    out[2u * T + t * 2u + ch] = actions[base + stats.best];
     if (P.shift != 0u) {
         if (t > 0u) {
             nominal[(t - 1u) * 2u + ch] = a;
@@ -49,11 +48,5 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         }
     } else {
         nominal[t * 2u + ch] = a;
-    }
-    if (row == 0u) {
-        out[2u * T] = stats[0];
-        out[2u * T + 1u] = stats[1];
-        out[2u * T + 2u] = stats[2];
-        out[2u * T + 3u] = 0.0;
     }
 }

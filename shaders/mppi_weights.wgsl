@@ -1,11 +1,11 @@
-// One workgroup: min cost (and its sample, lowest index on ties), then the weights
+// One workgroup: min cost (and its sample, lowest index on ties; a u32), then the weights
 // w_k = exp(-(c_k - min)/λ) / Σ. Tree reductions in workgroup memory; every barrier is in
 // uniform control flow (loop bounds depend only on the uniform block and constants), and no
 // subgroup size is assumed.
 
 @group(0) @binding(1) var<storage, read> costs: array<f32>;
 @group(0) @binding(2) var<storage, read_write> weights: array<f32>;
-@group(0) @binding(3) var<storage, read_write> stats: array<f32>; // min, best (bits), sum, 0
+@group(0) @binding(3) var<storage, read_write> stats: Stats;
 
 const WG: u32 = 256u;
 var<workgroup> s_min: array<f32, 256>;
@@ -13,7 +13,7 @@ var<workgroup> s_idx: array<u32, 256>;
 var<workgroup> s_sum: array<f32, 256>;
 
 @compute @workgroup_size(256)
-fn main(@builtin(local_invocation_index) li: u32) {
+fn mppi_weights(@builtin(local_invocation_index) li: u32) {
     var m = 3.4028235e38;
     var mi = 0xffffffffu;
     for (var k = li; k < P.samples; k = k + WG) {
@@ -59,9 +59,11 @@ fn main(@builtin(local_invocation_index) li: u32) {
         weights[k] = weights[k] * inv;
     }
     if (li == 0u) {
-        stats[0] = cmin;
-        stats[1] = bitcast<f32>(s_idx[0]);
-        stats[2] = total;
-        stats[3] = 0.0;
+        stats.min_cost = cmin;
+        // No sample compares below +max (all NaN or all infinite): sample 0, as on the CPU,
+        // never an index past the end.
+        stats.best = select(s_idx[0], 0u, s_idx[0] >= P.samples);
+        stats.weight_sum = total;
+        stats._pad = 0u;
     }
 }

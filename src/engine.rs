@@ -12,45 +12,17 @@
 //! # Ok::<(), rsnet::Error>(())
 //! ```
 
+use crate::backend::{self, NoteSink};
 use crate::cpu::{CpuNet, Outputs, Taps, Workspace};
 use crate::error::{Error, Result};
-use crate::gpu::{FailureKind, GpuContext, GpuNet, PassStats};
+use crate::gpu::{GpuContext, GpuNet, PassStats};
 use crate::model::config::BANDS;
 use crate::model::fold::Folded;
 use crate::preprocess::{to_input, Rgb8};
 use crate::weights::Weights;
 use std::sync::Arc;
 
-/// Which backend to use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum BackendChoice {
-    /// The GPU when an adapter is usable, else the CPU.
-    #[default]
-    Auto,
-    /// The CPU path.
-    Cpu,
-    /// The GPU path; an error when there is no usable adapter.
-    Gpu,
-}
-
-/// The backend an engine runs on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    /// Multi-threaded CPU kernels.
-    Cpu,
-    /// wgpu/WGSL kernels.
-    Gpu,
-}
-
-impl Backend {
-    /// "cpu" or "gpu", as the JSON outputs spell it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Cpu => "cpu",
-            Backend::Gpu => "gpu",
-        }
-    }
-}
+pub use crate::backend::{Backend, BackendChoice};
 
 /// A loaded network, ready to run batches.
 pub struct Engine {
@@ -60,8 +32,10 @@ pub struct Engine {
     gpu: Option<GpuNet>,
     choice: BackendChoice,
     backend: Backend,
-    /// Why the engine runs on the CPU when the GPU was acceptable (for the user's stderr).
+    /// Which adapter runs the network, or why the engine runs on the CPU.
     note: Option<String>,
+    /// Receives the notes of later fallbacks (the CLI prints them).
+    sink: Option<NoteSink>,
     /// Preprocessed input of `run_images`, reused across calls.
     input_buf: Vec<f32>,
 }
@@ -116,14 +90,9 @@ impl BatchOutputs {
 impl Engine {
     /// Packs the weights for the chosen backend. With [`BackendChoice::Gpu`] and no usable
     /// adapter this is an error; with `Auto` it falls back to the CPU and records why
-    /// ([`Engine::note`]).
+    /// ([`Engine::note`]). The rule is [`crate::backend::select`]'s.
     pub fn new(weights: Weights, choice: BackendChoice) -> Result<Engine> {
-        let ctx = match choice {
-            BackendChoice::Cpu => Err(Error::Gpu("not requested".into())),
-            BackendChoice::Auto => GpuContext::for_auto(),
-            BackendChoice::Gpu => GpuContext::shared(),
-        };
-        Engine::with_gpu_context(weights, choice, ctx)
+        Engine::with_gpu_context(weights, choice, backend::gpu_context(choice))
     }
 
     /// As [`Engine::new`], on a given GPU context (or the error opening one produced).
@@ -135,56 +104,30 @@ impl Engine {
     ) -> Result<Engine> {
         let folded = Folded::new(&weights.params);
         let cpu = CpuNet::new(&folded);
-        let (gpu, note) = match choice {
-            BackendChoice::Cpu => (None, None),
-            BackendChoice::Gpu => {
-                let ctx = ctx.map_err(|e| {
-                    Error::Gpu(format!(
-                        "--backend gpu, but {}",
-                        e.to_string().trim_start_matches("GPU: ")
-                    ))
-                })?;
-                let name = ctx.describe();
-                let net = GpuNet::new(ctx, &folded)
-                    .map_err(|e| Error::Gpu(format!("cannot run the network on {name}: {e}")))?;
-                (Some(net), Some(format!("on {name}")))
-            }
-            BackendChoice::Auto => match ctx {
-                Err(e) => (
-                    None,
-                    Some(format!(
-                        "no usable GPU: {}; using the CPU",
-                        e.to_string().trim_start_matches("GPU: ")
-                    )),
-                ),
-                Ok(ctx) => {
-                    let name = ctx.describe();
-                    match GpuNet::new(ctx, &folded) {
-                        Ok(net) => (Some(net), Some(format!("on {name}"))),
-                        Err(e) => (
-                            None,
-                            Some(format!(
-                                "GPU {name} cannot run the network ({e}); using the CPU"
-                            )),
-                        ),
-                    }
-                }
-            },
-        };
+        let sel = backend::select(choice, ctx, "the network", |ctx| {
+            GpuNet::new(ctx, &folded).map_err(Error::from)
+        })?;
         Ok(Engine {
             weights,
             cpu,
             ws: Workspace::default(),
-            backend: if gpu.is_some() {
+            backend: if sel.gpu.is_some() {
                 Backend::Gpu
             } else {
                 Backend::Cpu
             },
-            gpu,
+            gpu: sel.gpu,
             choice,
-            note,
+            note: sel.note,
+            sink: None,
             input_buf: Vec::new(),
         })
+    }
+
+    /// Installs a callback for the notes of later fallbacks (a batch redone on the CPU);
+    /// each is also in that batch's [`BatchOutputs::note`].
+    pub fn set_note_sink(&mut self, sink: NoteSink) {
+        self.sink = Some(sink);
     }
 
     /// Dispatches per pass and kernel time of the last GPU batch (None on the CPU).
@@ -248,19 +191,21 @@ impl Engine {
                         note: None,
                     })
                 }
-                Err(e) if self.choice == BackendChoice::Auto => {
-                    let msg = if e.kind == FailureKind::DeviceLost {
+                Err(e) => {
+                    let Some(fb) = backend::runtime_fallback(self.choice, &e, "batch", false)
+                    else {
+                        return Err(e.into());
+                    };
+                    if fb.abandon_gpu {
                         self.gpu = None;
                         self.backend = Backend::Cpu;
-                        format!("GPU failed ({e}); this batch and later ones run on the CPU")
-                    } else {
-                        format!("GPU failed ({e}); this batch was redone on the CPU")
-                    };
-                    eprintln!("rsnet: {msg}");
-                    self.note = Some(msg.clone());
-                    note = Some(msg);
+                    }
+                    if let Some(sink) = self.sink.as_mut() {
+                        sink(&fb.note);
+                    }
+                    self.note = Some(fb.note.clone());
+                    note = Some(fb.note);
                 }
-                Err(e) => return Err(e.into()),
             }
         }
         let raw = self.cpu.forward(&mut self.ws, input, batch, None);

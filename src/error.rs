@@ -2,6 +2,7 @@
 //! arguments, no GPU) is a variant with a message that names the file or tensor involved;
 //! the CLI prints it and exits non-zero. Nothing a user can feed in panics.
 
+pub use crate::gpu::failure::{FailureKind, GpuFailure};
 use std::path::PathBuf;
 
 /// Errors of the rsnet engine, planner and tools.
@@ -26,9 +27,10 @@ pub enum Error {
     /// Input of the wrong size or with non-finite values.
     #[error("invalid input: {0}")]
     Input(String),
-    /// No usable GPU adapter or a GPU failure (device lost, out of memory, limits).
+    /// No usable GPU adapter or a GPU failure, classified ([`FailureKind`]: unavailable,
+    /// device lost, out of memory, timed out, other) so callers can react to each.
     #[error("GPU: {0}")]
-    Gpu(String),
+    Gpu(GpuFailure),
     /// A cost map, planner configuration or planner input is invalid.
     #[error("planner: {0}")]
     Planner(String),
@@ -54,6 +56,13 @@ impl Error {
         Error::Weights {
             path: path.into(),
             msg: msg.into(),
+        }
+    }
+    /// The kind of a GPU failure (`None` for every other error).
+    pub fn gpu_kind(&self) -> Option<FailureKind> {
+        match self {
+            Error::Gpu(f) => Some(f.kind),
+            _ => None,
         }
     }
     /// Shorthand for an I/O error on `path`.

@@ -213,13 +213,14 @@ impl Predictions {
     }
 }
 
-/// Runs the engine over rows `idx` in batches of `batch`, ticking `bar` per patch.
+/// Runs the engine over rows `idx` in batches of `batch`; `progress` is told how many
+/// patches each batch finished (a progress bar, say).
 pub fn predict(
     engine: &mut Engine,
     ds: &Dataset,
     idx: &[usize],
     batch: usize,
-    bar: Option<&indicatif::ProgressBar>,
+    progress: Option<&dyn Fn(usize)>,
 ) -> Result<Predictions> {
     let mut p = Predictions::default();
     for chunk in idx.chunks(batch.max(1)) {
@@ -239,8 +240,8 @@ pub fn predict(
                 p.friction.get_or_insert_with(Vec::new).push(m);
             }
         }
-        if let Some(b) = bar {
-            b.inc(chunk.len() as u64);
+        if let Some(tick) = progress {
+            tick(chunk.len());
         }
     }
     Ok(p)

@@ -9,6 +9,8 @@
 //! [`engine`] (the API robot code calls) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`cli`].
 #![warn(missing_docs)]
 
+pub mod backend;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod cpu;
 pub mod engine;
@@ -20,9 +22,11 @@ pub mod model;
 pub mod ood;
 pub mod perception;
 pub mod planner;
+#[cfg(feature = "cli")]
 pub mod plot;
 pub mod preprocess;
 pub mod rng;
 pub mod weights;
 
+pub use backend::{Backend, BackendChoice};
 pub use error::{Error, Result};

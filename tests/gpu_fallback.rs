@@ -5,7 +5,7 @@
 mod common;
 
 use rsnet::engine::{Backend, BackendChoice, Engine};
-use rsnet::gpu::GpuContext;
+use rsnet::gpu::{FailureKind, GpuContext, GpuFailure};
 use rsnet::model::{HeadSpec, Params};
 use rsnet::Error;
 use std::sync::Arc;
@@ -31,7 +31,10 @@ fn input(batch: usize) -> Vec<f32> {
 }
 
 fn no_adapter() -> rsnet::Result<Arc<GpuContext>> {
-    Err(Error::Gpu("no GPU adapter found (test)".into()))
+    Err(Error::Gpu(GpuFailure::new(
+        FailureKind::Unavailable,
+        "no GPU adapter found (test)",
+    )))
 }
 
 #[test]
@@ -55,9 +58,11 @@ fn gpu_without_an_adapter_is_a_clear_error() {
     let msg = err.to_string();
     assert!(matches!(err, Error::Gpu(_)), "{msg}");
     assert!(
-        msg.contains("--backend gpu") && msg.contains("no GPU adapter"),
+        msg.contains("GPU backend was requested") && msg.contains("no GPU adapter"),
         "{msg}"
     );
+    assert_eq!(err.gpu_kind(), Some(FailureKind::Unavailable));
+    assert!(!msg.contains("--"), "the library names a CLI flag: {msg}");
 }
 
 #[test]
@@ -90,7 +95,7 @@ fn device_lost_mid_run_falls_back_under_auto_and_errors_under_gpu() {
     ctx.device.destroy();
 
     let err = forced.run_tensor(&x, 2).expect_err("gpu must fail");
-    assert!(matches!(err, Error::Gpu(_)), "{err}");
+    assert_eq!(err.gpu_kind(), Some(FailureKind::DeviceLost), "{err}");
     eprintln!("--backend gpu after destroy: {err}");
 
     let after = auto.run_tensor(&x, 2).unwrap();

@@ -46,23 +46,38 @@ impl WeightsArgs {
     }
 }
 
-/// Converts the CLI's backend flag.
+/// The library's backend choice for the CLI's backend flag (they are one type).
 pub fn choice(b: super::BackendArg) -> BackendChoice {
-    match b {
-        super::BackendArg::Auto => BackendChoice::Auto,
-        super::BackendArg::Cpu => BackendChoice::Cpu,
-        super::BackendArg::Gpu => BackendChoice::Gpu,
-    }
+    b
 }
 
-/// Opens the engine and prints which backend runs (and why, when `auto` fell back).
+/// Opens the engine, prints which backend runs (and why, when `auto` fell back), and has
+/// later fallback notes printed as they happen.
 pub fn open_engine(w: Weights, b: super::BackendArg) -> Result<Engine> {
-    let e = Engine::new(w, choice(b))?;
+    let mut e = Engine::new(w, b)?;
     match e.note() {
         Some(n) => eprintln!("rsnet: backend {} ({n})", e.backend().name()),
         None => eprintln!("rsnet: backend {}", e.backend().name()),
     }
+    e.set_note_sink(Box::new(|n| eprintln!("rsnet: {n}")));
     Ok(e)
+}
+
+/// Opens a planner on the chosen backend and prints why `auto` chose the CPU, when it did;
+/// later fallback notes are printed as they happen.
+pub fn open_planner(
+    b: super::BackendArg,
+    cfg: crate::planner::PlannerConfig,
+    map: &crate::planner::CostMap,
+) -> Result<Box<dyn crate::planner::Planner>> {
+    let mut p = crate::planner::new_planner(b, cfg, map)?;
+    if let Some(n) = p.note() {
+        if !n.starts_with("on ") {
+            eprintln!("rsnet: planner: {n}");
+        }
+    }
+    p.set_note_sink(Box::new(|n| eprintln!("rsnet: planner: {n}")));
+    Ok(p)
 }
 
 /// `--weights`, `--labels` and `--backend`: what every subcommand that runs the network takes.

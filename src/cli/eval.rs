@@ -86,7 +86,13 @@ pub fn run(a: Args) -> Result<()> {
     let mut engine = open_engine(weights, a.engine.backend)?;
     let all: Vec<usize> = va.iter().chain(&ho).copied().collect();
     let bar = super::common::progress_bar(all.len() as u64, "eval", "patches");
-    let p = predict(&mut engine, &ds, &all, a.batch as usize, Some(&bar))?;
+    let p = predict(
+        &mut engine,
+        &ds,
+        &all,
+        a.batch as usize,
+        Some(&|n| bar.inc(n as u64)),
+    )?;
     bar.finish_and_clear();
     let nv = va.len();
     let mse: Vec<f64> = (0..all.len())

@@ -161,7 +161,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut engine = super::common::open_engine(weights, a.backend)?;
     let all: Vec<usize> = tr.iter().chain(&va).copied().collect();
     let bar = super::common::progress_bar(all.len() as u64, "spectra", "patches");
-    let p = predict(&mut engine, &ds, &all, 16, Some(&bar))?;
+    let p = predict(&mut engine, &ds, &all, 16, Some(&|n| bar.inc(n as u64)))?;
     bar.finish_and_clear();
     let nt = tr.len();
     let targets = |idx: &[usize]| -> Targets {

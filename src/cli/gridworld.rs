@@ -4,7 +4,7 @@
 
 use crate::cli::BackendArg;
 use crate::planner::gridworld::{self as gw, Episode, Summary};
-use crate::planner::{self, plot, CostMap, CpuPlanner, Planner, PlannerConfig};
+use crate::planner::{plot, CostMap, CpuPlanner, Planner, PlannerConfig};
 use crate::{Error, Result};
 use std::path::PathBuf;
 
@@ -66,8 +66,8 @@ pub fn run(a: Args) -> Result<()> {
         ..d
     };
     let free = CostMap::new(gw::WORLD_W, gw::WORLD_H, gw::WORLD_RES, [0.0, 0.0])?;
-    let mut base = planner::new_planner(a.backend, cfg.clone(), &free)?;
-    let mut aware = planner::new_planner(a.backend, cfg.clone(), &free)?;
+    let mut base = super::common::open_planner(a.backend, cfg.clone(), &free)?;
+    let mut aware = super::common::open_planner(a.backend, cfg.clone(), &free)?;
     eprintln!(
         "rsnet gridworld: {} episodes on {}",
         a.episodes,

@@ -64,16 +64,6 @@ pub fn main() -> i32 {
     }
 }
 
-/// `--backend` values shared by every subcommand that computes.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum BackendArg {
-    /// The GPU when an adapter exists, else the CPU (and say so).
-    #[default]
-    Auto,
-    /// The multi-threaded CPU path.
-    Cpu,
-    /// The wgpu/WGSL path; an error when no adapter exists.
-    Gpu,
-}
-
-pub use crate::io::write_atomic;
+/// `--backend` values shared by every subcommand that computes: the library's
+/// [`crate::backend::BackendChoice`] (it derives clap's `ValueEnum` under the `cli` feature).
+pub use crate::backend::BackendChoice as BackendArg;

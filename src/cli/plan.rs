@@ -84,7 +84,7 @@ pub fn run(a: Args) -> Result<()> {
             PlannerConfig::default()
         }
     };
-    let mut p = planner::new_planner(a.backend, cfg.clone(), &map)?;
+    let mut p = super::common::open_planner(a.backend, cfg.clone(), &map)?;
     eprintln!(
         "rsnet plan: {} on {}",
         planner::cpu::variant_name(cfg.variant),
@@ -135,7 +135,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     if a.iters == 0 {
         return Err(Error::Planner("--iters must be at least 1".into()));
     }
-    let mut p = planner::new_planner(a.backend, cfg, &map)?;
+    let mut p = super::common::open_planner(a.backend, cfg, &map)?;
     let backend = p.backend();
     eprintln!(
         "rsnet bench planner: {backend}, K={} T={}",

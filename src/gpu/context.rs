@@ -3,9 +3,19 @@
 //! Any wgpu backend works (Vulkan, Metal, DX12, GL). Limits are requested from what the
 //! adapter offers, and the few the kernels depend on are checked with a message saying why.
 
+use super::failure::{FailureKind, GpuFailure};
 use crate::error::{Error, Result};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// How long a readback waits for the GPU by default (`RSNET_GPU_TIMEOUT_S` overrides):
+/// generous, because a software adapter runs a large batch for tens of seconds.
+const DEFAULT_TIMEOUT_S: u64 = 120;
+
+fn unavailable(msg: String) -> Error {
+    Error::Gpu(GpuFailure::new(FailureKind::Unavailable, msg))
+}
 
 /// Limits below which the kernels cannot run (checked against the adapter).
 const MIN_STORAGE_BINDING: u64 = 16 << 20;
@@ -27,6 +37,10 @@ pub struct GpuContext {
     pub features: wgpu::Features,
     /// Set by the device-lost callback.
     lost: Arc<AtomicBool>,
+    /// Set when a wait ran past the timeout: the device is not trusted again.
+    hung: AtomicBool,
+    /// How long a readback waits (ms).
+    timeout_ms: AtomicU64,
     /// The last error no error scope caught.
     last_error: Arc<Mutex<Option<String>>>,
     /// Why the device was lost.
@@ -45,7 +59,7 @@ impl GpuContext {
             compatible_surface: None,
             apply_limit_buckets: false,
         }))
-        .map_err(|e| Error::Gpu(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use --backend cpu")))?;
+        .map_err(|e| unavailable(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use the CPU backend")))?;
         let info = adapter.get_info();
         let offered = adapter.limits();
         check_limits(&offered, &info)?;
@@ -59,7 +73,7 @@ impl GpuContext {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|e| Error::Gpu(format!("adapter {} refused a device: {e}", info.name)))?;
+        .map_err(|e| unavailable(format!("adapter {} refused a device: {e}", info.name)))?;
         let lost = Arc::new(AtomicBool::new(false));
         let last_error = Arc::new(Mutex::new(None));
         let lost_reason = Arc::new(Mutex::new(None));
@@ -75,11 +89,11 @@ impl GpuContext {
             });
         }
         {
-            // Errors outside an error scope are recorded (and printed) instead of wgpu's
-            // default panic, so a lost device or an out-of-memory becomes an `Error::Gpu`.
+            // Errors outside an error scope are recorded instead of wgpu's default panic, so
+            // a lost device or an out-of-memory becomes an `Error::Gpu` (the library does not
+            // print; [`failure::scoped`](super::failure::scoped) reports it).
             let last = last_error.clone();
             device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-                eprintln!("rsnet: wgpu error: {e}");
                 *last.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
             }));
         }
@@ -90,33 +104,43 @@ impl GpuContext {
             limits: offered,
             features,
             lost,
+            hung: AtomicBool::new(false),
+            timeout_ms: AtomicU64::new(
+                std::env::var("RSNET_GPU_TIMEOUT_S")
+                    .ok()
+                    .and_then(|v| v.parse::<u64>().ok())
+                    .filter(|&v| v > 0)
+                    .unwrap_or(DEFAULT_TIMEOUT_S)
+                    * 1000,
+            ),
             last_error,
             lost_reason,
         })
     }
 
     /// One context per process, opened on first use. Later calls return the same device
-    /// (pipelines and weights stay resident) or the same error.
+    /// (pipelines and weights stay resident) or the same error — until that device is lost
+    /// or hung, when the next call opens a new one (objects built on the old one keep
+    /// failing; build them again).
     pub fn shared() -> Result<Arc<GpuContext>> {
-        static CTX: OnceLock<std::result::Result<Arc<GpuContext>, String>> = OnceLock::new();
-        CTX.get_or_init(|| GpuContext::new().map(Arc::new).map_err(|e| e.to_string()))
-            .clone()
-            .map_err(|m| Error::Gpu(m.trim_start_matches("GPU: ").to_string()))
+        static CACHE: ContextCache = ContextCache::new();
+        CACHE.get(GpuContext::new)
     }
 
-    /// The context `--backend auto` may use: [`GpuContext::shared`], except that a software
-    /// adapter (a CPU-emulated driver such as lavapipe/llvmpipe) is declined, since the CPU
-    /// path is far faster than emulation; `--backend gpu` still runs on it. Set
-    /// `RSNET_AUTO_SOFTWARE_GPU=1` to let `auto` take a software adapter too.
+    /// The context [`BackendChoice::Auto`](crate::BackendChoice) may use:
+    /// [`GpuContext::shared`], except that a software adapter (a CPU-emulated driver such
+    /// as lavapipe/llvmpipe) is declined, since the CPU path is far faster than emulation;
+    /// choosing the GPU backend explicitly still runs on it. Set
+    /// `RSNET_AUTO_SOFTWARE_GPU=1` to let `Auto` take a software adapter too.
     pub fn for_auto() -> Result<Arc<GpuContext>> {
         let ctx = GpuContext::shared()?;
         let allow = std::env::var("RSNET_AUTO_SOFTWARE_GPU")
             .map(|v| v == "1")
             .unwrap_or(false);
         if ctx.is_software() && !allow {
-            return Err(Error::Gpu(format!(
+            return Err(unavailable(format!(
                 "the only adapter, {}, is a software (CPU-emulated) driver, slower than the CPU path \
-                 (--backend gpu uses it anyway)",
+                 (choosing the GPU backend explicitly uses it anyway)",
                 ctx.info.name
             )));
         }
@@ -146,6 +170,33 @@ impl GpuContext {
         self.lost.load(Ordering::SeqCst)
     }
 
+    /// Whether a wait on this device ran past [`GpuContext::timeout`].
+    pub fn is_hung(&self) -> bool {
+        self.hung.load(Ordering::SeqCst)
+    }
+
+    /// Marks the device as hung (a wait ran out); it is not used again.
+    pub(crate) fn mark_hung(&self) {
+        self.hung.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether the device can no longer be used (lost or hung).
+    pub fn is_unusable(&self) -> bool {
+        self.is_lost() || self.is_hung()
+    }
+
+    /// How long a readback waits for the GPU before it is a [`FailureKind::Timeout`]
+    /// (default 120 s, or `RSNET_GPU_TIMEOUT_S`).
+    pub fn timeout(&self) -> Duration {
+        Duration::from_millis(self.timeout_ms.load(Ordering::SeqCst))
+    }
+
+    /// Sets [`GpuContext::timeout`] (at least 1 ms).
+    pub fn set_timeout(&self, t: Duration) {
+        self.timeout_ms
+            .store((t.as_millis() as u64).max(1), Ordering::SeqCst);
+    }
+
     /// Why the device was lost (the device-lost callback's reason), once it has been.
     pub fn lost_reason(&self) -> Option<String> {
         self.lost_reason
@@ -162,18 +213,61 @@ impl GpuContext {
             .take()
     }
 
-    /// Waits for all submitted work; a lost device becomes [`Error::Gpu`].
+    /// Waits (at most [`GpuContext::timeout`]) for all submitted work; a lost device or a
+    /// wait that runs out becomes [`Error::Gpu`].
     pub fn wait(&self) -> Result<()> {
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map(|_| ())
-            .map_err(|e| Error::Gpu(format!("device poll failed: {e}")))
+        match self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(self.timeout()),
+        }) {
+            Ok(_) if self.is_lost() => Err(GpuFailure::lost(self).into()),
+            Ok(_) => Ok(()),
+            Err(wgpu::PollError::Timeout) => {
+                self.mark_hung();
+                Err(GpuFailure::new(FailureKind::Timeout, "waiting for the GPU").into())
+            }
+            Err(e) => Err(if self.is_lost() {
+                GpuFailure::lost(self).into()
+            } else {
+                GpuFailure::new(FailureKind::Other, format!("device poll failed: {e}")).into()
+            }),
+        }
+    }
+}
+
+/// A process-wide slot for one context: opened on first use, the same context (or the
+/// same opening error) returned after, and reopened once the context is lost or hung.
+pub(crate) struct ContextCache {
+    slot: Mutex<Option<std::result::Result<Arc<GpuContext>, GpuFailure>>>,
+}
+
+impl ContextCache {
+    pub(crate) const fn new() -> Self {
+        ContextCache {
+            slot: Mutex::new(None),
+        }
+    }
+
+    /// The cached context, opening one with `open` when there is none or it is unusable.
+    pub(crate) fn get(&self, open: impl FnOnce() -> Result<GpuContext>) -> Result<Arc<GpuContext>> {
+        let mut slot = self.slot.lock().unwrap_or_else(|p| p.into_inner());
+        match slot.as_ref() {
+            Some(Ok(ctx)) if !ctx.is_unusable() => return Ok(ctx.clone()),
+            Some(Err(e)) => return Err(Error::Gpu(e.clone())),
+            _ => {}
+        }
+        let opened = open().map(Arc::new).map_err(|e| match e {
+            Error::Gpu(f) => f,
+            other => GpuFailure::new(FailureKind::Unavailable, other.to_string()),
+        });
+        *slot = Some(opened.clone());
+        opened.map_err(Error::Gpu)
     }
 }
 
 fn check_limits(l: &wgpu::Limits, info: &wgpu::AdapterInfo) -> Result<()> {
     let short = |what: &str, have: u64, need: u64| {
-        Error::Gpu(format!(
+        unavailable(format!(
             "adapter {} offers {what} = {have}, the kernels need at least {need}",
             info.name
         ))
@@ -207,4 +301,36 @@ fn check_limits(l: &wgpu::Limits, info: &wgpu::AdapterInfo) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lost_context_is_reopened_and_a_failed_open_is_remembered() {
+        let cache = ContextCache::new();
+        let Ok(first) = cache.get(GpuContext::new) else {
+            return; // no adapter here: the GPU integration tests say so
+        };
+        let again = cache
+            .get(|| panic!("must not reopen a healthy context"))
+            .unwrap();
+        assert!(Arc::ptr_eq(&first, &again));
+        first.device.destroy();
+        // Let the device-lost callback run.
+        let _ = first.device.poll(wgpu::PollType::Poll);
+        assert!(first.is_lost(), "destroy() did not mark the device lost");
+        let fresh = cache.get(GpuContext::new).unwrap();
+        assert!(!Arc::ptr_eq(&first, &fresh) && !fresh.is_unusable());
+
+        let failing = ContextCache::new();
+        let e = failing
+            .get(|| Err(unavailable("no adapter (test)".into())))
+            .err()
+            .unwrap();
+        assert_eq!(e.gpu_kind(), Some(FailureKind::Unavailable));
+        let e = failing.get(|| panic!("must not retry")).err().unwrap();
+        assert!(e.to_string().contains("no adapter (test)"));
+    }
 }

@@ -1,5 +1,6 @@
-//! GPU failures the engine reacts to, and catching them: wgpu error scopes around a pass,
-//! the device-lost flag, and a readback that reports a lost device instead of hanging.
+//! GPU failures the engine and the planner react to, and catching them: wgpu error scopes
+//! around a pass, the device-lost flag, and a readback that waits with a timeout and
+//! reports a lost device instead of hanging.
 
 use super::context::GpuContext;
 use std::fmt;
@@ -7,11 +8,17 @@ use std::fmt;
 /// What went wrong on the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FailureKind {
+    /// No usable adapter, or one without the limits the kernels need (nothing ran).
+    Unavailable,
     /// The device is gone (driver reset, removal, `destroy`); it will not come back.
     DeviceLost,
     /// An allocation failed; a smaller batch may still fit.
     OutOfMemory,
-    /// Anything else (a validation error: a bug, or limits the adapter does not have).
+    /// The GPU did not finish within the context's timeout ([`GpuContext::timeout`]); it
+    /// is treated as unusable from then on.
+    Timeout,
+    /// Anything else (a validation error such as a shader that does not compile: a bug, or
+    /// limits the adapter does not have).
     Other,
 }
 
@@ -27,8 +34,10 @@ pub struct GpuFailure {
 impl fmt::Display for GpuFailure {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let what = match self.kind {
+            FailureKind::Unavailable => return f.write_str(&self.msg),
             FailureKind::DeviceLost => "device lost",
             FailureKind::OutOfMemory => "out of GPU memory",
+            FailureKind::Timeout => "timed out",
             FailureKind::Other => "GPU error",
         };
         write!(f, "{what}: {}", self.msg)
@@ -39,7 +48,7 @@ impl std::error::Error for GpuFailure {}
 
 impl From<GpuFailure> for crate::Error {
     fn from(e: GpuFailure) -> Self {
-        crate::Error::Gpu(e.to_string())
+        crate::Error::Gpu(e)
     }
 }
 
@@ -85,6 +94,12 @@ pub fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> T) -> Result<T, GpuFailur
     if ctx.is_lost() {
         return Err(GpuFailure::lost(ctx));
     }
+    if ctx.is_hung() {
+        return Err(GpuFailure::new(
+            FailureKind::Timeout,
+            "an earlier submission never finished",
+        ));
+    }
     let oom = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
     let val = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
     let out = f();
@@ -102,30 +117,45 @@ pub fn scoped<T>(ctx: &GpuContext, f: impl FnOnce() -> T) -> Result<T, GpuFailur
     Ok(out)
 }
 
-/// Maps `staging` (after the submission that filled it), waits, and copies out `bytes`.
+/// Maps `staging` (after the submission that filled it), waits at most the context's
+/// timeout, and copies out `bytes`. A wait that runs out is a [`FailureKind::Timeout`]
+/// (and marks the context hung, so later work fails fast instead of hanging again).
 pub fn read_mapped(
     ctx: &GpuContext,
     staging: &wgpu::Buffer,
     bytes: u64,
 ) -> Result<Vec<u8>, GpuFailure> {
+    let timeout = ctx.timeout();
     let slice = staging.slice(..bytes);
     let (tx, rx) = std::sync::mpsc::channel();
     slice.map_async(wgpu::MapMode::Read, move |r| {
         let _ = tx.send(r);
     });
-    ctx.device
-        .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| {
-            if ctx.is_lost() {
+    let hung = |what: &str| {
+        ctx.mark_hung();
+        GpuFailure::new(
+            FailureKind::Timeout,
+            format!("{what} did not finish within {} ms", timeout.as_millis()),
+        )
+    };
+    match ctx.device.poll(wgpu::PollType::Wait {
+        submission_index: None,
+        timeout: Some(timeout),
+    }) {
+        Ok(_) => {}
+        Err(wgpu::PollError::Timeout) => return Err(hung("the GPU work")),
+        Err(e) => {
+            return Err(if ctx.is_lost() {
                 GpuFailure::lost(ctx)
             } else {
                 GpuFailure::new(FailureKind::Other, format!("waiting for the GPU: {e}"))
-            }
-        })?;
+            })
+        }
+    }
     // The map callback may run on another thread that polls the same device (several
     // engines sharing one context): our poll can return before that thread has invoked it,
     // so wait for the callback rather than expecting it to have run already.
-    match rx.recv_timeout(std::time::Duration::from_secs(60)) {
+    match rx.recv_timeout(timeout) {
         Ok(Ok(())) => {}
         Ok(Err(e)) => {
             return Err(if ctx.is_lost() {
@@ -138,7 +168,7 @@ pub fn read_mapped(
             return Err(if ctx.is_lost() {
                 GpuFailure::lost(ctx)
             } else {
-                GpuFailure::new(FailureKind::Other, "the readback never completed")
+                hung("the readback")
             })
         }
     }

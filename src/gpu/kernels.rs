@@ -50,7 +50,7 @@ pub struct ConvParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct FcParams {
+pub(crate) struct FcParams {
     rows: u32,
     k4: u32,
     ldi4: u32,
@@ -63,7 +63,7 @@ struct FcParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct PoolParams {
+pub(crate) struct PoolParams {
     total: u32,
     hi: u32,
     wi: u32,
@@ -73,12 +73,14 @@ struct PoolParams {
     ldi4: u32,
     ldo4: u32,
     co4: u32,
-    pad: [u32; 3],
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct SoftmaxParams {
+pub(crate) struct SoftmaxParams {
     rows: u32,
     k: u32,
     base: u32,
@@ -87,7 +89,7 @@ struct SoftmaxParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct StatsParams {
+pub(crate) struct StatsParams {
     batch: u32,
     pixels: u32,
     ld: u32,
@@ -95,12 +97,19 @@ struct StatsParams {
     seg1_off: u32,
     channels: u32,
     out_base: u32,
-    pad: u32,
+    _pad: u32,
 }
 
-/// The largest parameter block (bytes); uniform slots are this, rounded to the offset
-/// alignment.
-pub const MAX_PARAMS: usize = std::mem::size_of::<ConvParams>();
+/// The largest parameter block (bytes) of any kernel, the planner's included; uniform
+/// slots are this, rounded to the offset alignment ([`uniform_slot`]).
+pub const MAX_PARAMS: usize = 128;
+const _: () = assert!(std::mem::size_of::<ConvParams>() <= MAX_PARAMS);
+
+/// Bytes between two ops' parameter blocks in one uniform buffer on `device`.
+pub fn uniform_slot(device: &wgpu::Device) -> usize {
+    let align = device.limits().min_uniform_buffer_offset_alignment as usize;
+    super::tiling::round_up(MAX_PARAMS, align.max(16))
+}
 
 /// Conv kernel mode bit: BN scale/shift + ReLU on the loads.
 pub const MODE_PRE: u32 = 1;
@@ -415,7 +424,9 @@ pub fn max_pool_op(
         ldi4: u(ldi / 4),
         ldo4: u(ldo / 4),
         co4: u(co0 / 4),
-        pad: [0; 3],
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
     };
     let groups = u(total.div_ceil(WG as usize)).max(1);
     let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
@@ -466,7 +477,7 @@ pub fn channel_stats_op(
         seg1_off: u(seg1_off),
         channels: u(channels),
         out_base: u(out_base),
-        pad: 0,
+        _pad: 0,
     };
     OpSpec {
         key: PipeKey::ChannelStats,
@@ -484,10 +495,14 @@ pub fn build(
     pipes: &mut Pipelines,
     ops: Vec<OpSpec>,
 ) -> (wgpu::Buffer, Vec<Dispatch>) {
-    let align = device.limits().min_uniform_buffer_offset_alignment as usize;
-    let slot = super::tiling::round_up(MAX_PARAMS, align.max(16));
+    let slot = uniform_slot(device);
     let mut bytes = vec![0u8; slot * ops.len().max(1)];
     for (i, op) in ops.iter().enumerate() {
+        assert!(
+            op.params.len() <= MAX_PARAMS,
+            "{:?}: params over MAX_PARAMS",
+            op.key
+        );
         bytes[i * slot..i * slot + op.params.len()].copy_from_slice(&op.params);
     }
     let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
@@ -543,4 +558,92 @@ pub fn record(
         pass.set_bind_group(0, &d.bind, &[]);
         pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
     }
+}
+
+/// Every kernel parameter block the shaders mirror (for the layout test).
+#[cfg(test)]
+pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usize)>, usize)> {
+    vec![
+        host_layout!(
+            "ConvParams",
+            ConvParams {
+                m_total,
+                m_tiles,
+                hw_out,
+                wo,
+                hi,
+                wi,
+                cin4,
+                k_total,
+                k_steps,
+                ldi4,
+                seg0_len4,
+                seg0_off4,
+                seg1_off4,
+                kw,
+                stride,
+                pad,
+                mode,
+                n_out,
+                n_pad4,
+                ldo,
+                co0,
+                out_img_stride,
+                out_base,
+                act,
+            }
+        ),
+        host_layout!(
+            "FcParams",
+            FcParams {
+                rows,
+                k4,
+                ldi4,
+                n_out,
+                n_pad4,
+                ldo,
+                out_base,
+                act
+            }
+        ),
+        host_layout!(
+            "PoolParams",
+            PoolParams {
+                total,
+                hi,
+                wi,
+                ho,
+                wo,
+                c4,
+                ldi4,
+                ldo4,
+                co4,
+                _pad0,
+                _pad1,
+                _pad2,
+            }
+        ),
+        host_layout!(
+            "SoftmaxParams",
+            SoftmaxParams {
+                rows,
+                k,
+                base,
+                stride
+            }
+        ),
+        host_layout!(
+            "StatsParams",
+            StatsParams {
+                batch,
+                pixels,
+                ld,
+                seg0,
+                seg1_off,
+                channels,
+                out_base,
+                _pad,
+            }
+        ),
+    ]
 }

@@ -187,7 +187,7 @@ impl GpuNet {
         }
         // Compile every pipeline now, so the first pass does not pay for it.
         scoped(&ctx, || {
-            for k in super::pipelines::PipeKey::all() {
+            for k in super::pipelines::PipeKey::network() {
                 net.pipes.get(&ctx.device, k);
             }
         })?;

@@ -7,6 +7,7 @@
 //! `rsnet map` is the command-line face of this module.
 
 pub mod ground;
+#[cfg(feature = "cli")]
 pub mod render;
 pub mod segments;
 

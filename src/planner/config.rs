@@ -184,7 +184,7 @@ pub struct GpuParams {
     /// Planning cycle counter (noise key).
     pub cycle: u32,
     /// 1 for Smooth MPPI, 0 for vanilla.
-    pub smooth: u32,
+    pub smooth_mode: u32,
     /// Map width (cells).
     pub map_w: u32,
     /// Map height (cells).

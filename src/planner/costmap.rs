@@ -358,7 +358,7 @@ impl CostMap {
              occupied_thresh: 0.65\nfree_thresh: 0.196\nwidth: {}\nheight: {}\n",
             self.resolution, self.origin[0], self.origin[1], self.width, self.height
         );
-        crate::cli::write_atomic(yaml_path, yaml.as_bytes())
+        crate::io::write_atomic(yaml_path, yaml.as_bytes())
     }
 }
 

@@ -10,6 +10,9 @@
 //! (LLVM never contracts a·b + c on its own). All scratch buffers live in the planner.
 
 use super::config::{GpuParams, PlannerConfig, Variant};
+use super::cost::{
+    goal_cost, lethal_unknown_cost, smoothness_cost, terminal_cost, terrain_cost, terrain_per_metre,
+};
 use super::costmap::{CostMap, LETHAL};
 use super::dynamics::{sincos, Control, State};
 use super::lanes::{self, F, U};
@@ -36,7 +39,7 @@ pub struct CpuPlanner {
     map: CostMap,
     padded: Vec<u8>,
     lut: [f32; 512],
-    host: HostState,
+    pub(super) host: HostState,
     blocks: usize,
     /// Sampled actions, `[block][channel][t][lane]`.
     act: Vec<f32>,
@@ -235,13 +238,14 @@ unsafe fn rollout_block_avx2(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f
     rollout_block_impl(ctx, b, act, cost)
 }
 
-/// One block of [`LANES`] samples over the whole horizon. Mirrors `main` in
-/// `shaders/mppi_rollout.wgsl` operation for operation (same order of the cost terms).
+/// One block of [`LANES`] samples over the whole horizon. Mirrors `mppi_rollout` in
+/// `shaders/mppi_rollout.wgsl` operation for operation (the same named cost terms of
+/// [`super::cost`], in the same order).
 #[inline(always)]
 fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
     let p = &ctx.p;
     let t_n = p.horizon as usize;
-    let smooth = p.smooth != 0;
+    let smooth = p.smooth_mode != 0;
     let (av, aw) = act.split_at_mut(t_n * LANES);
     let mut prefix = [0u32; LANES];
     let mut scale = [1.0f32; LANES];
@@ -281,7 +285,7 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
         av[t * LANES..][..LANES].copy_from_slice(&v.0);
         aw[t * LANES..][..LANES].copy_from_slice(&w.0);
         let (dv, dw) = (v - pv, w - pw);
-        c = c + sp(p.w_smooth) * (dv * dv + dw * dw);
+        c = c + smoothness_cost(sp(p.w_smooth), dv, dw);
         pv = v;
         pw = w;
         // Unicycle step (dynamics::step): translate, then rotate (sin θ, cos θ) by ω·dt.
@@ -293,7 +297,7 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
         sn = ns;
         let (dx, dy) = (x - sp(p.gx), y - sp(p.gy));
         d = (dx * dx + dy * dy).sqrt();
-        c = c + sp(p.w_goal) * d * dt;
+        c = c + goal_cost(sp(p.w_goal), d, dt);
         let fx = ((x - sp(p.origin_x)) * sp(p.inv_res)).floor();
         let fy = ((y - sp(p.origin_y)) * sp(p.inv_res)).floor();
         // Index into the map padded with a lethal border: clamping to [-1, w] × [-1, h] sends
@@ -310,12 +314,12 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
         let mut ts = [0.0f32; LANES];
         for l in 0..LANES {
             let cell = ctx.map[idx.0[l] as usize] as usize;
-            tm[l] = ctx.lut[cell];
-            ts[l] = ctx.lut[256 + cell];
+            tm[l] = terrain_per_metre(ctx.lut, cell);
+            ts[l] = lethal_unknown_cost(ctx.lut, cell);
         }
-        c = c + (F(tm) * dist + F(ts));
+        c = c + (terrain_cost(F(tm), dist) + F(ts));
     }
-    let total = c + sp(p.w_terminal) * d;
+    let total = c + terminal_cost(sp(p.w_terminal), d);
     cost.copy_from_slice(&total.0);
 }
 

@@ -1,104 +1,79 @@
-//! The host side of the WGSL planner. Buffers, pipelines and bind groups are created once in
-//! [`GpuPlanner::new`]; the cost map is uploaded by `new`/`set_costmap` and stays on the GPU.
-//! One cycle writes the 112-byte uniform block, records three dispatches (rollout, weights,
-//! update) and one copy, and reads back only the new control sequence plus four stats words
-//! (and the best sample's actions when [`PlannerConfig::best_trajectory`] is set).
+//! The host side of the WGSL planner, on the GPU runtime the network uses ([`crate::gpu`]):
+//! its pipeline cache, parameter slots and bind groups ([`kernels::build`]), error scopes
+//! and classified failures ([`failure::scoped`]) and the timed readback
+//! ([`failure::read_mapped`]). A pipeline that fails to compile, a lost device or a GPU that
+//! does not answer is an [`Error::Gpu`] — never a plan of zeros.
+//!
+//! Buffers, pipelines and bind groups are created once in [`GpuPlanner::new`]; the cost map
+//! is uploaded by `new`/`set_costmap` and stays on the GPU. One cycle writes the 112-byte
+//! uniform block (into each kernel's slot), records three dispatches (rollout, weights,
+//! update) and two copies, and reads back the 16-byte stats block plus the new control
+//! sequence (and the best sample's actions when [`PlannerConfig::best_trajectory`] is set).
 
 use super::config::{GpuParams, PlannerConfig};
 use super::costmap::CostMap;
 use super::dynamics::{integrate, Control, State};
 use super::{check_inputs, HostState, Plan, Planner};
-use crate::gpu::GpuContext;
+use crate::gpu::failure::{read_mapped, scoped, staging};
+use crate::gpu::kernels::{self, Dispatch, OpSpec};
+use crate::gpu::pipelines::{PipeKey, Pipelines};
+use crate::gpu::{FailureKind, GpuContext, GpuFailure};
 use crate::{Error, Result};
 use std::sync::Arc;
 
-const COMMON: &str = include_str!("../../shaders/mppi_common.wgsl");
-/// `shaders/mppi_rollout.wgsl` with the shared prelude.
-pub const ROLLOUT_WGSL: &str = concat!(
-    include_str!("../../shaders/mppi_common.wgsl"),
-    include_str!("../../shaders/mppi_rollout.wgsl")
-);
-/// `shaders/mppi_weights.wgsl` with the shared prelude.
-pub const WEIGHTS_WGSL: &str = concat!(
-    include_str!("../../shaders/mppi_common.wgsl"),
-    include_str!("../../shaders/mppi_weights.wgsl")
-);
-/// `shaders/mppi_update.wgsl` with the shared prelude.
-pub const UPDATE_WGSL: &str = concat!(
-    include_str!("../../shaders/mppi_common.wgsl"),
-    include_str!("../../shaders/mppi_update.wgsl")
-);
-const _: () = assert!(!COMMON.is_empty());
-
+/// Rollout invocations per workgroup (`@workgroup_size` of `mppi_rollout`).
 const ROLLOUT_WG: u32 = 64;
-const STATS_WORDS: usize = 4;
+
+/// `Stats` in `shaders/mppi_common.wgsl`, field for field: what the weights kernel finds.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct MppiStats {
+    /// The lowest rollout cost.
+    pub min_cost: f32,
+    /// The sample that has it (lowest index on ties; 0 when no cost is finite).
+    pub best: u32,
+    /// Σ exp(−(c − min)/λ) before normalisation.
+    pub weight_sum: f32,
+    /// Padding to 16 bytes.
+    pub _pad: u32,
+}
+
+const STATS_BYTES: u64 = std::mem::size_of::<MppiStats>() as u64;
+const _: () = assert!(std::mem::size_of::<GpuParams>() <= kernels::MAX_PARAMS);
 
 /// The WGSL Smooth-MPPI planner.
 pub struct GpuPlanner {
     ctx: Arc<GpuContext>,
-    cfg: PlannerConfig,
-    map: CostMap,
-    host: HostState,
-    params: wgpu::Buffer,
+    pub(super) cfg: PlannerConfig,
+    pub(super) map: CostMap,
+    pub(super) host: HostState,
+    pipes: Pipelines,
+    bufs: Buffers,
+    /// The three kernels' parameter slots (one uniform buffer) and bind groups.
+    uniforms: wgpu::Buffer,
+    slot: usize,
+    dispatches: Vec<Dispatch>,
+}
+
+/// The planner's device buffers.
+struct Buffers {
     nominal: wgpu::Buffer,
-    map_buf: wgpu::Buffer,
+    map: wgpu::Buffer,
     lut: wgpu::Buffer,
     actions: wgpu::Buffer,
     costs: wgpu::Buffer,
-    // Bound only through the bind groups; kept so every buffer's owner is visible here.
-    _weights: wgpu::Buffer,
-    _stats: wgpu::Buffer,
+    weights: wgpu::Buffer,
+    stats: wgpu::Buffer,
     out: wgpu::Buffer,
     readback: wgpu::Buffer,
-    rollout: wgpu::ComputePipeline,
-    weights_pipe: wgpu::ComputePipeline,
-    update: wgpu::ComputePipeline,
-    bg_rollout: wgpu::BindGroup,
-    bg_weights: wgpu::BindGroup,
-    bg_update: wgpu::BindGroup,
 }
 
 fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
     dev.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
-        size: bytes.max(16),
+        size: bytes.max(16).next_multiple_of(4),
         usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | extra,
         mapped_at_creation: false,
-    })
-}
-
-fn pipeline(dev: &wgpu::Device, label: &str, src: &str) -> wgpu::ComputePipeline {
-    let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(label),
-        source: wgpu::ShaderSource::Wgsl(src.into()),
-    });
-    dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(label),
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    })
-}
-
-fn bind(
-    dev: &wgpu::Device,
-    pipe: &wgpu::ComputePipeline,
-    bufs: &[&wgpu::Buffer],
-) -> wgpu::BindGroup {
-    let entries: Vec<_> = bufs
-        .iter()
-        .enumerate()
-        .map(|(i, b)| wgpu::BindGroupEntry {
-            binding: i as u32,
-            resource: b.as_entire_binding(),
-        })
-        .collect();
-    dev.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: None,
-        layout: &pipe.get_bind_group_layout(0),
-        entries: &entries,
     })
 }
 
@@ -109,16 +84,57 @@ fn pack_map(map: &CostMap) -> Vec<u8> {
     b
 }
 
+fn too_big(what: String) -> Error {
+    Error::Gpu(GpuFailure::new(FailureKind::Unavailable, what))
+}
+
+/// The three kernels of a cycle over `b`: pipeline, buffers (bindings 1..) and workgroups.
+fn ops(b: &Buffers, cfg: &PlannerConfig) -> Vec<OpSpec> {
+    let params = vec![0u8; std::mem::size_of::<GpuParams>()];
+    let op = |key, bufs: &[&wgpu::Buffer], groups: u32| OpSpec {
+        key,
+        params: params.clone(),
+        bufs: bufs.iter().map(|&x| x.clone()).collect(),
+        groups: [groups, 1, 1],
+    };
+    vec![
+        op(
+            PipeKey::MppiRollout,
+            &[&b.nominal, &b.map, &b.lut, &b.actions, &b.costs],
+            (cfg.samples as u32).div_ceil(ROLLOUT_WG),
+        ),
+        op(PipeKey::MppiWeights, &[&b.costs, &b.weights, &b.stats], 1),
+        op(
+            PipeKey::MppiUpdate,
+            &[&b.actions, &b.weights, &b.stats, &b.nominal, &b.out],
+            2 * cfg.horizon as u32,
+        ),
+    ]
+}
+
 impl GpuPlanner {
-    /// Creates every buffer and pipeline and uploads `map`. Errors when the configuration is
-    /// invalid or exceeds the device's limits.
+    /// Creates every buffer and pipeline and uploads `map`. An [`Error::Planner`] when the
+    /// configuration is invalid; an [`Error::Gpu`] when it exceeds the device's limits, a
+    /// pipeline does not build, or the device is lost.
     pub fn new(ctx: Arc<GpuContext>, cfg: PlannerConfig, map: &CostMap) -> Result<Self> {
+        GpuPlanner::with_pipelines(ctx, cfg, map, Pipelines::default())
+    }
+
+    /// As [`GpuPlanner::new`] with a given pipeline cache (a test hook: one with an
+    /// overridden, failing shader).
+    #[doc(hidden)]
+    pub fn with_pipelines(
+        ctx: Arc<GpuContext>,
+        cfg: PlannerConfig,
+        map: &CostMap,
+        mut pipes: Pipelines,
+    ) -> Result<Self> {
         cfg.validate()?;
         let (k, t) = (cfg.samples as u64, cfg.horizon as u64);
         let lim = &ctx.limits;
         let act_bytes = k * t * 2 * 4;
         if act_bytes > lim.max_storage_buffer_binding_size {
-            return Err(Error::Planner(format!(
+            return Err(too_big(format!(
                 "samples x horizon = {k} x {t} needs {act_bytes} bytes of actions, more than the \
                  device's storage binding limit {}",
                 lim.max_storage_buffer_binding_size
@@ -126,109 +142,101 @@ impl GpuPlanner {
         }
         let max_groups = lim.max_compute_workgroups_per_dimension as u64;
         if 2 * t > max_groups || k.div_ceil(ROLLOUT_WG as u64) > max_groups {
-            return Err(Error::Planner(format!(
+            return Err(too_big(format!(
                 "samples {k} / horizon {t} exceed the device's {max_groups} workgroups per dispatch"
             )));
         }
-        let map_bytes = pack_map(map).len() as u64;
-        if map_bytes > lim.max_storage_buffer_binding_size {
-            return Err(Error::Planner(format!(
-                "cost map of {map_bytes} bytes exceeds the device's storage binding limit"
+        let packed = pack_map(map);
+        if packed.len() as u64 > lim.max_storage_buffer_binding_size {
+            return Err(too_big(format!(
+                "cost map of {} bytes exceeds the device's storage binding limit",
+                packed.len()
             )));
         }
-        let dev = &ctx.device;
-        let none = wgpu::BufferUsages::empty();
-        let params = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("mppi params"),
-            size: std::mem::size_of::<GpuParams>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let nominal = storage(dev, "mppi nominal", t * 2 * 4, none);
-        let map_buf = storage(dev, "mppi map", map_bytes, none);
-        let lut = storage(dev, "mppi lut", 512 * 4, none);
-        let actions = storage(dev, "mppi actions", act_bytes, none);
-        let costs = storage(dev, "mppi costs", k * 4, wgpu::BufferUsages::COPY_SRC);
-        let weights = storage(dev, "mppi weights", k * 4, none);
-        let stats = storage(dev, "mppi stats", STATS_WORDS as u64 * 4, none);
-        let out_bytes = (4 * t + STATS_WORDS as u64) * 4;
-        let out = storage(dev, "mppi out", out_bytes, wgpu::BufferUsages::COPY_SRC);
-        let readback = dev.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("mppi readback"),
-            size: out_bytes.max(k * 4),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let rollout = pipeline(dev, "mppi_rollout", ROLLOUT_WGSL);
-        let weights_pipe = pipeline(dev, "mppi_weights", WEIGHTS_WGSL);
-        let update = pipeline(dev, "mppi_update", UPDATE_WGSL);
-        let bg_rollout = bind(
-            dev,
-            &rollout,
-            &[&params, &nominal, &map_buf, &lut, &actions, &costs],
-        );
-        let bg_weights = bind(dev, &weights_pipe, &[&params, &costs, &weights, &stats]);
-        let bg_update = bind(
-            dev,
-            &update,
-            &[&params, &actions, &weights, &stats, &nominal, &out],
-        );
-        ctx.queue
-            .write_buffer(&lut, 0, bytemuck::cast_slice(&cfg.cell_cost_table()));
-        ctx.queue.write_buffer(&map_buf, 0, &pack_map(map));
-        let me = GpuPlanner {
+        let built = scoped(&ctx, || {
+            let dev = &ctx.device;
+            let none = wgpu::BufferUsages::empty();
+            let out_bytes = 4 * t * 4;
+            let bufs = Buffers {
+                nominal: storage(dev, "mppi nominal", t * 2 * 4, none),
+                map: storage(dev, "mppi map", packed.len() as u64, none),
+                lut: storage(dev, "mppi lut", 512 * 4, none),
+                actions: storage(dev, "mppi actions", act_bytes, none),
+                costs: storage(dev, "mppi costs", k * 4, wgpu::BufferUsages::COPY_SRC),
+                weights: storage(dev, "mppi weights", k * 4, none),
+                stats: storage(dev, "mppi stats", STATS_BYTES, wgpu::BufferUsages::COPY_SRC),
+                out: storage(dev, "mppi out", out_bytes, wgpu::BufferUsages::COPY_SRC),
+                readback: staging(dev, (STATS_BYTES + out_bytes).max(k * 4)),
+            };
+            for key in PipeKey::MPPI {
+                pipes.get(dev, key);
+            }
+            let (uniforms, dispatches) =
+                kernels::build(dev, &ctx.queue, &mut pipes, ops(&bufs, &cfg));
+            ctx.queue
+                .write_buffer(&bufs.lut, 0, bytemuck::cast_slice(&cfg.cell_cost_table()));
+            ctx.queue.write_buffer(&bufs.map, 0, &packed);
+            (bufs, uniforms, dispatches)
+        })?;
+        let (bufs, uniforms, dispatches) = built;
+        ctx.wait()?;
+        Ok(GpuPlanner {
             host: HostState::new(&cfg),
             map: map.clone(),
+            slot: kernels::uniform_slot(&ctx.device),
             ctx,
             cfg,
-            params,
-            nominal,
-            map_buf,
-            lut,
-            actions,
-            costs,
-            _weights: weights,
-            _stats: stats,
-            out,
-            readback,
-            rollout,
-            weights_pipe,
-            update,
-            bg_rollout,
-            bg_weights,
-            bg_update,
-        };
-        me.ctx.wait()?;
-        Ok(me)
+            pipes,
+            bufs,
+            uniforms,
+            dispatches,
+        })
+    }
+
+    /// The device context.
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
     }
 
     /// Reads back the rollout costs of the last cycle (for tests; not part of a cycle).
     pub fn read_costs(&self) -> Result<Vec<f32>> {
         let n = self.cfg.samples as u64 * 4;
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&self.costs, 0, &self.readback, 0, n);
-        self.ctx.queue.submit([enc.finish()]);
-        self.read(n as usize / 4)
+        scoped(&self.ctx, || {
+            let mut enc = self.ctx.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(&self.bufs.costs, 0, &self.bufs.readback, 0, n);
+            self.ctx.queue.submit([enc.finish()]);
+        })?;
+        let bytes = read_mapped(&self.ctx, &self.bufs.readback, n)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
-    fn read(&self, words: usize) -> Result<Vec<f32>> {
-        let slice = self.readback.slice(..(words * 4) as u64);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.ctx.wait()?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("readback callback dropped".into()))?
-            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
-        let v = {
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("readback view failed: {e}")))?;
-            bytemuck::cast_slice::<u8, f32>(&view).to_vec()
-        };
-        self.readback.unmap();
-        Ok(v)
+    /// One cycle on the device: the stats block and the `words` floats of `out`.
+    fn run_cycle(&mut self, p: &GpuParams, words: usize) -> Result<(MppiStats, Vec<f32>)> {
+        let ctx = &self.ctx;
+        let out_bytes = (words * 4) as u64;
+        scoped(ctx, || {
+            let mut slots = vec![0u8; self.slot * self.dispatches.len()];
+            for i in 0..self.dispatches.len() {
+                slots[i * self.slot..][..std::mem::size_of::<GpuParams>()]
+                    .copy_from_slice(bytemuck::bytes_of(p));
+            }
+            ctx.queue.write_buffer(&self.uniforms, 0, &slots);
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                kernels::record(&ctx.device, &mut self.pipes, &mut pass, &self.dispatches);
+            }
+            let rb = &self.bufs.readback;
+            enc.copy_buffer_to_buffer(&self.bufs.stats, 0, rb, 0, STATS_BYTES);
+            enc.copy_buffer_to_buffer(&self.bufs.out, 0, rb, STATS_BYTES, out_bytes);
+            ctx.queue.submit([enc.finish()]);
+        })?;
+        let bytes = read_mapped(ctx, &self.bufs.readback, STATS_BYTES + out_bytes)?;
+        let stats: MppiStats = bytemuck::pod_read_unaligned(&bytes[..STATS_BYTES as usize]);
+        Ok((
+            stats,
+            bytemuck::pod_collect_to_vec(&bytes[STATS_BYTES as usize..]),
+        ))
     }
 }
 
@@ -236,39 +244,21 @@ impl Planner for GpuPlanner {
     fn plan(&mut self, state: State, goal: [f32; 2]) -> Result<Plan> {
         check_inputs(&self.map, state, goal)?;
         let p = self.host.params(&self.cfg, &self.map, state, goal);
-        let q = &self.ctx.queue;
-        q.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
         let t_n = self.cfg.horizon;
-        let mut enc = self.ctx.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&self.rollout);
-            pass.set_bind_group(0, &self.bg_rollout, &[]);
-            pass.dispatch_workgroups((self.cfg.samples as u32).div_ceil(ROLLOUT_WG), 1, 1);
-            pass.set_pipeline(&self.weights_pipe);
-            pass.set_bind_group(0, &self.bg_weights, &[]);
-            pass.dispatch_workgroups(1, 1, 1);
-            pass.set_pipeline(&self.update);
-            pass.set_bind_group(0, &self.bg_update, &[]);
-            pass.dispatch_workgroups(2 * t_n as u32, 1, 1);
-        }
         let words = if self.cfg.best_trajectory {
-            4 * t_n + STATS_WORDS
+            4 * t_n
         } else {
-            2 * t_n + STATS_WORDS
+            2 * t_n
         };
-        enc.copy_buffer_to_buffer(&self.out, 0, &self.readback, 0, (words * 4) as u64);
-        q.submit([enc.finish()]);
-        let out = self.read(words)?;
+        let (stats, out) = self.run_cycle(&p, words)?;
         let controls: Vec<Control> = (0..t_n)
             .map(|t| Control {
                 v: out[2 * t],
                 w: out[2 * t + 1],
             })
             .collect();
-        let min_cost = out[2 * t_n];
         let best_trajectory = self.cfg.best_trajectory.then(|| {
-            let b = &out[2 * t_n + STATS_WORDS..];
+            let b = &out[2 * t_n..];
             let best: Vec<Control> = (0..t_n)
                 .map(|t| Control {
                     v: b[2 * t],
@@ -281,7 +271,7 @@ impl Planner for GpuPlanner {
             state,
             controls,
             best_trajectory,
-            min_cost,
+            stats.min_cost,
             self.host.cycle,
             &self.cfg,
         );
@@ -292,33 +282,32 @@ impl Planner for GpuPlanner {
 
     fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
         let bytes = pack_map(map);
-        if bytes.len() as u64 != self.map_buf.size() {
-            if bytes.len() as u64 > self.ctx.limits.max_storage_buffer_binding_size {
-                return Err(Error::Planner(format!(
-                    "cost map of {} bytes exceeds the device's storage binding limit",
-                    bytes.len()
-                )));
-            }
-            self.map_buf = storage(
-                &self.ctx.device,
-                "mppi map",
-                bytes.len() as u64,
-                wgpu::BufferUsages::empty(),
-            );
-            self.bg_rollout = bind(
-                &self.ctx.device,
-                &self.rollout,
-                &[
-                    &self.params,
-                    &self.nominal,
-                    &self.map_buf,
-                    &self.lut,
-                    &self.actions,
-                    &self.costs,
-                ],
-            );
+        let ctx = self.ctx.clone();
+        if bytes.len() as u64 > ctx.limits.max_storage_buffer_binding_size {
+            return Err(too_big(format!(
+                "cost map of {} bytes exceeds the device's storage binding limit",
+                bytes.len()
+            )));
         }
-        self.ctx.queue.write_buffer(&self.map_buf, 0, &bytes);
+        scoped(&ctx, || {
+            if bytes.len() as u64 != self.bufs.map.size() {
+                self.bufs.map = storage(
+                    &ctx.device,
+                    "mppi map",
+                    bytes.len() as u64,
+                    wgpu::BufferUsages::empty(),
+                );
+                let (u, d) = kernels::build(
+                    &ctx.device,
+                    &ctx.queue,
+                    &mut self.pipes,
+                    ops(&self.bufs, &self.cfg),
+                );
+                self.uniforms = u;
+                self.dispatches = d;
+            }
+            ctx.queue.write_buffer(&self.bufs.map, 0, &bytes);
+        })?;
         self.map = map.clone();
         Ok(())
     }
@@ -326,7 +315,7 @@ impl Planner for GpuPlanner {
     fn reset(&mut self) {
         self.host = HostState::new(&self.cfg);
         let zeros = vec![0u8; self.cfg.horizon * 2 * 4];
-        self.ctx.queue.write_buffer(&self.nominal, 0, &zeros);
+        self.ctx.queue.write_buffer(&self.bufs.nominal, 0, &zeros);
     }
 
     fn config(&self) -> &PlannerConfig {
@@ -338,31 +327,131 @@ impl Planner for GpuPlanner {
     }
 }
 
+/// Test hook: runs the weights and update kernels alone on given rollout costs (`K`) and
+/// actions (`[(ch·T + t)·K + k]`, `2·T·K`), returning the stats block and `out` (the new
+/// sequence and the best sample's actions, `4T`). Lets a test check the best-sample index
+/// at sample counts the planner itself does not accept (above 2²³).
+#[doc(hidden)]
+pub fn weights_and_update(
+    ctx: &GpuContext,
+    costs: &[f32],
+    actions: &[f32],
+    horizon: usize,
+) -> Result<(MppiStats, Vec<f32>)> {
+    let k = costs.len();
+    assert_eq!(actions.len(), 2 * horizon * k, "actions length");
+    let dev = &ctx.device;
+    let mut pipes = Pipelines::default();
+    let none = wgpu::BufferUsages::empty();
+    let out_bytes = (4 * horizon * 4) as u64;
+    let bufs = Buffers {
+        nominal: storage(dev, "nominal", (horizon * 2 * 4) as u64, none),
+        map: storage(dev, "map", 16, none),
+        lut: storage(dev, "lut", 512 * 4, none),
+        actions: storage(dev, "actions", (actions.len() * 4) as u64, none),
+        costs: storage(dev, "costs", (k * 4) as u64, none),
+        weights: storage(dev, "weights", (k * 4) as u64, none),
+        stats: storage(dev, "stats", STATS_BYTES, wgpu::BufferUsages::COPY_SRC),
+        out: storage(dev, "out", out_bytes, wgpu::BufferUsages::COPY_SRC),
+        readback: staging(dev, STATS_BYTES + out_bytes),
+    };
+    let p = GpuParams {
+        samples: k as u32,
+        horizon: horizon as u32,
+        inv_lambda: 1.0,
+        shift: 1,
+        ..GpuParams::default()
+    };
+    scoped(ctx, || {
+        ctx.queue
+            .write_buffer(&bufs.costs, 0, bytemuck::cast_slice(costs));
+        ctx.queue
+            .write_buffer(&bufs.actions, 0, bytemuck::cast_slice(actions));
+        let cfg = PlannerConfig {
+            samples: k,
+            horizon,
+            ..PlannerConfig::default()
+        };
+        let mut specs = ops(&bufs, &cfg);
+        specs.remove(0);
+        for s in &mut specs {
+            s.params = bytemuck::bytes_of(&p).to_vec();
+        }
+        let (_u, d) = kernels::build(dev, &ctx.queue, &mut pipes, specs);
+        let mut enc = dev.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            kernels::record(dev, &mut pipes, &mut pass, &d);
+        }
+        enc.copy_buffer_to_buffer(&bufs.stats, 0, &bufs.readback, 0, STATS_BYTES);
+        enc.copy_buffer_to_buffer(&bufs.out, 0, &bufs.readback, STATS_BYTES, out_bytes);
+        ctx.queue.submit([enc.finish()]);
+    })?;
+    let bytes = read_mapped(ctx, &bufs.readback, STATS_BYTES + out_bytes)?;
+    Ok((
+        bytemuck::pod_read_unaligned(&bytes[..STATS_BYTES as usize]),
+        bytemuck::pod_collect_to_vec(&bytes[STATS_BYTES as usize..]),
+    ))
+}
+
+/// The planner's blocks the shaders mirror (for the layout test in `gpu::pipelines`).
+#[cfg(test)]
+pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usize)>, usize)> {
+    use crate::gpu::host_layout;
+    vec![
+        host_layout!(
+            "Params",
+            GpuParams {
+                samples,
+                horizon,
+                seed,
+                cycle,
+                smooth_mode,
+                map_w,
+                map_h,
+                shift,
+                dt,
+                v_max,
+                w_max,
+                inv_lambda,
+                sigma_v,
+                sigma_w,
+                inv_res,
+                origin_x,
+                origin_y,
+                x0,
+                y0,
+                th0,
+                gx,
+                gy,
+                a_prev_v,
+                a_prev_w,
+                w_goal,
+                w_terminal,
+                w_smooth,
+                _pad1,
+            }
+        ),
+        host_layout!(
+            "Stats",
+            MppiStats {
+                min_cost,
+                best,
+                weight_sum,
+                _pad
+            }
+        ),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn shaders_validate_with_naga() {
-        for (name, src) in [
-            ("rollout", ROLLOUT_WGSL),
-            ("weights", WEIGHTS_WGSL),
-            ("update", UPDATE_WGSL),
-        ] {
-            let module = naga::front::wgsl::parse_str(src)
-                .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-            naga::valid::Validator::new(
-                naga::valid::ValidationFlags::all(),
-                naga::valid::Capabilities::all(),
-            )
-            .validate(&module)
-            .unwrap_or_else(|e| panic!("{name}: {e:?}"));
-        }
-    }
-
-    #[test]
-    fn params_layout_matches_wgsl_size() {
+    fn params_and_stats_sizes() {
         assert_eq!(std::mem::size_of::<GpuParams>(), 112);
         assert_eq!(std::mem::size_of::<GpuParams>() % 16, 0);
+        assert_eq!(STATS_BYTES, 16);
     }
 }

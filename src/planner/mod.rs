@@ -1,7 +1,8 @@
 //! Terrain-aware cost maps and the Smooth MPPI planner (CPU and WGSL).
 //!
 //! Robot code builds a [`CostMap`] (or loads one with [`CostMap::load`]), makes a planner
-//! with [`new_planner`] (or [`CpuPlanner::new`] / [`GpuPlanner::new`]) and calls
+//! with [`new_planner`] (the backend rule of [`crate::backend`]; or [`CpuPlanner::new`] /
+//! [`GpuPlanner::new`]) and calls
 //! [`Planner::plan`] once per control cycle with the current pose and the goal; it applies
 //! [`Plan::control`] for `dt` and calls again. Between calls the planner keeps the optimised
 //! control sequence, shifted by one step (warm start; the last action is repeated), and its
@@ -12,6 +13,8 @@
 //! (Smooth) or adds it (Vanilla), clamps to the limits, rolls the unicycle out and sums
 //! goal distance, terrain cost per metre, lethal/unknown step costs and Σ‖aₜ − aₜ₋₁‖²;
 //! the weights softmax(−(c − min c)/λ) average the sampled action sequences into the new one.
+//! The cost terms are named functions in [`cost`], mirrored by WGSL functions of the same
+//! names.
 //!
 //! ```no_run
 //! use rsnet::planner::{CostMap, CpuPlanner, Planner, PlannerConfig, State};
@@ -23,6 +26,7 @@
 //! ```
 
 pub mod config;
+pub mod cost;
 pub mod costmap;
 pub mod cpu;
 pub mod dynamics;
@@ -30,6 +34,7 @@ pub mod gpu;
 pub mod gridworld;
 pub mod lanes;
 pub mod noise;
+#[cfg(feature = "cli")]
 pub mod plot;
 
 pub use config::{PlannerConfig, Variant};
@@ -38,8 +43,10 @@ pub use cpu::CpuPlanner;
 pub use dynamics::{Control, State};
 pub use gpu::GpuPlanner;
 
-use crate::cli::BackendArg;
+use crate::backend::{self, BackendChoice, NoteSink};
+use crate::gpu::GpuContext;
 use crate::{Error, Result};
+use std::sync::Arc;
 
 /// The result of one planning cycle.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -56,6 +63,9 @@ pub struct Plan {
     pub min_cost: f32,
     /// The cycle counter that keyed this cycle's noise.
     pub cycle: u32,
+    /// Set when `Auto` redid this cycle on the CPU after a GPU failure (says why).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 impl Plan {
@@ -74,6 +84,7 @@ impl Plan {
             best_trajectory,
             min_cost,
             cycle,
+            note: None,
         }
     }
 }
@@ -92,28 +103,153 @@ pub trait Planner: Send {
     fn config(&self) -> &PlannerConfig;
     /// A one-line description of where it runs.
     fn backend(&self) -> String;
+    /// Which adapter runs it, or why `Auto` chose the CPU (or went back to it).
+    fn note(&self) -> Option<&str> {
+        None
+    }
+    /// Installs a callback for the notes of later fallbacks (each is also in that cycle's
+    /// [`Plan::note`]). Planners that never fall back ignore it.
+    fn set_note_sink(&mut self, _sink: NoteSink) {}
 }
 
-/// A planner on the chosen backend. `Auto` takes the GPU when one is usable and otherwise
-/// the CPU, saying so on stderr.
+/// A planner on the chosen backend, by the rule of [`crate::backend`]: `Cpu` is a
+/// [`CpuPlanner`]; `Gpu` a [`GpuPlanner`] or an error; `Auto` a GPU planner when a hardware
+/// adapter is usable (else the CPU one, saying why in [`Planner::note`]) that moves to the
+/// CPU when the GPU fails during a cycle, redoing that cycle (the cycle's [`Plan::note`]
+/// says so). An invalid configuration is an error on every backend.
 pub fn new_planner(
-    backend: BackendArg,
+    backend: BackendChoice,
     cfg: PlannerConfig,
     map: &CostMap,
 ) -> Result<Box<dyn Planner>> {
-    match backend {
-        BackendArg::Cpu => Ok(Box::new(CpuPlanner::new(cfg, map)?)),
-        BackendArg::Gpu => {
-            let ctx = crate::gpu::GpuContext::shared()?;
-            Ok(Box::new(GpuPlanner::new(ctx, cfg, map)?))
+    new_planner_on(backend, backend::gpu_context(backend), cfg, map)
+}
+
+/// As [`new_planner`], on a given GPU context (or the error opening one produced). Tests
+/// use it to plan on a private device they can break.
+pub fn new_planner_on(
+    backend: BackendChoice,
+    ctx: Result<Arc<GpuContext>>,
+    cfg: PlannerConfig,
+    map: &CostMap,
+) -> Result<Box<dyn Planner>> {
+    cfg.validate()?;
+    let sel = backend::select(backend, ctx, "the planner", |ctx| {
+        GpuPlanner::new(ctx, cfg.clone(), map)
+    })?;
+    Ok(match (backend, sel.gpu) {
+        (BackendChoice::Cpu, _) => Box::new(CpuPlanner::new(cfg, map)?),
+        (BackendChoice::Gpu, Some(g)) => Box::new(g),
+        (_, gpu) => {
+            let cpu = match gpu {
+                Some(_) => None,
+                None => Some(CpuPlanner::new(cfg, map)?),
+            };
+            Box::new(AutoPlanner {
+                gpu,
+                cpu,
+                note: sel.note,
+                sink: None,
+            })
         }
-        BackendArg::Auto => match crate::gpu::GpuContext::for_auto() {
-            Ok(ctx) => Ok(Box::new(GpuPlanner::new(ctx, cfg, map)?)),
-            Err(e) => {
-                eprintln!("rsnet: no GPU ({e}); planning on the CPU");
-                Ok(Box::new(CpuPlanner::new(cfg, map)?))
+    })
+}
+
+/// `Auto`'s planner: the GPU one until the GPU fails, then the CPU one, carrying over the
+/// warm start so the robot sees no jump.
+struct AutoPlanner {
+    gpu: Option<GpuPlanner>,
+    cpu: Option<CpuPlanner>,
+    note: Option<String>,
+    sink: Option<NoteSink>,
+}
+
+impl AutoPlanner {
+    fn active(&mut self) -> &mut dyn Planner {
+        match (&mut self.gpu, &mut self.cpu) {
+            (Some(g), _) => g,
+            (None, Some(c)) => c,
+            (None, None) => unreachable!("an AutoPlanner always holds one planner"),
+        }
+    }
+}
+
+impl Planner for AutoPlanner {
+    fn plan(&mut self, state: State, goal: [f32; 2]) -> Result<Plan> {
+        let Some(g) = self.gpu.as_mut() else {
+            return self.active().plan(state, goal);
+        };
+        let failure = match g.plan(state, goal) {
+            Err(Error::Gpu(f)) => f,
+            other => return other,
+        };
+        let fb = backend::runtime_fallback(BackendChoice::Auto, &failure, "cycle", true)
+            .expect("Auto always falls back");
+        // The device may hold a half-updated warm start, so the CPU takes over for good,
+        // from the host's copy of the state before this cycle.
+        let g = self.gpu.take().expect("checked above");
+        let mut cpu = CpuPlanner::new(g.cfg.clone(), &g.map)?;
+        cpu.host = g.host.clone();
+        self.cpu = Some(cpu);
+        if let Some(sink) = self.sink.as_mut() {
+            sink(&fb.note);
+        }
+        self.note = Some(fb.note.clone());
+        let mut plan = self.active().plan(state, goal)?;
+        plan.note = Some(fb.note);
+        Ok(plan)
+    }
+
+    fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
+        if let Some(c) = self.cpu.as_mut() {
+            c.set_costmap(map)?;
+        }
+        match self.gpu.as_mut().map(|g| g.set_costmap(map)) {
+            Some(Err(Error::Gpu(f))) => {
+                // Take the CPU now; the next cycle plans there.
+                let g = self.gpu.take().expect("checked above");
+                let mut cpu = CpuPlanner::new(g.cfg.clone(), map)?;
+                cpu.host = g.host.clone();
+                self.cpu = Some(cpu);
+                let fb = backend::runtime_fallback(BackendChoice::Auto, &f, "cycle", true)
+                    .expect("Auto always falls back");
+                if let Some(sink) = self.sink.as_mut() {
+                    sink(&fb.note);
+                }
+                self.note = Some(fb.note);
+                Ok(())
             }
-        },
+            Some(r) => r,
+            None => Ok(()),
+        }
+    }
+
+    fn reset(&mut self) {
+        self.active().reset()
+    }
+
+    fn config(&self) -> &PlannerConfig {
+        match (&self.gpu, &self.cpu) {
+            (Some(g), _) => g.config(),
+            (None, Some(c)) => c.config(),
+            (None, None) => unreachable!("an AutoPlanner always holds one planner"),
+        }
+    }
+
+    fn backend(&self) -> String {
+        match (&self.gpu, &self.cpu) {
+            (Some(g), _) => g.backend(),
+            (None, Some(c)) => c.backend(),
+            (None, None) => unreachable!("an AutoPlanner always holds one planner"),
+        }
+    }
+
+    fn note(&self) -> Option<&str> {
+        self.note.as_deref()
+    }
+
+    fn set_note_sink(&mut self, sink: NoteSink) {
+        self.sink = Some(sink);
     }
 }
 
@@ -144,7 +280,7 @@ fn check_inputs(map: &CostMap, state: State, goal: [f32; 2]) -> Result<()> {
 /// The warm start both backends keep on the host: the shifted nominal sequence, the last
 /// command and the cycle counter.
 #[derive(Clone, Debug)]
-struct HostState {
+pub(crate) struct HostState {
     nom_v: Vec<f32>,
     nom_w: Vec<f32>,
     prev: Control,
@@ -174,7 +310,7 @@ impl HostState {
             horizon: cfg.horizon as u32,
             seed: cfg.seed,
             cycle: self.cycle,
-            smooth: (cfg.variant == Variant::Smooth) as u32,
+            smooth_mode: (cfg.variant == Variant::Smooth) as u32,
             map_w: map.width() as u32,
             map_h: map.height() as u32,
             shift: cfg.shift as u32,

@@ -94,5 +94,5 @@ pub fn render(
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .map_err(|e| perr(e.to_string()))?;
-    crate::cli::write_atomic(out, &png)
+    crate::io::write_atomic(out, &png)
 }
