@@ -11,6 +11,9 @@
 //!   note. A failure *during* a run under `Auto` redoes that work on the CPU
 //!   ([`runtime_fallback`]); after a lost device (or a hung one) it stays there.
 //!
+//! Both networks ([`crate::cpu::CpuNetwork`], [`crate::gpu::GpuNet`]) implement
+//! [`Network`]: a batch in, [`Outputs`] out.
+//!
 //! Notes are returned to the caller (or handed to a note sink it installs); the library
 //! does not print. Messages do not name command-line flags.
 
@@ -48,6 +51,30 @@ impl Backend {
             Backend::Gpu => "gpu",
         }
     }
+}
+
+/// Outputs of a batch, whichever backend computed them.
+#[derive(Debug, Clone, Default)]
+pub struct Outputs {
+    /// Patches in the batch.
+    pub batch: usize,
+    /// `batch × 1550` spectra.
+    pub spectrum: Vec<f32>,
+    /// `batch × K` terrain probabilities (softmax), when the weights have a terrain head.
+    pub terrain_probs: Option<Vec<f32>>,
+    /// `batch` friction coefficients, when the weights have a friction head.
+    pub friction: Option<Vec<f32>>,
+    /// `batch × XF_STATS` texture statistics of x_f (per-channel mean, then std).
+    pub xf_stats: Vec<f32>,
+}
+
+/// A network on one backend: a batch of normalised NCHW patches (`batch × 3 × s × s`) in,
+/// its outputs out. The engine checks the input; implementations may assume it is right.
+pub trait Network: Send {
+    /// Runs a batch. A GPU failure is an [`Error::Gpu`] with its kind.
+    fn forward(&mut self, input: &[f32], batch: usize) -> Result<Outputs>;
+    /// Which backend this is.
+    fn backend(&self) -> Backend;
 }
 
 /// A callback that receives the notes a long-lived object produces while it runs (a batch

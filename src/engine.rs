@@ -12,8 +12,8 @@
 //! # Ok::<(), rsnet::Error>(())
 //! ```
 
-use crate::backend::{self, NoteSink};
-use crate::cpu::{CpuNet, Outputs, Taps, Workspace};
+use crate::backend::{self, Network, NoteSink, Outputs};
+use crate::cpu::{CpuNetwork, Taps};
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, GpuNet, PassStats};
 use crate::model::config::BANDS;
@@ -27,8 +27,9 @@ pub use crate::backend::{Backend, BackendChoice};
 /// A loaded network, ready to run batches.
 pub struct Engine {
     weights: Weights,
-    cpu: CpuNet,
-    ws: Workspace,
+    /// The CPU network, packed only when the engine runs on the CPU (or falls back to it):
+    /// on the GPU alone the host holds no second copy of the weights.
+    cpu: Option<CpuNetwork>,
     gpu: Option<GpuNet>,
     choice: BackendChoice,
     backend: Backend,
@@ -103,14 +104,13 @@ impl Engine {
         ctx: Result<Arc<GpuContext>>,
     ) -> Result<Engine> {
         let folded = Folded::new(&weights.params);
-        let cpu = CpuNet::new(&folded);
         let sel = backend::select(choice, ctx, "the network", |ctx| {
             GpuNet::new(ctx, &folded).map_err(Error::from)
         })?;
+        let cpu = sel.gpu.is_none().then(|| CpuNetwork::new(&folded));
         Ok(Engine {
             weights,
             cpu,
-            ws: Workspace::default(),
             backend: if sel.gpu.is_some() {
                 Backend::Gpu
             } else {
@@ -183,7 +183,7 @@ impl Engine {
         }
         let mut note = None;
         if let Some(gpu) = self.gpu.as_mut() {
-            match gpu.forward(input, batch) {
+            match Network::forward(gpu, input, batch) {
                 Ok(raw) => {
                     return Ok(BatchOutputs {
                         raw,
@@ -191,10 +191,10 @@ impl Engine {
                         note: None,
                     })
                 }
-                Err(e) => {
+                Err(Error::Gpu(e)) => {
                     let Some(fb) = backend::runtime_fallback(self.choice, &e, "batch", false)
                     else {
-                        return Err(e.into());
+                        return Err(Error::Gpu(e));
                     };
                     if fb.abandon_gpu {
                         self.gpu = None;
@@ -206,9 +206,10 @@ impl Engine {
                     self.note = Some(fb.note.clone());
                     note = Some(fb.note);
                 }
+                Err(e) => return Err(e),
             }
         }
-        let raw = self.cpu.forward(&mut self.ws, input, batch, None);
+        let raw = self.cpu_network().forward(input, batch)?;
         Ok(BatchOutputs {
             raw,
             backend: Backend::Cpu,
@@ -232,7 +233,20 @@ impl Engine {
     /// Runs one patch on the CPU and returns its intermediate tensors (parity checks).
     pub fn cpu_taps(&mut self, input: &[f32]) -> (Outputs, Taps) {
         let mut t = Taps::default();
-        let o = self.cpu.forward(&mut self.ws, input, 1, Some(&mut t));
+        let c = self.cpu_network();
+        let o = c.net.forward(&mut c.ws, input, 1, Some(&mut t));
         (o, t)
+    }
+
+    /// The CPU network, packed on first use (a GPU engine packs it only when it falls back).
+    fn cpu_network(&mut self) -> &mut CpuNetwork {
+        let params = &self.weights.params;
+        self.cpu
+            .get_or_insert_with(|| CpuNetwork::new(&Folded::new(params)))
+    }
+
+    /// Bytes of CPU-packed weights the engine holds (0 while it runs on the GPU alone).
+    pub fn cpu_weight_bytes(&self) -> usize {
+        self.cpu.as_ref().map_or(0, |c| c.net.weight_bytes())
     }
 }

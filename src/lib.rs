@@ -5,8 +5,19 @@
 //! plans over it with Smooth MPPI. See the README for the CLI and `examples/` for the library.
 //!
 //! Layout: [`model`] (graph, shapes, parameters) · [`weights`] (file readers and writers) ·
-//! [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (wgpu device and WGSL backend) ·
-//! [`engine`] (the API robot code calls) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`cli`].
+//! [`backend`] (the backend choice, its one selection/fallback rule, the [`Network`] trait
+//! and its [`Outputs`]) · [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (the GPU
+//! runtime shared by network and planner, and the WGSL network backend) · [`engine`] (the
+//! API robot code calls) · [`perception`] (segments → terrain maps → ground grid) ·
+//! [`planner`] (cost maps and MPPI) · `cli` (the command-line tool).
+//!
+//! Robot code needs only the re-exports below: [`Engine`] and its [`BatchOutputs`], the
+//! weights, and [`new_planner`] with [`Planner`], [`Plan`], [`PlannerConfig`], [`CostMap`],
+//! [`State`], [`Control`].
+//!
+//! Features: `cli` (default) builds the `rsnet` tool and its pictures (clap, indicatif,
+//! plotters); a robot embedding the library uses `default-features = false` and builds none
+//! of them.
 #![warn(missing_docs)]
 
 pub mod backend;
@@ -28,5 +39,9 @@ pub mod preprocess;
 pub mod rng;
 pub mod weights;
 
-pub use backend::{Backend, BackendChoice};
+pub use backend::{Backend, BackendChoice, Network, Outputs};
+pub use engine::{BatchOutputs, Engine};
 pub use error::{Error, Result};
+pub use planner::{new_planner, Control, CostMap, Plan, Planner, PlannerConfig, State};
+pub use preprocess::Rgb8;
+pub use weights::Weights;

@@ -114,3 +114,21 @@ fn device_lost_mid_run_falls_back_under_auto_and_errors_under_gpu() {
     }
     assert_eq!(after.terrain_class(0), before.terrain_class(0));
 }
+
+#[test]
+fn a_gpu_engine_packs_no_cpu_copy_of_the_weights_until_it_falls_back() {
+    let Some(ctx) = common::gpu() else { return };
+    let cpu = Engine::with_gpu_context(weights(), BackendChoice::Cpu, no_adapter()).unwrap();
+    let packed = cpu.cpu_weight_bytes();
+    assert!(packed > 1 << 20, "{packed}");
+    let gpu = Engine::with_gpu_context(weights(), BackendChoice::Gpu, Ok(ctx)).unwrap();
+    assert_eq!(gpu.cpu_weight_bytes(), 0);
+    // At the bundled 224² network the CPU copy is what a GPU engine saves.
+    let big = rsnet::weights::seeded(9, 224).unwrap();
+    let e224 = Engine::with_gpu_context(big, BackendChoice::Cpu, no_adapter()).unwrap();
+    eprintln!(
+        "CPU-packed weights: {} bytes at 64², {} bytes at 224² (not held by a GPU engine)",
+        packed,
+        e224.cpu_weight_bytes()
+    );
+}

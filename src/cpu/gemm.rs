@@ -24,7 +24,7 @@ pub const NR: usize = 32;
 /// Row tiles per unit of parallel work.
 const TILES_PER_CHUNK: usize = 8;
 /// Rows of slack every activation buffer carries so full tiles may read past its end.
-pub const ROW_SLACK: usize = MR + 1;
+pub(crate) const ROW_SLACK: usize = MR + 1;
 
 /// Weights packed for the kernel: `panels` column panels of `NR`, each `k × NR`, k-major.
 #[derive(Clone, Debug)]
@@ -61,6 +61,11 @@ impl PackedB {
         }
     }
 
+    /// Bytes of packed weights and biases.
+    pub fn bytes(&self) -> usize {
+        (self.data.len() + self.bias.len()) * 4
+    }
+
     /// Number of column panels.
     pub fn panels(&self) -> usize {
         self.n.div_ceil(NR)
@@ -74,7 +79,7 @@ impl PackedB {
 /// A contiguous run of k: rows are read at `a_row + off .. a_row + off + len`.
 /// The segments of a GEMM, in order, make up its whole reduction (B's k rows follow them).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Seg {
+pub(crate) struct Seg {
     /// Offset from the start of the row (in floats).
     pub off: usize,
     /// Length.
@@ -83,7 +88,7 @@ pub struct Seg {
 
 /// A raw pointer that may cross threads: every row a tile writes is written by that tile alone.
 #[derive(Clone, Copy)]
-pub struct SendPtr<T>(pub *mut T);
+pub(crate) struct SendPtr<T>(pub *mut T);
 unsafe impl<T> Send for SendPtr<T> {}
 unsafe impl<T> Sync for SendPtr<T> {}
 
@@ -92,7 +97,7 @@ thread_local! {
 }
 
 /// Where a GEMM's A rows come from.
-pub enum ASource<'a> {
+pub(crate) enum ASource<'a> {
     /// Rows already in memory: row r starts at `data[r·lda]` (reads may go `ROW_SLACK` rows
     /// past `m`; the buffer must hold them).
     InPlace {
@@ -117,7 +122,7 @@ pub enum ASource<'a> {
 ///
 /// # Safety
 /// `out` must return pointers valid for `n` writes, distinct rows never overlapping.
-pub unsafe fn gemm(
+pub(crate) unsafe fn gemm(
     m: usize,
     segs: &[Seg],
     a: ASource<'_>,

@@ -4,4 +4,6 @@
 pub mod gemm;
 pub mod net;
 
-pub use net::{CpuNet, Outputs, Taps, Workspace};
+/// The outputs type lives at the backend boundary; re-exported where it used to be.
+pub use crate::backend::Outputs;
+pub use net::{CpuNet, CpuNetwork, Taps, Workspace};

@@ -8,6 +8,8 @@
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
 
 use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+pub use crate::backend::Outputs;
+use crate::backend::{Backend, Network};
 use crate::model::config::*;
 use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
 use crate::model::params::Linear;
@@ -53,19 +55,31 @@ pub struct Taps {
     pub xf: Vec<f32>,
 }
 
-/// Outputs of a batch.
-#[derive(Debug, Clone, Default)]
-pub struct Outputs {
-    /// Patches in the batch.
-    pub batch: usize,
-    /// `batch × 1550` spectra.
-    pub spectrum: Vec<f32>,
-    /// `batch × K` terrain probabilities (softmax), when the weights have a terrain head.
-    pub terrain_probs: Option<Vec<f32>>,
-    /// `batch` friction coefficients, when the weights have a friction head.
-    pub friction: Option<Vec<f32>>,
-    /// `batch × XF_STATS` texture statistics of x_f (per-channel mean, then std).
-    pub xf_stats: Vec<f32>,
+/// The CPU network with its buffers: what the engine runs on the CPU ([`Network`]).
+pub struct CpuNetwork {
+    /// The packed weights.
+    pub net: CpuNet,
+    /// The buffers, reused across batches.
+    pub ws: Workspace,
+}
+
+impl CpuNetwork {
+    /// Packs `f` for the CPU.
+    pub fn new(f: &Folded) -> CpuNetwork {
+        CpuNetwork {
+            net: CpuNet::new(f),
+            ws: Workspace::default(),
+        }
+    }
+}
+
+impl Network for CpuNetwork {
+    fn forward(&mut self, input: &[f32], batch: usize) -> crate::Result<Outputs> {
+        Ok(self.net.forward(&mut self.ws, input, batch, None))
+    }
+    fn backend(&self) -> Backend {
+        Backend::Cpu
+    }
 }
 
 /// Buffers of one forward pass, kept between calls (allocated for the largest batch seen).
@@ -213,6 +227,24 @@ impl CpuNet {
     /// Stage sizes.
     pub fn shapes(&self) -> Shapes {
         self.shapes
+    }
+
+    /// Bytes of packed weights (and biases) this network holds.
+    pub fn weight_bytes(&self) -> usize {
+        let affine = |a: &Affine| (a.scale.len() + a.shift.len()) * 4;
+        let dense = |d: &PackedDense| d.conv1.bytes() + d.conv2.bytes() + affine(&d.pre);
+        let head = |h: &PackedHead| h.layers.iter().map(PackedB::bytes).sum::<usize>();
+        self.stem.bytes()
+            + self.block1.iter().map(dense).sum::<usize>()
+            + affine(&self.trans_pre)
+            + self.trans.bytes()
+            + self.block2.iter().map(dense).sum::<usize>()
+            + self.reduce1.bytes()
+            + self.reduce2.bytes()
+            + self.fc1.bytes()
+            + self.fc2.bytes()
+            + self.terrain.as_ref().map_or(0, head)
+            + self.friction.as_ref().map_or(0, head)
     }
 
     /// Runs a batch. `input` is `batch × 3 × s × s`, normalised, NCHW (PyTorch's layout).

@@ -32,6 +32,7 @@ pub mod context;
 pub mod failure;
 pub mod kernels;
 pub mod net;
+#[doc(hidden)] // single-kernel runs for the per-kernel tests, not an API
 pub mod ops;
 pub mod pack;
 pub mod pipelines;

@@ -88,26 +88,135 @@ fn feats_ld(s: &Shapes) -> usize {
     round_up(s.flatten(), 4)
 }
 
-/// Where the x_f statistics start in the output buffer (after the spectra, the terrain
-/// probabilities and the friction values of `n` patches).
-fn stats_base(n: usize, k_terrain: usize) -> usize {
-    n * (BANDS_LD + k_terrain + 1)
+/// Where each output of a pass of `n` patches lies in the output buffer (floats): the one
+/// place the offsets are computed, for the kernels that write them and the readback.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct OutputLayout {
+    /// Patches in the pass.
+    pub n: usize,
+    /// Terrain classes (0 without a terrain head).
+    pub k_terrain: usize,
 }
 
-/// Floats per patch of each activation buffer (input, scratch, block 1, block 2, reduce1,
-/// features, fc1, heads, outputs).
-fn per_patch_floats(s: &Shapes, k_terrain: usize) -> [usize; 9] {
-    [
-        s.input * s.input * 4,
-        (s.conv0 * s.conv0 * STEM_CH).max(s.stem * s.stem * BOTTLENECK),
-        s.stem * s.stem * BLOCK1_CH,
-        s.x8 * s.x8 * BLOCK2_CH,
-        s.reduce1 * s.reduce1 * REDUCE1_CH,
-        feats_ld(s),
-        BANDS_LD,
-        HEAD_HIDDEN[0] + HEAD_HIDDEN[1],
-        BANDS_LD + k_terrain + 1 + XF_STATS,
-    ]
+impl OutputLayout {
+    /// Spectra: `n` rows of [`BANDS_LD`] (the first [`BANDS`] used).
+    pub fn spectrum(self) -> usize {
+        0
+    }
+    /// Terrain probabilities: `n × k_terrain`.
+    pub fn terrain(self) -> usize {
+        self.n * BANDS_LD
+    }
+    /// Friction: `n` values.
+    pub fn friction(self) -> usize {
+        self.terrain() + self.n * self.k_terrain
+    }
+    /// x_f statistics: `n × XF_STATS`.
+    pub fn stats(self) -> usize {
+        self.friction() + self.n
+    }
+    /// Floats of the whole buffer.
+    pub fn total(self) -> usize {
+        self.stats() + self.n * XF_STATS
+    }
+}
+
+/// Floats per patch of each activation buffer of a pass (buffers are `n ×` these).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct PatchFloats {
+    /// Channels-last input, 3 channels padded to 4.
+    pub input: usize,
+    /// The stem's output, later each dense layer's bottleneck.
+    pub scratch: usize,
+    /// Dense block 1 (grown in place).
+    pub block1: usize,
+    /// Dense block 2 (grown in place).
+    pub block2: usize,
+    /// reduce1's output.
+    pub reduce1: usize,
+    /// fc1's input row (reduce2's output, padded to vec4s).
+    pub features: usize,
+    /// fc1's output.
+    pub fc1: usize,
+    /// The heads' hidden layers.
+    pub heads: usize,
+    /// The output buffer ([`OutputLayout`]).
+    pub outputs: usize,
+}
+
+impl PatchFloats {
+    /// The buffers of a network with `s`'s shapes and a `k_terrain`-class head.
+    pub fn new(s: &Shapes, k_terrain: usize) -> PatchFloats {
+        PatchFloats {
+            input: s.input * s.input * 4,
+            scratch: (s.conv0 * s.conv0 * STEM_CH).max(s.stem * s.stem * BOTTLENECK),
+            block1: s.stem * s.stem * BLOCK1_CH,
+            block2: s.x8 * s.x8 * BLOCK2_CH,
+            reduce1: s.reduce1 * s.reduce1 * REDUCE1_CH,
+            features: feats_ld(s),
+            fc1: BANDS_LD,
+            heads: HEAD_HIDDEN[0] + HEAD_HIDDEN[1],
+            outputs: OutputLayout { n: 1, k_terrain }.total(),
+        }
+    }
+
+    /// The largest buffer's floats per patch (what the binding limit caps).
+    pub fn largest(&self) -> usize {
+        [
+            self.input,
+            self.scratch,
+            self.block1,
+            self.block2,
+            self.reduce1,
+            self.features,
+            self.fc1,
+            self.heads,
+            self.outputs,
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0)
+    }
+}
+
+/// The activation and output buffers of one pass, as the op builders bind them.
+struct PassBuffers<'a> {
+    input: &'a wgpu::Buffer,
+    scratch: &'a wgpu::Buffer,
+    block1: &'a wgpu::Buffer,
+    block2: &'a wgpu::Buffer,
+    r1: &'a wgpu::Buffer,
+    feats: &'a wgpu::Buffer,
+    h1: &'a wgpu::Buffer,
+    head_a: &'a wgpu::Buffer,
+    head_b: &'a wgpu::Buffer,
+    out: &'a wgpu::Buffer,
+}
+
+/// A dense layer's conv1 geometry (1×1, BN + ReLU on the loads, into the bottleneck) over a
+/// `side`² input of `cin` channels at pixel stride `ldi`: the default the other convs adapt.
+fn dense_geom(n: usize, side: usize, ldi: usize, cin: usize) -> ConvGeom {
+    ConvGeom {
+        batch: n,
+        hi: side,
+        wi: side,
+        ldi,
+        seg0_len: cin,
+        seg0_off: 0,
+        seg1_off: 0,
+        cin_pad: cin,
+        kw: 1,
+        stride: 1,
+        pad: 0,
+        ho: side,
+        wo: side,
+        ldo: BOTTLENECK,
+        co0: 0,
+        out_img_stride: side * side * BOTTLENECK,
+        out_base: 0,
+        mode: MODE_PRE,
+        act: Act::Relu,
+    }
 }
 
 impl GpuNet {
@@ -134,10 +243,8 @@ impl GpuNet {
             };
             let lim = &ctx.limits;
             let chunk = max_chunk(
-                *per_patch_floats(&s, f.terrain.as_ref().map_or(0, |h| h.outputs()))
-                    .iter()
-                    .max()
-                    .unwrap() as u64
+                PatchFloats::new(&s, f.terrain.as_ref().map_or(0, |h| h.outputs())).largest()
+                    as u64
                     * 4,
                 lim.max_storage_buffer_binding_size,
                 lim.max_buffer_size,
@@ -320,11 +427,11 @@ impl GpuNet {
         });
         let mut spectrum = Vec::with_capacity(n * BANDS);
         for r in 0..n {
-            spectrum.extend_from_slice(&vals[r * BANDS_LD..r * BANDS_LD + BANDS]);
+            spectrum.extend_from_slice(&vals[r * BANDS_LD..][..BANDS]);
         }
         let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
-        let tb = n * BANDS_LD;
-        let fb = tb + n * kt;
+        let at = OutputLayout { n, k_terrain: kt };
+        let (tb, fb, sb) = (at.terrain(), at.friction(), at.stats());
         let out = Outputs {
             batch: n,
             spectrum,
@@ -333,9 +440,232 @@ impl GpuNet {
                 .as_ref()
                 .map(|_| vals[tb..tb + n * kt].to_vec()),
             friction: self.friction.as_ref().map(|_| vals[fb..fb + n].to_vec()),
-            xf_stats: vals[stats_base(n, kt)..stats_base(n, kt) + n * XF_STATS].to_vec(),
+            xf_stats: vals[sb..sb + n * XF_STATS].to_vec(),
         };
         Ok((out, kernel_ms, plan.dispatches.len()))
+    }
+
+    /// The backbone's dispatches: stem, max pool, dense block 1, transition, dense block 2,
+    /// the x_f statistics, reduce1 and reduce2 (into fc1's input rows).
+    fn backbone_ops(&self, n: usize, b: &PassBuffers, at: OutputLayout) -> Vec<OpSpec> {
+        let s = self.shapes;
+        let mut ops = Vec::new();
+        // Stem: 7×7 s2 p3 (norm0 folded) + ReLU into scratch, then the max pool into
+        // channels 0..64 of block 1.
+        ops.push(conv_op(
+            &self.stem,
+            &self.dummy,
+            b.input,
+            b.scratch,
+            &ConvGeom {
+                hi: s.input,
+                wi: s.input,
+                ldi: 4,
+                seg0_len: 4,
+                cin_pad: 4,
+                kw: 7,
+                stride: 2,
+                pad: 3,
+                ho: s.conv0,
+                wo: s.conv0,
+                ldo: STEM_CH,
+                out_img_stride: s.conv0 * s.conv0 * STEM_CH,
+                mode: 0,
+                ..dense_geom(n, s.input, 4, 4)
+            },
+        ));
+        ops.push(max_pool_op(
+            b.scratch, b.block1, n, s.conv0, s.conv0, STEM_CH, STEM_CH, BLOCK1_CH, 0,
+        ));
+        let dense_block = |ops: &mut Vec<OpSpec>,
+                           layers: &[GpuDense],
+                           blk: &wgpu::Buffer,
+                           side: usize,
+                           ldb: usize| {
+            for l in layers {
+                ops.push(conv_op(
+                    &l.conv1,
+                    &l.pre,
+                    blk,
+                    b.scratch,
+                    &dense_geom(n, side, ldb, l.cin),
+                ));
+                ops.push(conv_op(
+                    &l.conv2,
+                    &self.dummy,
+                    b.scratch,
+                    blk,
+                    &ConvGeom {
+                        ldi: BOTTLENECK,
+                        seg0_len: BOTTLENECK,
+                        cin_pad: BOTTLENECK,
+                        kw: 3,
+                        pad: 1,
+                        ldo: ldb,
+                        co0: l.cin,
+                        out_img_stride: side * side * ldb,
+                        mode: 0,
+                        act: Act::None,
+                        ..dense_geom(n, side, BOTTLENECK, BOTTLENECK)
+                    },
+                ));
+            }
+        };
+        dense_block(&mut ops, &self.block1, b.block1, s.stem, BLOCK1_CH);
+        // Transition: BN+ReLU and the 2×2 average pool in the loads, 1×1 conv into block 2.
+        ops.push(conv_op(
+            &self.trans,
+            &self.trans_pre,
+            b.block1,
+            b.block2,
+            &ConvGeom {
+                ho: s.x8,
+                wo: s.x8,
+                ldo: BLOCK2_CH,
+                out_img_stride: s.x8 * s.x8 * BLOCK2_CH,
+                mode: MODE_PRE | MODE_POOL2,
+                act: Act::None,
+                ..dense_geom(n, s.stem, BLOCK1_CH, BLOCK1_CH)
+            },
+        ));
+        dense_block(&mut ops, &self.block2, b.block2, s.x8, BLOCK2_CH);
+        ops.push(channel_stats_op(
+            b.block2,
+            b.out,
+            n,
+            s.x8 * s.x8,
+            BLOCK2_CH,
+            TRANS1_CH,
+            BLOCK2_CH - GROWTH,
+            FUSE_CH,
+            at.stats(),
+        ));
+        // reduce1 reads x_f in place: channels 0..128 and the last 32 of block 2.
+        ops.push(conv_op(
+            &self.reduce1,
+            &self.dummy,
+            b.block2,
+            b.r1,
+            &ConvGeom {
+                seg0_len: TRANS1_CH,
+                seg1_off: BLOCK2_CH - GROWTH,
+                cin_pad: FUSE_CH,
+                kw: 3,
+                ho: s.reduce1,
+                wo: s.reduce1,
+                ldo: REDUCE1_CH,
+                out_img_stride: s.reduce1 * s.reduce1 * REDUCE1_CH,
+                mode: 0,
+                ..dense_geom(n, s.x8, BLOCK2_CH, FUSE_CH)
+            },
+        ));
+        // reduce2 writes each patch's features channels-last in one padded row of fc1's input.
+        ops.push(conv_op(
+            &self.reduce2,
+            &self.dummy,
+            b.r1,
+            b.feats,
+            &ConvGeom {
+                seg0_len: REDUCE1_CH,
+                cin_pad: REDUCE1_CH,
+                kw: 3,
+                ho: s.reduce2,
+                wo: s.reduce2,
+                ldo: REDUCE2_CH,
+                out_img_stride: feats_ld(&s),
+                mode: 0,
+                ..dense_geom(n, s.reduce1, REDUCE1_CH, REDUCE1_CH)
+            },
+        ));
+        ops
+    }
+
+    /// fc1 and fc2 over the batch (the spectrum into the output buffer).
+    fn fc_ops(&self, n: usize, b: &PassBuffers, at: OutputLayout) -> Vec<OpSpec> {
+        let s = self.shapes;
+        let mut ops = Vec::new();
+        let path = fc_path(n);
+        let dm = &self.dummy;
+        ops.push(fc_op(
+            &self.fc1,
+            dm,
+            b.feats,
+            feats_ld(&s),
+            b.h1,
+            BANDS_LD,
+            0,
+            n,
+            Act::Relu,
+            path,
+        ));
+        ops.push(fc_op(
+            &self.fc2,
+            dm,
+            b.h1,
+            BANDS_LD,
+            b.out,
+            BANDS_LD,
+            at.spectrum(),
+            n,
+            Act::Relu,
+            path,
+        ));
+        ops
+    }
+
+    /// The task heads (3 layers each; softmax after the terrain head) into the output buffer.
+    fn head_ops(&self, n: usize, b: &PassBuffers, at: OutputLayout) -> Vec<OpSpec> {
+        let kt = at.k_terrain;
+        let path = fc_path(n);
+        let dm = &self.dummy;
+        let mut ops = Vec::new();
+        let head = |ops: &mut Vec<OpSpec>, h: &[GpuGemm; 3], base: usize| {
+            let [wa, wb] = HEAD_HIDDEN;
+            ops.push(fc_op(
+                &h[0],
+                dm,
+                b.out,
+                BANDS_LD,
+                b.head_a,
+                wa,
+                0,
+                n,
+                Act::Gelu,
+                path,
+            ));
+            ops.push(fc_op(
+                &h[1],
+                dm,
+                b.head_a,
+                wa,
+                b.head_b,
+                wb,
+                0,
+                n,
+                Act::Gelu,
+                path,
+            ));
+            ops.push(fc_op(
+                &h[2],
+                dm,
+                b.head_b,
+                wb,
+                b.out,
+                h[2].n,
+                base,
+                n,
+                Act::None,
+                path,
+            ));
+        };
+        if let Some(h) = &self.terrain {
+            head(&mut ops, h, at.terrain());
+            ops.push(softmax_op(b.out, n, kt, at.terrain(), kt));
+        }
+        if let Some(h) = &self.friction {
+            head(&mut ops, h, at.friction());
+        }
+        ops
     }
 
     /// Buffers, bind groups and the dispatch list for a pass of `n` patches.
@@ -343,18 +673,19 @@ impl GpuNet {
         let s = self.shapes;
         let (d, q) = (&self.ctx.device, &self.ctx.queue);
         let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
-        let pp = per_patch_floats(&s, kt);
+        let pp = PatchFloats::new(&s, kt);
+        let at = OutputLayout { n, k_terrain: kt };
         let none = wgpu::BufferUsages::empty();
-        let input = storage(d, "input", n * pp[0], wgpu::BufferUsages::COPY_DST);
-        let scratch = storage(d, "scratch", n * pp[1], none);
-        let block1 = storage(d, "block1", n * pp[2], none);
-        let block2 = storage(d, "block2", n * pp[3], none);
-        let r1 = storage(d, "reduce1", n * pp[4], none);
-        let feats = storage(d, "features", n * pp[5], none);
-        let h1 = storage(d, "fc1", n * pp[6], none);
+        let input = storage(d, "input", n * pp.input, wgpu::BufferUsages::COPY_DST);
+        let scratch = storage(d, "scratch", n * pp.scratch, none);
+        let block1 = storage(d, "block1", n * pp.block1, none);
+        let block2 = storage(d, "block2", n * pp.block2, none);
+        let r1 = storage(d, "reduce1", n * pp.reduce1, none);
+        let feats = storage(d, "features", n * pp.features, none);
+        let h1 = storage(d, "fc1", n * pp.fc1, none);
         let head_a = storage(d, "head_a", n * HEAD_HIDDEN[0], none);
         let head_b = storage(d, "head_b", n * HEAD_HIDDEN[1], none);
-        let out_floats = stats_base(n, kt) + n * XF_STATS;
+        let out_floats = at.total();
         let out = storage(d, "outputs", out_floats, wgpu::BufferUsages::COPY_SRC);
         let timestamps = self.ctx.has_timestamps().then(|| {
             let q = d.create_query_set(&wgpu::QuerySetDescriptor {
@@ -375,227 +706,21 @@ impl GpuNet {
             .map_or((out_floats * 4) as u64, |t| t.2 + 16);
         let staging = staging(d, staging_bytes);
 
-        let dense_geom = |side: usize, ldi: usize, cin: usize| ConvGeom {
-            batch: n,
-            hi: side,
-            wi: side,
-            ldi,
-            seg0_len: cin,
-            seg0_off: 0,
-            seg1_off: 0,
-            cin_pad: cin,
-            kw: 1,
-            stride: 1,
-            pad: 0,
-            ho: side,
-            wo: side,
-            ldo: BOTTLENECK,
-            co0: 0,
-            out_img_stride: side * side * BOTTLENECK,
-            out_base: 0,
-            mode: MODE_PRE,
-            act: Act::Relu,
+        let b = PassBuffers {
+            input: &input,
+            scratch: &scratch,
+            block1: &block1,
+            block2: &block2,
+            r1: &r1,
+            feats: &feats,
+            h1: &h1,
+            head_a: &head_a,
+            head_b: &head_b,
+            out: &out,
         };
-        let mut ops = Vec::new();
-        // Stem: 7×7 s2 p3 (norm0 folded) + ReLU into scratch, then the max pool into
-        // channels 0..64 of block 1.
-        ops.push(conv_op(
-            &self.stem,
-            &self.dummy,
-            &input,
-            &scratch,
-            &ConvGeom {
-                hi: s.input,
-                wi: s.input,
-                ldi: 4,
-                seg0_len: 4,
-                cin_pad: 4,
-                kw: 7,
-                stride: 2,
-                pad: 3,
-                ho: s.conv0,
-                wo: s.conv0,
-                ldo: STEM_CH,
-                out_img_stride: s.conv0 * s.conv0 * STEM_CH,
-                mode: 0,
-                ..dense_geom(s.input, 4, 4)
-            },
-        ));
-        ops.push(max_pool_op(
-            &scratch, &block1, n, s.conv0, s.conv0, STEM_CH, STEM_CH, BLOCK1_CH, 0,
-        ));
-        let dense_block = |ops: &mut Vec<OpSpec>,
-                           layers: &[GpuDense],
-                           blk: &wgpu::Buffer,
-                           side: usize,
-                           ldb: usize| {
-            for l in layers {
-                ops.push(conv_op(
-                    &l.conv1,
-                    &l.pre,
-                    blk,
-                    &scratch,
-                    &dense_geom(side, ldb, l.cin),
-                ));
-                ops.push(conv_op(
-                    &l.conv2,
-                    &self.dummy,
-                    &scratch,
-                    blk,
-                    &ConvGeom {
-                        ldi: BOTTLENECK,
-                        seg0_len: BOTTLENECK,
-                        cin_pad: BOTTLENECK,
-                        kw: 3,
-                        pad: 1,
-                        ldo: ldb,
-                        co0: l.cin,
-                        out_img_stride: side * side * ldb,
-                        mode: 0,
-                        act: Act::None,
-                        ..dense_geom(side, BOTTLENECK, BOTTLENECK)
-                    },
-                ));
-            }
-        };
-        dense_block(&mut ops, &self.block1, &block1, s.stem, BLOCK1_CH);
-        // Transition: BN+ReLU and the 2×2 average pool in the loads, 1×1 conv into block 2.
-        ops.push(conv_op(
-            &self.trans,
-            &self.trans_pre,
-            &block1,
-            &block2,
-            &ConvGeom {
-                ho: s.x8,
-                wo: s.x8,
-                ldo: BLOCK2_CH,
-                out_img_stride: s.x8 * s.x8 * BLOCK2_CH,
-                mode: MODE_PRE | MODE_POOL2,
-                act: Act::None,
-                ..dense_geom(s.stem, BLOCK1_CH, BLOCK1_CH)
-            },
-        ));
-        dense_block(&mut ops, &self.block2, &block2, s.x8, BLOCK2_CH);
-        ops.push(channel_stats_op(
-            &block2,
-            &out,
-            n,
-            s.x8 * s.x8,
-            BLOCK2_CH,
-            TRANS1_CH,
-            BLOCK2_CH - GROWTH,
-            FUSE_CH,
-            stats_base(n, kt),
-        ));
-        // reduce1 reads x_f in place: channels 0..128 and the last 32 of block 2.
-        ops.push(conv_op(
-            &self.reduce1,
-            &self.dummy,
-            &block2,
-            &r1,
-            &ConvGeom {
-                seg0_len: TRANS1_CH,
-                seg1_off: BLOCK2_CH - GROWTH,
-                cin_pad: FUSE_CH,
-                kw: 3,
-                ho: s.reduce1,
-                wo: s.reduce1,
-                ldo: REDUCE1_CH,
-                out_img_stride: s.reduce1 * s.reduce1 * REDUCE1_CH,
-                mode: 0,
-                ..dense_geom(s.x8, BLOCK2_CH, FUSE_CH)
-            },
-        ));
-        // reduce2 writes each patch's features channels-last in one padded row of fc1's input.
-        ops.push(conv_op(
-            &self.reduce2,
-            &self.dummy,
-            &r1,
-            &feats,
-            &ConvGeom {
-                seg0_len: REDUCE1_CH,
-                cin_pad: REDUCE1_CH,
-                kw: 3,
-                ho: s.reduce2,
-                wo: s.reduce2,
-                ldo: REDUCE2_CH,
-                out_img_stride: feats_ld(&s),
-                mode: 0,
-                ..dense_geom(s.reduce1, REDUCE1_CH, REDUCE1_CH)
-            },
-        ));
-        let path = fc_path(n);
-        let dm = &self.dummy;
-        ops.push(fc_op(
-            &self.fc1,
-            dm,
-            &feats,
-            feats_ld(&s),
-            &h1,
-            BANDS_LD,
-            0,
-            n,
-            Act::Relu,
-            path,
-        ));
-        ops.push(fc_op(
-            &self.fc2,
-            dm,
-            &h1,
-            BANDS_LD,
-            &out,
-            BANDS_LD,
-            0,
-            n,
-            Act::Relu,
-            path,
-        ));
-        let head = |ops: &mut Vec<OpSpec>, h: &[GpuGemm; 3], base: usize| {
-            let [a, b] = HEAD_HIDDEN;
-            ops.push(fc_op(
-                &h[0],
-                dm,
-                &out,
-                BANDS_LD,
-                &head_a,
-                a,
-                0,
-                n,
-                Act::Gelu,
-                path,
-            ));
-            ops.push(fc_op(
-                &h[1],
-                dm,
-                &head_a,
-                a,
-                &head_b,
-                b,
-                0,
-                n,
-                Act::Gelu,
-                path,
-            ));
-            ops.push(fc_op(
-                &h[2],
-                dm,
-                &head_b,
-                b,
-                &out,
-                h[2].n,
-                base,
-                n,
-                Act::None,
-                path,
-            ));
-        };
-        if let Some(h) = &self.terrain {
-            head(&mut ops, h, n * BANDS_LD);
-            ops.push(softmax_op(&out, n, kt, n * BANDS_LD, kt));
-        }
-        if let Some(h) = &self.friction {
-            head(&mut ops, h, n * BANDS_LD + n * kt);
-        }
+        let mut ops = self.backbone_ops(n, &b, at);
+        ops.extend(self.fc_ops(n, &b, at));
+        ops.extend(self.head_ops(n, &b, at));
         let (uniforms, dispatches) = build(d, q, &mut self.pipes, ops);
         Plan {
             batch: n,
@@ -620,5 +745,49 @@ impl GpuNet {
         }
         debug_assert_eq!(self.plans[&n].batch, n);
         self.plans[&n].dispatches.len()
+    }
+}
+
+impl crate::backend::Network for GpuNet {
+    fn forward(&mut self, input: &[f32], batch: usize) -> crate::Result<Outputs> {
+        GpuNet::forward(self, input, batch).map_err(crate::Error::from)
+    }
+    fn backend(&self) -> crate::backend::Backend {
+        crate::backend::Backend::Gpu
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_regions_follow_each_other_without_overlap() {
+        for (n, k) in [(1, 0), (1, 5), (7, 12), (128, 3)] {
+            let at = OutputLayout { n, k_terrain: k };
+            assert_eq!(at.spectrum(), 0);
+            assert_eq!(at.terrain(), n * BANDS_LD);
+            assert_eq!(at.friction() - at.terrain(), n * k);
+            assert_eq!(at.stats() - at.friction(), n);
+            assert_eq!(at.total() - at.stats(), n * XF_STATS);
+        }
+        // One patch with a 5-class head: 1552 + 5 + 1 + 320 floats.
+        assert_eq!(
+            OutputLayout { n: 1, k_terrain: 5 }.total(),
+            1552 + 5 + 1 + 320
+        );
+    }
+
+    #[test]
+    fn patch_floats_at_224_name_the_largest_buffer() {
+        let s = Shapes::for_input(224).unwrap();
+        let pp = PatchFloats::new(&s, 5);
+        // Block 1 at 56² (56·56·256) and the stem's conv at 112² (112·112·64) tie as the
+        // largest buffers.
+        assert_eq!(pp.block1, 56 * 56 * 256);
+        assert_eq!(pp.scratch, 112 * 112 * 64);
+        assert_eq!(pp.largest(), pp.block1);
+        assert_eq!(pp.input, 224 * 224 * 4);
+        assert_eq!(pp.outputs, 1552 + 5 + 1 + 320);
     }
 }

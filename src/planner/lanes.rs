@@ -7,7 +7,7 @@
 // The polynomial coefficients are written as the WGSL writes them.
 #![allow(clippy::excessive_precision, clippy::should_implement_trait)]
 
-use super::dynamics::{HALF_PI, INV_TAU, PI, TAU};
+use super::dynamics::{HALF_PI, PI, TAU};
 use std::ops::{Add, BitXor, Div, Mul, Neg, Sub};
 
 /// Lanes per vector.
@@ -104,11 +104,6 @@ impl F {
     pub fn lt(self, o: F) -> M {
         M(map2!(self.0, o.0, |a, b| if a < b { !0u32 } else { 0 }))
     }
-    /// a >= b.
-    #[inline(always)]
-    pub fn ge(self, o: F) -> M {
-        M(map2!(self.0, o.0, |a, b| if a >= b { !0u32 } else { 0 }))
-    }
     /// The bits.
     #[inline(always)]
     pub fn to_bits(self) -> U {
@@ -196,11 +191,6 @@ impl M {
     pub fn select_u(self, a: U, b: U) -> U {
         U(map2!(self.0, map2!(a.0, b.0, |x, y| x ^ y), |m, d| m & d)) ^ b
     }
-    /// Lane-wise and.
-    #[inline(always)]
-    pub fn and(self, o: M) -> M {
-        M(map2!(self.0, o.0, |a, b| a & b))
-    }
     /// Lane-wise or.
     #[inline(always)]
     pub fn or(self, o: M) -> M {
@@ -218,10 +208,12 @@ pub fn mix32(x: U) -> U {
     x ^ x.shr(16)
 }
 
-/// Lane-wise [`super::dynamics::sincos`].
+/// Lane-wise [`super::dynamics::sincos`] (the rollout reduces θ₀ once, in scalar; this
+/// twin is kept to test the lane arithmetic against the scalar reference).
+#[cfg(test)]
 #[inline(always)]
 pub fn sincos(x: F) -> (F, F) {
-    let k = (x * F::splat(INV_TAU) + F::splat(0.5)).floor();
+    let k = (x * F::splat(super::dynamics::INV_TAU) + F::splat(0.5)).floor();
     sincos_pi(x - k * F::splat(TAU))
 }
 

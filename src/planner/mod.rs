@@ -32,7 +32,7 @@ pub mod cpu;
 pub mod dynamics;
 pub mod gpu;
 pub mod gridworld;
-pub mod lanes;
+pub(crate) mod lanes;
 pub mod noise;
 #[cfg(feature = "cli")]
 pub mod plot;
