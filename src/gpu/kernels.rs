@@ -249,14 +249,58 @@ fn u(x: usize) -> u32 {
     u32::try_from(x).expect("sizes fit u32 (buffers are within binding limits)")
 }
 
-/// A conv over `x` into `y` with operand `g` (and, with `MODE_PRE`, `pre`).
-pub fn conv_op(
-    g: &GpuGemm,
-    pre: &wgpu::Buffer,
-    x: &wgpu::Buffer,
-    y: &wgpu::Buffer,
-    c: &ConvGeom,
-) -> OpSpec {
+/// The shape of a packed GEMM operand: what the dispatch maths needs of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GemmDims {
+    /// Real k.
+    pub k: usize,
+    /// Padded k.
+    pub k_pad: usize,
+    /// Real output columns.
+    pub n: usize,
+    /// Padded output columns.
+    pub n_pad: usize,
+}
+
+impl GpuGemm {
+    /// The operand's shape.
+    pub fn dims(&self) -> GemmDims {
+        GemmDims {
+            k: self.k,
+            k_pad: self.k_pad,
+            n: self.n,
+            n_pad: self.n_pad,
+        }
+    }
+}
+
+/// A kernel invocation's maths, before any buffer: pipeline, uniform block, workgroups.
+/// Computed by pure functions ([`conv_math`]) that tests check without a device.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpMath {
+    /// Pipeline.
+    pub key: PipeKey,
+    /// Uniform block bytes.
+    pub params: Vec<u8>,
+    /// Workgroups.
+    pub groups: [u32; 3],
+}
+
+impl OpMath {
+    /// Binds the storage buffers (bindings 1.. in order): the op ready for [`build`].
+    pub fn bind(self, bufs: Vec<wgpu::Buffer>) -> OpSpec {
+        OpSpec {
+            key: self.key,
+            params: self.params,
+            bufs,
+            groups: self.groups,
+        }
+    }
+}
+
+/// The dispatch maths of a conv (or batched FC GEMM) with operand shape `g` over `c`:
+/// the tile width and pipeline, the parameter block and the workgroup grid.
+pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
     for v in [c.ldi, c.seg0_len, c.seg0_off, c.seg1_off, c.cin_pad] {
         assert_eq!(
             v % 4,
@@ -294,18 +338,29 @@ pub fn conv_op(
         act: c.act as u32,
     };
     let (gy, gz) = split_groups(u(m_tiles));
-    OpSpec {
+    OpMath {
         key: PipeKey::Conv { tn },
         params: bytemuck::bytes_of(&p).to_vec(),
-        bufs: vec![
-            x.clone(),
-            g.w.clone(),
-            g.bias.clone(),
-            pre.clone(),
-            y.clone(),
-        ],
         groups: [u(g.n.div_ceil(tn as usize)), gy, gz],
     }
+}
+
+/// A conv over `x` into `y` with operand `g` (and, with `MODE_PRE`, `pre`): [`conv_math`]
+/// bound to its buffers.
+pub fn conv_op(
+    g: &GpuGemm,
+    pre: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    c: &ConvGeom,
+) -> OpSpec {
+    conv_math(g.dims(), c).bind(vec![
+        x.clone(),
+        g.w.clone(),
+        g.bias.clone(),
+        pre.clone(),
+        y.clone(),
+    ])
 }
 
 /// Which kernel a fully connected layer runs on.
@@ -646,4 +701,79 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
             }
         ),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stem_geom(batch: usize) -> ConvGeom {
+        ConvGeom {
+            batch,
+            hi: 224,
+            wi: 224,
+            ldi: 4,
+            seg0_len: 4,
+            seg0_off: 0,
+            seg1_off: 0,
+            cin_pad: 4,
+            kw: 7,
+            stride: 2,
+            pad: 3,
+            ho: 112,
+            wo: 112,
+            ldo: 64,
+            co0: 0,
+            out_img_stride: 112 * 112 * 64,
+            out_base: 0,
+            mode: 0,
+            act: Act::Relu,
+        }
+    }
+
+    #[test]
+    fn conv_math_of_the_224_stem_without_a_device() {
+        // 7·7·4 = 196 reduction values (padded to the K tile), 64 output channels.
+        let g = GemmDims {
+            k: 196,
+            k_pad: 196usize.next_multiple_of(TK),
+            n: 64,
+            n_pad: 64,
+        };
+        for batch in [1, 16] {
+            let m = conv_math(g, &stem_geom(batch));
+            let PipeKey::Conv { tn } = m.key else {
+                panic!("{:?}", m.key)
+            };
+            assert_eq!(tn, conv_tn(64, batch * 112 * 112));
+            let p: ConvParams = bytemuck::pod_read_unaligned(&m.params);
+            assert_eq!(p.m_total as usize, batch * 112 * 112);
+            let m_tiles = (batch * 112 * 112).div_ceil(conv_tm(tn) as usize);
+            assert_eq!(p.m_tiles as usize, m_tiles);
+            assert_eq!(p.k_steps as usize, g.k_pad / TK);
+            assert_eq!((p.cin4, p.ldi4, p.kw, p.stride, p.pad), (1, 1, 7, 2, 3));
+            // Column tiles × the row tiles split over y and z, covering every tile once.
+            assert_eq!(m.groups[0] as usize, 64usize.div_ceil(tn as usize));
+            let (gy, gz) = (m.groups[1] as usize, m.groups[2] as usize);
+            assert!(gy * gz >= m_tiles && gy <= super::super::tiling::MAX_GROUPS_PER_DIM as usize);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "whole vec4s")]
+    fn conv_math_rejects_inputs_not_in_vec4s() {
+        let g = GemmDims {
+            k: 27,
+            k_pad: 27usize.next_multiple_of(TK),
+            n: 64,
+            n_pad: 64,
+        };
+        conv_math(
+            g,
+            &ConvGeom {
+                ldi: 3,
+                ..stem_geom(1)
+            },
+        );
+    }
 }
