@@ -12,56 +12,31 @@
 //! # Ok::<(), rsnet::Error>(())
 //! ```
 
-use crate::cpu::{CpuNet, Outputs, Taps, Workspace};
+use crate::backend::{self, Network, NoteSink, Outputs};
+use crate::cpu::{CpuNetwork, Taps};
 use crate::error::{Error, Result};
-use crate::gpu::{FailureKind, GpuContext, GpuNet, PassStats};
+use crate::gpu::{GpuContext, GpuNet, PassStats};
 use crate::model::config::BANDS;
 use crate::model::fold::Folded;
 use crate::preprocess::{to_input, Rgb8};
 use crate::weights::Weights;
 use std::sync::Arc;
 
-/// Which backend to use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum BackendChoice {
-    /// The GPU when an adapter is usable, else the CPU.
-    #[default]
-    Auto,
-    /// The CPU path.
-    Cpu,
-    /// The GPU path; an error when there is no usable adapter.
-    Gpu,
-}
-
-/// The backend an engine runs on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    /// Multi-threaded CPU kernels.
-    Cpu,
-    /// wgpu/WGSL kernels.
-    Gpu,
-}
-
-impl Backend {
-    /// "cpu" or "gpu", as the JSON outputs spell it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Cpu => "cpu",
-            Backend::Gpu => "gpu",
-        }
-    }
-}
+pub use crate::backend::{Backend, BackendChoice};
 
 /// A loaded network, ready to run batches.
 pub struct Engine {
     weights: Weights,
-    cpu: CpuNet,
-    ws: Workspace,
+    /// The CPU network, packed only when the engine runs on the CPU (or falls back to it):
+    /// on the GPU alone the host holds no second copy of the weights.
+    cpu: Option<CpuNetwork>,
     gpu: Option<GpuNet>,
     choice: BackendChoice,
     backend: Backend,
-    /// Why the engine runs on the CPU when the GPU was acceptable (for the user's stderr).
+    /// Which adapter runs the network, or why the engine runs on the CPU.
     note: Option<String>,
+    /// Receives the notes of later fallbacks (the CLI prints them).
+    sink: Option<NoteSink>,
     /// Preprocessed input of `run_images`, reused across calls.
     input_buf: Vec<f32>,
 }
@@ -116,14 +91,9 @@ impl BatchOutputs {
 impl Engine {
     /// Packs the weights for the chosen backend. With [`BackendChoice::Gpu`] and no usable
     /// adapter this is an error; with `Auto` it falls back to the CPU and records why
-    /// ([`Engine::note`]).
+    /// ([`Engine::note`]). The rule is [`crate::backend::select`]'s.
     pub fn new(weights: Weights, choice: BackendChoice) -> Result<Engine> {
-        let ctx = match choice {
-            BackendChoice::Cpu => Err(Error::Gpu("not requested".into())),
-            BackendChoice::Auto => GpuContext::for_auto(),
-            BackendChoice::Gpu => GpuContext::shared(),
-        };
-        Engine::with_gpu_context(weights, choice, ctx)
+        Engine::with_gpu_context(weights, choice, backend::gpu_context(choice))
     }
 
     /// As [`Engine::new`], on a given GPU context (or the error opening one produced).
@@ -134,57 +104,30 @@ impl Engine {
         ctx: Result<Arc<GpuContext>>,
     ) -> Result<Engine> {
         let folded = Folded::new(&weights.params);
-        let cpu = CpuNet::new(&folded);
-        let (gpu, note) = match choice {
-            BackendChoice::Cpu => (None, None),
-            BackendChoice::Gpu => {
-                let ctx = ctx.map_err(|e| {
-                    Error::Gpu(format!(
-                        "--backend gpu, but {}",
-                        e.to_string().trim_start_matches("GPU: ")
-                    ))
-                })?;
-                let name = ctx.describe();
-                let net = GpuNet::new(ctx, &folded)
-                    .map_err(|e| Error::Gpu(format!("cannot run the network on {name}: {e}")))?;
-                (Some(net), Some(format!("on {name}")))
-            }
-            BackendChoice::Auto => match ctx {
-                Err(e) => (
-                    None,
-                    Some(format!(
-                        "no usable GPU: {}; using the CPU",
-                        e.to_string().trim_start_matches("GPU: ")
-                    )),
-                ),
-                Ok(ctx) => {
-                    let name = ctx.describe();
-                    match GpuNet::new(ctx, &folded) {
-                        Ok(net) => (Some(net), Some(format!("on {name}"))),
-                        Err(e) => (
-                            None,
-                            Some(format!(
-                                "GPU {name} cannot run the network ({e}); using the CPU"
-                            )),
-                        ),
-                    }
-                }
-            },
-        };
+        let sel = backend::select(choice, ctx, "the network", |ctx| {
+            GpuNet::new(ctx, &folded).map_err(Error::from)
+        })?;
+        let cpu = sel.gpu.is_none().then(|| CpuNetwork::new(&folded));
         Ok(Engine {
             weights,
             cpu,
-            ws: Workspace::default(),
-            backend: if gpu.is_some() {
+            backend: if sel.gpu.is_some() {
                 Backend::Gpu
             } else {
                 Backend::Cpu
             },
-            gpu,
+            gpu: sel.gpu,
             choice,
-            note,
+            note: sel.note,
+            sink: None,
             input_buf: Vec::new(),
         })
+    }
+
+    /// Installs a callback for the notes of later fallbacks (a batch redone on the CPU);
+    /// each is also in that batch's [`BatchOutputs::note`].
+    pub fn set_note_sink(&mut self, sink: NoteSink) {
+        self.sink = Some(sink);
     }
 
     /// Dispatches per pass and kernel time of the last GPU batch (None on the CPU).
@@ -240,7 +183,7 @@ impl Engine {
         }
         let mut note = None;
         if let Some(gpu) = self.gpu.as_mut() {
-            match gpu.forward(input, batch) {
+            match Network::forward(gpu, input, batch) {
                 Ok(raw) => {
                     return Ok(BatchOutputs {
                         raw,
@@ -248,22 +191,25 @@ impl Engine {
                         note: None,
                     })
                 }
-                Err(e) if self.choice == BackendChoice::Auto => {
-                    let msg = if e.kind == FailureKind::DeviceLost {
+                Err(Error::Gpu(e)) => {
+                    let Some(fb) = backend::runtime_fallback(self.choice, &e, "batch", false)
+                    else {
+                        return Err(Error::Gpu(e));
+                    };
+                    if fb.abandon_gpu {
                         self.gpu = None;
                         self.backend = Backend::Cpu;
-                        format!("GPU failed ({e}); this batch and later ones run on the CPU")
-                    } else {
-                        format!("GPU failed ({e}); this batch was redone on the CPU")
-                    };
-                    eprintln!("rsnet: {msg}");
-                    self.note = Some(msg.clone());
-                    note = Some(msg);
+                    }
+                    if let Some(sink) = self.sink.as_mut() {
+                        sink(&fb.note);
+                    }
+                    self.note = Some(fb.note.clone());
+                    note = Some(fb.note);
                 }
-                Err(e) => return Err(e.into()),
+                Err(e) => return Err(e),
             }
         }
-        let raw = self.cpu.forward(&mut self.ws, input, batch, None);
+        let raw = self.cpu_network().forward(input, batch)?;
         Ok(BatchOutputs {
             raw,
             backend: Backend::Cpu,
@@ -287,7 +233,20 @@ impl Engine {
     /// Runs one patch on the CPU and returns its intermediate tensors (parity checks).
     pub fn cpu_taps(&mut self, input: &[f32]) -> (Outputs, Taps) {
         let mut t = Taps::default();
-        let o = self.cpu.forward(&mut self.ws, input, 1, Some(&mut t));
+        let c = self.cpu_network();
+        let o = c.net.forward(&mut c.ws, input, 1, Some(&mut t));
         (o, t)
+    }
+
+    /// The CPU network, packed on first use (a GPU engine packs it only when it falls back).
+    fn cpu_network(&mut self) -> &mut CpuNetwork {
+        let params = &self.weights.params;
+        self.cpu
+            .get_or_insert_with(|| CpuNetwork::new(&Folded::new(params)))
+    }
+
+    /// Bytes of CPU-packed weights the engine holds (0 while it runs on the GPU alone).
+    pub fn cpu_weight_bytes(&self) -> usize {
+        self.cpu.as_ref().map_or(0, |c| c.net.weight_bytes())
     }
 }

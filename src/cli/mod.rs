@@ -71,19 +71,6 @@ pub fn main() -> i32 {
     }
 }
 
-/// `--backend` values shared by every subcommand that computes.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum BackendArg {
-    /// A hardware GPU when one is usable, else the CPU (and say why on stderr). Software
-    /// adapters (lavapipe/llvmpipe, WARP) are declined, being slower than the CPU path, unless
-    /// RSNET_AUTO_SOFTWARE_GPU=1.
-    #[default]
-    Auto,
-    /// The multi-threaded CPU path.
-    Cpu,
-    /// The wgpu/WGSL path on any adapter, software ones included; an error when there is
-    /// none.
-    Gpu,
-}
-
-pub use crate::io::write_atomic;
+/// `--backend` values shared by every subcommand that computes: the library's
+/// [`crate::backend::BackendChoice`] (it derives clap's `ValueEnum` under the `cli` feature).
+pub use crate::backend::BackendChoice as BackendArg;
