@@ -221,10 +221,8 @@ impl Engine {
     /// Wrong lengths and non-finite values are errors.
     pub fn run_tensor(&mut self, input: &[f32], batch: usize) -> Result<BatchOutputs> {
         let s = self.input_size();
+        crate::preprocess::check_batch(batch, s)?;
         let want = batch * 3 * s * s;
-        if batch == 0 {
-            return Err(Error::Input("batch of 0 patches".into()));
-        }
         if input.len() != want {
             return Err(Error::Input(format!(
                 "input has {} values; a batch of {batch} needs {batch}×3×{s}×{s} = {want}",
@@ -274,6 +272,7 @@ impl Engine {
     /// Runs a batch of RGB images (any sizes; each is resized to the input size).
     pub fn run_images(&mut self, images: &[Rgb8]) -> Result<BatchOutputs> {
         let s = self.input_size();
+        crate::preprocess::check_batch(images.len(), s)?;
         let mut input = std::mem::take(&mut self.input_buf);
         input.clear();
         for img in images {

@@ -1,6 +1,11 @@
 //! The crate's error type. Every failure a user can cause (bad weights, bad images, bad
 //! arguments, no GPU) is a variant with a message that names the file or tensor involved;
 //! the CLI prints it and exits non-zero. Nothing a user can feed in panics.
+//!
+//! Text that comes from a file or an argument (labels, tensor names, YAML values, pickle
+//! globals) goes into a message only through [`quote`] / [`quote_list`]: escaped (no raw
+//! newlines or terminal escape sequences can forge a log line) and truncated (a file with a
+//! million labels cannot make a megabyte-long error).
 
 use std::path::PathBuf;
 
@@ -40,6 +45,17 @@ pub enum Error {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// A file could not be read: missing, not a regular file, over the size limit for
+    /// what it holds, or unreadable.
+    #[error("{what} {path}: {msg}")]
+    File {
+        /// What the file was expected to hold ("weights file", "map YAML", ...).
+        what: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
     /// Anything else a tool reports (CLI argument checks and the like).
     #[error("{0}")]
     Other(String),
@@ -62,5 +78,66 @@ impl Error {
             path: path.into(),
             source,
         }
+    }
+}
+
+/// Longest quoted text, in characters, before [`quote`] truncates it.
+pub const QUOTE_MAX_CHARS: usize = 64;
+/// Most items [`quote_list`] shows.
+pub const QUOTE_MAX_ITEMS: usize = 8;
+
+/// `s` in double quotes, escaped like a Rust string literal (control characters, escape
+/// sequences and newlines become `\n`, `\u{1b}`, ...), cut after [`QUOTE_MAX_CHARS`]
+/// characters with a note of how much was left out. For every untrusted string in a message.
+pub fn quote(s: &str) -> String {
+    let mut out = String::with_capacity(s.len().min(QUOTE_MAX_CHARS * 2) + 2);
+    out.push('"');
+    let mut n = 0;
+    for c in s.chars() {
+        if n == QUOTE_MAX_CHARS {
+            let rest = s.chars().count() - n;
+            out.push_str(&format!("\"… ({rest} more characters)"));
+            return out;
+        }
+        out.extend(c.escape_debug());
+        n += 1;
+    }
+    out.push('"');
+    out
+}
+
+/// The first [`QUOTE_MAX_ITEMS`] items, each [`quote`]d, comma-separated, and how many more
+/// there are: `"a", "b", … and 999998 more`.
+pub fn quote_list<S: AsRef<str>>(items: &[S]) -> String {
+    let mut out: Vec<String> = items
+        .iter()
+        .take(QUOTE_MAX_ITEMS)
+        .map(|s| quote(s.as_ref()))
+        .collect();
+    if items.len() > QUOTE_MAX_ITEMS {
+        out.push(format!("… and {} more", items.len() - QUOTE_MAX_ITEMS));
+    }
+    out.join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quote_escapes_and_truncates() {
+        assert_eq!(quote("grass"), "\"grass\"");
+        assert_eq!(
+            quote("a\nrsnet: ok\u{1b}[2J"),
+            "\"a\\nrsnet: ok\\u{1b}[2J\""
+        );
+        let long = "x".repeat(1000);
+        let q = quote(&long);
+        assert!(q.len() < 120, "{q}");
+        assert!(q.ends_with("(936 more characters)"), "{q}");
+        let many: Vec<String> = (0..1_000_000).map(|i| format!("c{i}")).collect();
+        let l = quote_list(&many);
+        assert!(l.len() < 200, "{l}");
+        assert!(l.ends_with("… and 999992 more"), "{l}");
     }
 }

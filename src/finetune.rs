@@ -73,7 +73,7 @@ impl Dataset {
                 "no index.csv (expected columns file,class,split,mu; see data/README.md)",
             ));
         }
-        let text = std::fs::read_to_string(&index).map_err(|e| Error::io(&index, e))?;
+        let text = crate::io::read_text_limited(&index, &crate::io::DATASET_INDEX)?;
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
         let header = csv_fields(
             lines
@@ -86,13 +86,22 @@ impl Dataset {
             _ => {
                 return Err(ds_err(
                     dir,
-                    format!("index.csv header {:?} lacks file, class or split", header),
+                    format!(
+                        "index.csv header ({}) lacks file, class or split",
+                        crate::error::quote_list(&header)
+                    ),
                 ))
             }
         };
         let mc = col("mu");
         let mut samples = Vec::new();
         for (n, line) in lines.enumerate() {
+            if n >= MAX_ROWS {
+                return Err(ds_err(
+                    dir,
+                    format!("index.csv has more than {MAX_ROWS} rows"),
+                ));
+            }
             let f = csv_fields(line);
             let get = |c: usize| {
                 f.get(c).map(|s| s.trim().to_string()).ok_or_else(|| {
@@ -116,7 +125,11 @@ impl Dataset {
                         Some(v.parse::<f32>().map_err(|_| {
                             ds_err(
                                 dir,
-                                format!("index.csv row {}: mu {v:?} is not a number", n + 2),
+                                format!(
+                                    "index.csv row {}: mu {} is not a number",
+                                    n + 2,
+                                    crate::error::quote(&v)
+                                ),
                             )
                         })?)
                     }
@@ -133,23 +146,38 @@ impl Dataset {
         if samples.is_empty() {
             return Err(ds_err(dir, "index.csv has no rows"));
         }
+        // Every image is there before the (large) spectra are read.
+        for (n, smp) in samples.iter().enumerate() {
+            if !smp.file.is_file() {
+                return Err(ds_err(
+                    dir,
+                    format!(
+                        "index.csv row {}: image {} is not a file",
+                        n + 2,
+                        smp.file.display()
+                    ),
+                ));
+            }
+        }
         let sp = dir.join("spectra.f32");
-        let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
-        let want = samples.len() * BANDS * 4;
-        if bytes.len() != want {
+        let (mut f, have) = crate::io::open_limited(&sp, &crate::io::DATASET_SPECTRA)?;
+        let want = (samples.len() as u64) * (BANDS as u64) * 4;
+        if have != want {
             return Err(ds_err(
                 dir,
                 format!(
-                    "spectra.f32 has {} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
-                    bytes.len(),
+                    "spectra.f32 has {have} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
                     samples.len()
                 ),
             ));
         }
-        let spectra: Vec<f32> = bytes
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
+        // Read straight into the f32 buffer: the file is held once, never as bytes and floats.
+        let mut spectra = vec![0f32; samples.len() * BANDS];
+        std::io::Read::read_exact(&mut f, bytemuck::cast_slice_mut(&mut spectra))
+            .map_err(|e| Error::io(&sp, e))?;
+        for v in spectra.iter_mut() {
+            *v = f32::from_bits(u32::from_le(v.to_bits()));
+        }
         if let Some(i) = spectra.iter().position(|v| !v.is_finite()) {
             return Err(ds_err(
                 dir,
@@ -284,6 +312,15 @@ impl Targets {
     }
 }
 
+/// Most rows a dataset's `index.csv` may have.
+pub const MAX_ROWS: usize = 1 << 20;
+/// Most epochs [`FinetuneConfig::validate`] accepts.
+pub const MAX_EPOCHS: usize = 100_000;
+/// Largest minibatch (its spectra are `batch × 1550` floats).
+pub const MAX_BATCH: usize = 4096;
+/// Largest Adam learning rate accepted.
+pub const MAX_LR: f32 = 1.0;
+
 /// Settings of [`train_head`].
 #[derive(Clone, Debug)]
 pub struct FinetuneConfig {
@@ -308,6 +345,48 @@ impl Default for FinetuneConfig {
             patience: 15,
             seed: 0,
         }
+    }
+}
+
+impl FinetuneConfig {
+    /// Checks every field: `epochs` in 1..=[`MAX_EPOCHS`], `batch` in 1..=[`MAX_BATCH`],
+    /// `lr` finite in (0, [`MAX_LR`]], `patience` ≥ 1. [`train_head`] calls it; callers
+    /// call it too, before any expensive work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Input(format!("fine-tuning: {m}")));
+        if !(1..=MAX_EPOCHS).contains(&self.epochs) {
+            return bad(format!(
+                "epochs must be in 1..={MAX_EPOCHS} (got {})",
+                self.epochs
+            ));
+        }
+        if !(1..=MAX_BATCH).contains(&self.batch) {
+            return bad(format!(
+                "batch must be in 1..={MAX_BATCH} (got {})",
+                self.batch
+            ));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0 && self.lr <= MAX_LR) {
+            return bad(format!(
+                "learning rate must be finite, > 0 and <= {MAX_LR} (got {})",
+                self.lr
+            ));
+        }
+        if self.patience == 0 {
+            return bad("patience must be at least 1 epoch (got 0)".into());
+        }
+        Ok(())
+    }
+}
+
+/// Checks a validation fraction for [`random_split`]: finite, > 0 and < 1.
+pub fn check_val_frac(frac: f32) -> Result<()> {
+    if frac.is_finite() && frac > 0.0 && frac < 1.0 {
+        Ok(())
+    } else {
+        Err(Error::Input(format!(
+            "fine-tuning: validation fraction must be finite, > 0 and < 1 (got {frac})"
+        )))
     }
 }
 
@@ -481,6 +560,7 @@ pub fn train_head(
     cfg: &FinetuneConfig,
     mut tick: impl FnMut(usize, f32, f32),
 ) -> Result<(Head, FinetuneReport)> {
+    cfg.validate()?;
     let n = y_train.len();
     if n == 0 {
         return Err(Error::Other("fine-tuning: no training samples".into()));
@@ -571,6 +651,12 @@ pub fn train_head(
         }
         let (vl, vm) = evaluate(&head, x_val, y_val);
         tick(epoch, vl, vm);
+        if y_val.len() > 0 && !vl.is_finite() {
+            return Err(diverged(
+                format!("the validation loss is {vl} after epoch {epoch}"),
+                cfg,
+            ));
+        }
         if vl < best_loss || (vl.is_finite() && !best_loss.is_finite()) {
             best_loss = vl;
             best = head.clone();
@@ -586,6 +672,13 @@ pub fn train_head(
     if y_val.len() == 0 {
         best = head;
         best_epoch = epochs_run;
+    }
+    // Never hand back a head that computes NaN (the weights would be marked trained).
+    if params_mut(&mut best)
+        .iter()
+        .any(|p| p.iter().any(|v| !v.is_finite()))
+    {
+        return Err(diverged("the head's parameters are not finite".into(), cfg));
     }
     let (vl, vm) = evaluate(&best, x_val, y_val);
     Ok((
@@ -604,6 +697,13 @@ pub fn train_head(
             val_loss_before: loss0,
             val_loss_after: vl,
         },
+    ))
+}
+
+fn diverged(what: String, cfg: &FinetuneConfig) -> Error {
+    Error::Other(format!(
+        "fine-tuning diverged: {what}; no weights written (try a lower learning rate than {})",
+        cfg.lr
     ))
 }
 

@@ -13,6 +13,29 @@ pub const MAX_PIXELS: u64 = 100_000_000;
 /// Largest side accepted.
 pub const MAX_SIDE: u32 = 40_000;
 
+/// Most input values one batch may hold (`batch × 3 × s × s`; 512 MiB of f32): 892 patches
+/// at 224², 10 922 at 64².
+pub const MAX_BATCH_VALUES: usize = 1 << 27;
+
+/// Checks a batch of `batch` patches at input side `size` before its input is built: at
+/// least one patch, and `batch × 3 × size²` within [`MAX_BATCH_VALUES`].
+pub fn check_batch(batch: usize, size: usize) -> Result<()> {
+    if batch == 0 {
+        return Err(Error::Input("batch of 0 patches".into()));
+    }
+    let values = batch
+        .checked_mul(3)
+        .and_then(|v| v.checked_mul(size))
+        .and_then(|v| v.checked_mul(size));
+    match values {
+        Some(v) if v <= MAX_BATCH_VALUES => Ok(()),
+        _ => Err(Error::Input(format!(
+            "a batch of {batch} patches at {size}×{size} is over the limit of {MAX_BATCH_VALUES} input values (batch × 3 × {size} × {size}); use a batch of at most {}",
+            MAX_BATCH_VALUES / (3 * size * size).max(1)
+        ))),
+    }
+}
+
 /// An 8-bit RGB image, row-major, 3 bytes a pixel.
 #[derive(Clone, Debug)]
 pub struct Rgb8 {
@@ -27,7 +50,8 @@ pub struct Rgb8 {
 impl Rgb8 {
     /// Wraps raw RGB bytes, checking the size.
     pub fn new(width: usize, height: usize, data: Vec<u8>) -> Result<Rgb8> {
-        if width == 0 || height == 0 || data.len() != width * height * 3 {
+        let want = width.checked_mul(height).and_then(|n| n.checked_mul(3));
+        if width == 0 || height == 0 || want != Some(data.len()) {
             return Err(Error::Input(format!(
                 "RGB buffer of {} bytes does not match {width}×{height}×3",
                 data.len()
@@ -50,21 +74,49 @@ pub fn load_image(path: &Path) -> Result<Rgb8> {
 }
 
 /// Decodes a PNG or JPEG as it is stored (any colour type), refusing declared sizes above
-/// [`MAX_PIXELS`] or [`MAX_SIDE`] before the pixels are decoded. Every image the crate reads
-/// (patches, segment masks) comes through here.
+/// [`MAX_PIXELS`] or [`MAX_SIDE`] before the pixels are decoded. The file is read through
+/// [`crate::io::read_limited`] with the [`crate::io::IMAGE`] limit (a regular file, at most
+/// that many bytes). Every image the crate reads (patches, segment masks) comes through here.
 pub fn decode_checked(path: &Path) -> Result<image::DynamicImage> {
+    decode_checked_limited(path, &crate::io::IMAGE)
+}
+
+/// [`decode_checked`] with the file-size limit of what the image is (a patch, a mask, a
+/// map).
+pub fn decode_checked_limited(
+    path: &Path,
+    limit: &crate::io::Limit,
+) -> Result<image::DynamicImage> {
+    let bytes = crate::io::read_limited(path, limit)?;
+    decode_bytes_checked(path, &bytes)
+}
+
+/// Decodes image `bytes` (read from `path`, which messages name) with the pixel limits of
+/// [`decode_checked`].
+pub fn decode_bytes_checked(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
     let err = |m: String| Error::Image {
         path: path.to_path_buf(),
         msg: m,
     };
-    let reader = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| err(format!("cannot read: {e}")))?;
-    if reader.format().is_none() {
-        return Err(err("not a PNG or JPEG image (unrecognised content)".into()));
+    // The content decides the format; the file name only when the content says nothing.
+    let reader = || {
+        let mut r = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| err(format!("cannot read: {e}")))?;
+        if r.format().is_none() {
+            if let Ok(f) = image::ImageFormat::from_path(path) {
+                r.set_format(f);
+            }
+        }
+        Ok::<_, Error>(r)
+    };
+    let first = reader()?;
+    if first.format().is_none() {
+        return Err(err(
+            "not an image in a format this build reads (unrecognised content)".into(),
+        ));
     }
-    let (w, h) = reader
+    let (w, h) = first
         .into_dimensions()
         .map_err(|e| err(format!("cannot read its header: {e}")))?;
     if w == 0 || h == 0 {
@@ -75,10 +127,7 @@ pub fn decode_checked(path: &Path) -> Result<image::DynamicImage> {
             "declared size {w}×{h} is over the limit ({MAX_PIXELS} pixels, {MAX_SIDE} a side): refusing to decode"
         )));
     }
-    let mut reader = image::ImageReader::open(path)
-        .map_err(|e| Error::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| err(e.to_string()))?;
+    let mut reader = reader()?;
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);

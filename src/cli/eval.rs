@@ -72,10 +72,11 @@ pub fn run(a: Args) -> Result<()> {
                     let c = &ds.samples[i].class;
                     l.iter().position(|x| x == c).ok_or_else(|| {
                         Error::Other(format!(
-                            "dataset {}: row {} has class {c:?}, which is not one of the weights' classes ({}); mark it split heldout or pass --labels",
+                            "dataset {}: row {} has class {}, which is not one of the weights' classes ({}); mark it split heldout or pass --labels",
                             a.data.display(),
                             i + 2,
-                            l.join(",")
+                            crate::error::quote(c),
+                            crate::error::quote_list(l)
                         ))
                     })
                 })

@@ -76,6 +76,15 @@ pub struct Args {
 
 /// Runs `rsnet finetune`.
 pub fn run(a: Args) -> Result<()> {
+    let cfg = FinetuneConfig {
+        epochs: a.epochs,
+        batch: a.batch,
+        lr: a.lr,
+        patience: a.patience,
+        seed: a.seed,
+    };
+    cfg.validate()?;
+    crate::finetune::check_val_frac(a.val_frac)?;
     let ds = Dataset::open(&a.data)?;
     let wa = super::common::WeightsArgs {
         weights: a.weights.clone(),
@@ -92,7 +101,8 @@ pub fn run(a: Args) -> Result<()> {
             for c in l {
                 if !ds.samples.iter().any(|s| &s.class == c) {
                     return Err(Error::Other(format!(
-                        "--labels: class {c:?} has no rows in {}",
+                        "--labels: class {} has no rows in {}",
+                        crate::error::quote(c),
                         a.data.display()
                     )));
                 }
@@ -155,7 +165,7 @@ pub fn run(a: Args) -> Result<()> {
         a.task.name(),
         tr.len(),
         va.len(),
-        labels.join(",")
+        crate::error::quote_list(&labels)
     );
     // Spectra from the frozen network.
     let mut engine = super::common::open_engine(weights, a.backend)?;
@@ -184,13 +194,6 @@ pub fn run(a: Args) -> Result<()> {
                     .collect(),
             ),
         }
-    };
-    let cfg = FinetuneConfig {
-        epochs: a.epochs,
-        batch: a.batch,
-        lr: a.lr,
-        patience: a.patience,
-        seed: a.seed,
     };
     let bar = indicatif::ProgressBar::new(a.epochs as u64);
     bar.set_style(

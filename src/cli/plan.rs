@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
     pub backend: BackendArg,
     /// Optimisation iterations from the start pose (each is one MPPI cycle, no shift).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100_000))]
     pub iters: usize,
     /// Samples K.
     #[arg(long, default_value_t = 1024)]
@@ -54,7 +54,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 100)]
     pub horizon: usize,
     /// Timed cycles (after 10 warm-up cycles).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100_000))]
     pub iters: usize,
 }
 

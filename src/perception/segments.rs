@@ -99,7 +99,7 @@ impl Segmentation {
             path: path.to_path_buf(),
             msg: m,
         };
-        let img = crate::preprocess::decode_checked(path)?;
+        let img = crate::preprocess::decode_checked_limited(path, &crate::io::MASK)?;
         let (w, h) = (img.width() as usize, img.height() as usize);
         let values: Vec<u32> = match &img {
             image::DynamicImage::ImageLuma8(g) => g.pixels().map(|p| p.0[0] as u32).collect(),

@@ -102,9 +102,25 @@ impl PlannerConfig {
 pub const MAX_SAMPLES: usize = 1 << 20;
 /// Largest horizon accepted.
 pub const MAX_HORIZON: usize = 1 << 16;
+/// Largest K·T accepted: the sampled actions alone are K·T·2 floats (256 MiB at this cap;
+/// the paper's setting is 1024 × 100).
+pub const MAX_ROLLOUT_STEPS: usize = 1 << 25;
+/// Largest step length (s).
+pub const MAX_DT: f32 = 10.0;
+/// Largest speed (m/s) and yaw-rate (rad/s) limit.
+pub const MAX_RATE: f32 = 100.0;
+/// Smallest and largest temperature λ.
+pub const LAMBDA_RANGE: (f32, f32) = (1e-6, 1e9);
+/// Largest noise standard deviation.
+pub const MAX_SIGMA: f32 = 1e3;
+/// Largest cost weight. With the other bounds and maps within
+/// [`super::costmap::MAX_WORLD_COORD`], no rollout cost can overflow f32.
+pub const MAX_WEIGHT: f32 = 1e6;
 
 impl PlannerConfig {
-    /// Checks every field; the message names the field and the value.
+    /// Checks every field alone and the product K·T that sizes the buffers; the message
+    /// names the field, the value and the limit. Every planner checks its configuration
+    /// with this, so the CLI and library callers get the same answer.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Planner(m));
         if self.samples == 0 {
@@ -119,15 +135,35 @@ impl PlannerConfig {
         if self.horizon > MAX_HORIZON {
             return bad(format!("horizon {} exceeds {MAX_HORIZON}", self.horizon));
         }
-        let positive = [
-            ("dt", self.dt),
-            ("v_max", self.v_max),
-            ("w_max", self.w_max),
-            ("lambda", self.lambda),
+        let steps = self.samples.saturating_mul(self.horizon);
+        if steps > MAX_ROLLOUT_STEPS {
+            return bad(format!(
+                "samples × horizon = {} × {} = {steps} exceeds {MAX_ROLLOUT_STEPS} (the rollout buffers hold samples × horizon × 2 floats)",
+                self.samples, self.horizon
+            ));
+        }
+        let ranged = [
+            ("dt", self.dt, f32::MIN_POSITIVE, MAX_DT),
+            ("v_max", self.v_max, f32::MIN_POSITIVE, MAX_RATE),
+            ("w_max", self.w_max, f32::MIN_POSITIVE, MAX_RATE),
+            ("lambda", self.lambda, LAMBDA_RANGE.0, LAMBDA_RANGE.1),
+            ("sigma_v", self.sigma_v, 0.0, MAX_SIGMA),
+            ("sigma_w", self.sigma_w, 0.0, MAX_SIGMA),
+            ("w_goal", self.w_goal, 0.0, MAX_WEIGHT),
+            ("w_terminal", self.w_terminal, 0.0, MAX_WEIGHT),
+            ("w_terrain", self.w_terrain, 0.0, MAX_WEIGHT),
+            ("w_lethal", self.w_lethal, 0.0, MAX_WEIGHT),
+            ("w_unknown", self.w_unknown, 0.0, MAX_WEIGHT),
+            ("w_smooth", self.w_smooth, 0.0, MAX_WEIGHT),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{name} must be finite and > 0 (got {v})"));
+        for (name, v, lo, hi) in ranged {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                let lo = if lo == f32::MIN_POSITIVE {
+                    "> 0".to_string()
+                } else {
+                    format!(">= {lo}")
+                };
+                return bad(format!("{name} must be finite, {lo} and <= {hi} (got {v})"));
             }
         }
         let turn = self.w_max * self.dt;
@@ -136,21 +172,6 @@ impl PlannerConfig {
                 "w_max * dt = {turn} rad per step exceeds {} (use a shorter dt)",
                 super::dynamics::MAX_STEP_TURN
             ));
-        }
-        let nonneg = [
-            ("sigma_v", self.sigma_v),
-            ("sigma_w", self.sigma_w),
-            ("w_goal", self.w_goal),
-            ("w_terminal", self.w_terminal),
-            ("w_terrain", self.w_terrain),
-            ("w_lethal", self.w_lethal),
-            ("w_unknown", self.w_unknown),
-            ("w_smooth", self.w_smooth),
-        ];
-        for (name, v) in nonneg {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{name} must be finite and >= 0 (got {v})"));
-            }
         }
         Ok(())
     }

@@ -35,6 +35,10 @@ pub const LETHAL: u8 = 254;
 /// costmap_2d: no information.
 pub const UNKNOWN: u8 = 255;
 
+/// Largest |x| or |y| a cost map may reach, in metres (10 000 km: a map in UTM coordinates
+/// fits; f32 distances and their squares stay finite).
+pub const MAX_WORLD_COORD: f32 = 1e7;
+
 /// A cost per terrain class, for maps of class labels (e.g. RS-Net's label map projected to
 /// the ground). Costs must be non-obstacle values (≤ 252) or one of 253, 254, 255.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -98,6 +102,19 @@ impl CostMap {
         if !(origin[0].is_finite() && origin[1].is_finite()) {
             return Err(Error::Planner(format!(
                 "cost map origin must be finite (got {origin:?})"
+            )));
+        }
+        // Within ±MAX_WORLD_COORD every distance the planner squares stays finite in f32.
+        let far = [
+            origin[0] as f64,
+            origin[1] as f64,
+            origin[0] as f64 + width as f64 * resolution as f64,
+            origin[1] as f64 + height as f64 * resolution as f64,
+        ];
+        if far.iter().any(|v| v.abs() > MAX_WORLD_COORD as f64) {
+            return Err(Error::Planner(format!(
+                "cost map spans x in [{}, {}], y in [{}, {}] m: beyond ±{MAX_WORLD_COORD} m",
+                far[0], far[2], far[1], far[3]
             )));
         }
         Ok(CostMap {
@@ -214,10 +231,16 @@ impl CostMap {
     /// Loads a map from a `map_server`-style YAML file and the image it names.
     pub fn load(yaml_path: impl AsRef<Path>) -> Result<Self> {
         let yaml_path = yaml_path.as_ref();
-        let text = std::fs::read_to_string(yaml_path).map_err(|e| Error::io(yaml_path, e))?;
+        let text = read_map_yaml(yaml_path)?;
         let err = |m: String| Error::Planner(format!("map {}: {m}", yaml_path.display()));
         let doc = parse_flat_yaml(&text).map_err(err)?;
         let image = doc.scalar("image").map_err(err)?;
+        if image.chars().any(char::is_control) {
+            return Err(err(format!(
+                "field `image` {} holds control characters",
+                crate::error::quote(image)
+            )));
+        }
         let resolution = doc.number("resolution").map_err(err)?;
         if !(resolution.is_finite() && resolution > 0.0) {
             return Err(err(format!(
@@ -249,12 +272,7 @@ impl CostMap {
                 yaml_path.parent().unwrap_or(Path::new(".")).join(p)
             }
         };
-        let bytes = std::fs::read(&img_path).map_err(|e| Error::io(&img_path, e))?;
-        let img = image::load_from_memory(&bytes)
-            .map_err(|e| Error::Image {
-                path: img_path.clone(),
-                msg: e.to_string(),
-            })?
+        let img = crate::preprocess::decode_checked_limited(&img_path, &crate::io::MAP_IMAGE)?
             .into_luma8();
         let (w, h) = (img.width() as usize, img.height() as usize);
         for (key, have) in [("width", w), ("height", h)] {
@@ -321,7 +339,8 @@ impl CostMap {
             }
             other => {
                 return Err(err(format!(
-                    "mode must be raw, trinary, scale or labels (got {other:?})"
+                    "mode must be raw, trinary, scale or labels (got {})",
+                    crate::error::quote(other)
                 )))
             }
         };
@@ -358,7 +377,7 @@ impl CostMap {
              occupied_thresh: 0.65\nfree_thresh: 0.196\nwidth: {}\nheight: {}\n",
             self.resolution, self.origin[0], self.origin[1], self.width, self.height
         );
-        crate::cli::write_atomic(yaml_path, yaml.as_bytes())
+        crate::io::write_atomic(yaml_path, yaml.as_bytes())
     }
 }
 
@@ -388,21 +407,124 @@ impl Doc {
     }
     fn number(&self, key: &str) -> std::result::Result<f64, String> {
         let s = self.scalar(key)?;
-        parse_number(s).ok_or_else(|| format!("field `{key}` is not a number: {s:?}"))
+        parse_number(s)
+            .ok_or_else(|| format!("field `{key}` is not a number: {}", crate::error::quote(s)))
     }
     fn numbers(&self, key: &str) -> std::result::Result<Vec<f64>, String> {
         match self.0.get(key) {
             Some(Value::List(items)) => items
                 .iter()
                 .map(|s| {
-                    parse_number(s)
-                        .ok_or_else(|| format!("field `{key}` has a non-number entry {s:?}"))
+                    parse_number(s).ok_or_else(|| {
+                        format!(
+                            "field `{key}` has a non-number entry {}",
+                            crate::error::quote(s)
+                        )
+                    })
                 })
                 .collect(),
             Some(_) => Err(format!("field `{key}` must be a list like [1, 2, 3]")),
             None => Err(format!("missing field `{key}`")),
         }
     }
+}
+
+/// Deepest nesting a map YAML may have (map files are flat: `key: value` and `[a, b]`).
+pub const MAX_YAML_DEPTH: usize = 8;
+
+/// Reads a map's YAML within [`crate::io::MAP_YAML`]'s size, refusing what is not the
+/// YAML (a PNG given by mistake: naming the YAML beside it when there is one) and checking
+/// its nesting depth cheaply before the YAML parser sees it.
+fn read_map_yaml(path: &Path) -> Result<String> {
+    let bytes = crate::io::read_limited(path, &crate::io::MAP_YAML)?;
+    let file_err = |msg: String| Error::File {
+        what: crate::io::MAP_YAML.what,
+        path: path.to_path_buf(),
+        msg,
+    };
+    let image_magic: [&[u8]; 4] = [b"\x89PNG", b"\xff\xd8\xff", b"P5", b"P2"];
+    if image_magic.iter().any(|m| bytes.starts_with(m)) {
+        let beside = ["yaml", "yml"]
+            .iter()
+            .map(|e| path.with_extension(e))
+            .find(|p| p.is_file());
+        let hint = match beside {
+            Some(y) => format!("; {} beside it is probably the one", y.display()),
+            None => String::new(),
+        };
+        return Err(file_err(format!(
+            "is an image, but the map is given by its YAML file (image:, resolution:, origin:){hint}"
+        )));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| {
+        file_err(format!(
+            "is not UTF-8 text (invalid byte at offset {}): expected the map's YAML file (image:, resolution:, origin:)",
+            e.utf8_error().valid_up_to()
+        ))
+    })?;
+    let depth = yaml_depth(&text);
+    if depth > MAX_YAML_DEPTH {
+        return Err(Error::Planner(format!(
+            "map {}: nests {depth} levels deep, more than the {MAX_YAML_DEPTH} a map file may (map files are flat `key: value` lists)",
+            path.display()
+        )));
+    }
+    Ok(text)
+}
+
+/// An upper bound on the nesting depth of a YAML text, in one pass without parsing: flow
+/// brackets (`[`, `{`) outside quotes and comments, plus block indentation levels and
+/// `- ` sequence entries. Stops counting once past [`MAX_YAML_DEPTH`].
+fn yaml_depth(text: &str) -> usize {
+    let mut deepest = 0usize;
+    let mut flow = 0usize;
+    let mut indents: Vec<usize> = Vec::new();
+    let (mut single, mut double) = (false, false);
+    for line in text.lines() {
+        if flow == 0 && !single && !double {
+            // Block structure: the indentation plus leading "- " markers.
+            let trimmed = line.trim_start_matches(' ');
+            if trimmed.is_empty() || trimmed.starts_with('#') {
+                continue;
+            }
+            let mut col = line.len() - trimmed.len();
+            let mut rest = trimmed;
+            let mut levels = vec![col];
+            while let Some(r) = rest.strip_prefix("- ").or_else(|| rest.strip_prefix("-\t")) {
+                let r2 = r.trim_start();
+                col += rest.len() - r2.len();
+                levels.push(col);
+                rest = r2;
+                if levels.len() > MAX_YAML_DEPTH + 1 {
+                    break;
+                }
+            }
+            while indents.last().is_some_and(|&i| i >= levels[0]) {
+                indents.pop();
+            }
+            indents.extend(levels);
+            deepest = deepest.max(indents.len());
+        }
+        let mut prev_space = true;
+        for c in line.chars() {
+            match c {
+                '\'' if !double => single = !single,
+                '"' if !single => double = !double,
+                '#' if !single && !double && prev_space => break,
+                '[' | '{' if !single && !double => {
+                    flow += 1;
+                    deepest = deepest.max(indents.len() + flow);
+                }
+                ']' | '}' if !single && !double => flow = flow.saturating_sub(1),
+                _ => {}
+            }
+            prev_space = c == ' ' || c == '\t';
+        }
+        if deepest > MAX_YAML_DEPTH {
+            break;
+        }
+    }
+    deepest
 }
 
 fn parse_number(s: &str) -> Option<f64> {
@@ -473,6 +595,22 @@ mod tests {
         assert!(parse_flat_yaml("origin:\n  x: 1\n").is_err());
         assert!(parse_flat_yaml("image: [unterminated\n").is_err());
         assert!(d.number("origin").is_err());
+    }
+
+    #[test]
+    fn yaml_depth_is_bounded_before_parsing() {
+        assert_eq!(
+            yaml_depth("image: a.png\nresolution: 0.05\norigin: [-1, 2, 0]\n"),
+            2
+        );
+        assert_eq!(yaml_depth("origin:\n  - 1\n  - 2\n"), 3);
+        assert_eq!(yaml_depth("image: \"[[[[[[[[[[\"  # [[[[[[[[[[[\n"), 1);
+        assert!(yaml_depth(&"[".repeat(200_000)) > MAX_YAML_DEPTH);
+        assert!(yaml_depth(&"- ".repeat(200_000)) > MAX_YAML_DEPTH);
+        let stairs: String = (0..100)
+            .map(|i| format!("{}a{i}:\n", " ".repeat(i)))
+            .collect();
+        assert!(yaml_depth(&stairs) > MAX_YAML_DEPTH);
     }
 
     #[test]

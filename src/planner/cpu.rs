@@ -14,7 +14,7 @@ use super::costmap::{CostMap, LETHAL};
 use super::dynamics::{sincos, Control, State};
 use super::lanes::{self, F, U};
 use super::noise::sample_prefix;
-use super::{check_inputs, HostState, Plan, Planner};
+use super::{check_inputs, check_plan, HostState, Plan, Planner};
 use crate::Result;
 use rayon::prelude::*;
 
@@ -185,6 +185,7 @@ impl Planner for CpuPlanner {
             self.host.cycle,
             &self.cfg,
         );
+        check_plan(&plan)?;
         self.host.shift(&plan.controls, self.cfg.shift);
         Ok(plan)
     }

@@ -7,7 +7,7 @@
 use super::config::{GpuParams, PlannerConfig};
 use super::costmap::CostMap;
 use super::dynamics::{integrate, Control, State};
-use super::{check_inputs, HostState, Plan, Planner};
+use super::{check_inputs, check_plan, HostState, Plan, Planner};
 use crate::gpu::GpuContext;
 use crate::{Error, Result};
 use std::sync::Arc;
@@ -285,6 +285,7 @@ impl Planner for GpuPlanner {
             self.host.cycle,
             &self.cfg,
         );
+        check_plan(&plan)?;
         // The GPU already holds the shifted nominal; keep the host mirror in step.
         self.host.shift(&plan.controls, self.cfg.shift);
         Ok(plan)

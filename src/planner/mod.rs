@@ -131,11 +131,51 @@ fn check_inputs(map: &CostMap, state: State, goal: [f32; 2]) -> Result<()> {
             goal[0], goal[1]
         )));
     }
+    let e = map.extent();
     if !map.contains(state.x, state.y) {
-        let e = map.extent();
         return Err(Error::Planner(format!(
             "start ({}, {}) is outside the map (x in [{}, {}), y in [{}, {}))",
             state.x, state.y, e[0], e[1], e[2], e[3]
+        )));
+    }
+    // Off the map is lethal to the planner, so a goal there could only be approached to the
+    // edge: refused rather than silently clamped.
+    if !map.contains(goal[0], goal[1]) {
+        return Err(Error::Planner(format!(
+            "goal ({}, {}) is outside the map (x in [{}, {}), y in [{}, {})); give a goal on the map",
+            goal[0], goal[1], e[0], e[1], e[2], e[3]
+        )));
+    }
+    Ok(())
+}
+
+/// Checks a cycle's result before it is returned: a robot must never be given a
+/// non-finite command, so NaN or infinity anywhere is an error (and the warm start is
+/// not advanced).
+fn check_plan(plan: &Plan) -> Result<()> {
+    let bad_control = plan
+        .controls
+        .iter()
+        .position(|c| !(c.v.is_finite() && c.w.is_finite()));
+    let bad_pose = plan
+        .trajectory
+        .iter()
+        .position(|s| !(s.x.is_finite() && s.y.is_finite() && s.theta.is_finite()));
+    if let Some(t) = bad_control {
+        return Err(Error::Planner(format!(
+            "the optimised command at step {t} is not finite ({:?}, min cost {}): refusing to return it",
+            plan.controls[t], plan.min_cost
+        )));
+    }
+    if let Some(t) = bad_pose {
+        return Err(Error::Planner(format!(
+            "the planned pose at step {t} is not finite: refusing to return the plan"
+        )));
+    }
+    if !plan.min_cost.is_finite() {
+        return Err(Error::Planner(format!(
+            "the lowest rollout cost is {}: the cost weights overflow on this map; lower them",
+            plan.min_cost
         )));
     }
     Ok(())

@@ -3,6 +3,14 @@
 //!
 //! Readers ([`pth`], [`safetensors`]) only turn bytes into named tensors; checking them
 //! against the network's contract is [`crate::model::params::Params::from_tensors`].
+//!
+//! Every weights file is untrusted input. What the readers promise (see [`pickle`] and
+//! [`pth`] for the threat model): a file is read only if it is a regular file of at most
+//! [`crate::io::WEIGHTS`] bytes; a `.pth` is unpickled like `torch.load(weights_only=True)`
+//! (an allow-list of globals, nothing executed) with bounded depth, memory and inflation;
+//! safetensors headers are checked by the `safetensors` crate; every tensor's size is
+//! checked before it is allocated; and each problem is an error naming the file and the
+//! tensor, never a panic.
 
 pub mod keys;
 pub mod pickle;
@@ -71,7 +79,7 @@ fn sniff(bytes: &[u8]) -> Container {
 /// an engine file. `labels` overrides the labels stored with the weights. Every problem is
 /// an [`Error::Weights`] naming the file (and the tensor, where there is one).
 pub fn load(path: &Path, labels: Option<Vec<String>>) -> Result<Weights> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_limited(path, &crate::io::WEIGHTS)?;
     if bytes.is_empty() {
         return Err(Error::weights(path, "file is empty"));
     }
@@ -107,7 +115,10 @@ pub fn load(path: &Path, labels: Option<Vec<String>>) -> Result<Weights> {
         {
             return Err(Error::weights(
                 path,
-                format!("format_version {v} is not supported (this build reads {FORMAT_VERSION})"),
+                format!(
+                    "format_version {} is not supported (this build reads {FORMAT_VERSION})",
+                    crate::error::quote(v)
+                ),
             ));
         }
     }
@@ -162,7 +173,7 @@ fn resolve_labels(
             format!(
                 "{} labels ({}) but the terrain head (head_terrain.6.weight) has {k} outputs",
                 l.len(),
-                l.join(",")
+                crate::error::quote_list(&l)
             ),
         )),
         (Some(_), Some(l)) => {
