@@ -122,7 +122,7 @@ impl Dataset {
                     if v.is_empty() {
                         None
                     } else {
-                        Some(v.parse::<f32>().map_err(|_| {
+                        let mu = v.parse::<f32>().map_err(|_| {
                             ds_err(
                                 dir,
                                 format!(
@@ -131,7 +131,17 @@ impl Dataset {
                                     crate::error::quote(&v)
                                 ),
                             )
-                        })?)
+                        })?;
+                        if !(mu.is_finite() && mu >= 0.0) {
+                            return Err(ds_err(
+                                dir,
+                                format!(
+                                    "index.csv row {}: mu {mu} is not a finite number >= 0",
+                                    n + 2
+                                ),
+                            ));
+                        }
+                        Some(mu)
                     }
                 }
                 None => None,

@@ -90,13 +90,13 @@ pub const DATASET_SPECTRA: Limit = Limit {
     max_bytes: 8192 * MIB,
 };
 
-/// `n` bytes for a message: `4096 bytes`, `12.0 MiB`.
+/// `n` bytes for a message: `100 bytes`, `4.0 KiB`, `12.0 MiB`.
 pub fn fmt_bytes(n: u64) -> String {
-    if n < 10 * 1024 {
+    if n < 1024 {
         format!("{n} bytes")
-    } else if n < 10 * MIB {
+    } else if n < MIB {
         format!("{:.1} KiB", n as f64 / 1024.0)
-    } else if n < 10 * 1024 * MIB {
+    } else if n < 1024 * MIB {
         format!("{:.1} MiB", n as f64 / MIB as f64)
     } else {
         format!("{:.1} GiB", n as f64 / (1024 * MIB) as f64)

@@ -292,7 +292,10 @@ impl CostMap {
             resolution as f32,
             [origin[0] as f32, origin[1] as f32],
         )
-        .map_err(|e| err(e.to_string()))?;
+        .map_err(|e| match e {
+            Error::Planner(m) => err(m),
+            other => other,
+        })?;
         let thresholds = || -> Result<(f64, f64)> {
             let occ = doc.number("occupied_thresh").map_err(err)?;
             let free = doc.number("free_thresh").map_err(err)?;
