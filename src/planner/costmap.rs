@@ -35,6 +35,9 @@ pub const LETHAL: u8 = 254;
 /// costmap_2d: no information.
 pub const UNKNOWN: u8 = 255;
 
+/// Most cells a cost map may have (1 GiB of u8; the planners copy it once more).
+pub const MAX_CELLS: usize = 1 << 30;
+
 /// Largest |x| or |y| a cost map may reach, in metres (10 000 km: a map in UTM coordinates
 /// fits; f32 distances and their squares stay finite).
 pub const MAX_WORLD_COORD: f32 = 1e7;
@@ -89,9 +92,9 @@ impl CostMap {
                 "cost map must have at least one cell (got {width} x {height})"
             )));
         }
-        if width.checked_mul(height).is_none_or(|n| n > (1 << 30)) {
+        if width.checked_mul(height).is_none_or(|n| n > MAX_CELLS) {
             return Err(Error::Planner(format!(
-                "cost map of {width} x {height} cells is too large"
+                "cost map of {width} x {height} cells is over the limit of {MAX_CELLS} cells"
             )));
         }
         if !(resolution.is_finite() && resolution > 0.0) {
