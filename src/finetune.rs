@@ -156,6 +156,18 @@ impl Dataset {
         if samples.is_empty() {
             return Err(ds_err(dir, "index.csv has no rows"));
         }
+        let sp = dir.join("spectra.f32");
+        let (mut f, have) = crate::io::open_limited(&sp, &crate::io::DATASET_SPECTRA)?;
+        let want = (samples.len() as u64) * (BANDS as u64) * 4;
+        if have != want {
+            return Err(ds_err(
+                dir,
+                format!(
+                    "spectra.f32 has {have} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
+                    samples.len()
+                ),
+            ));
+        }
         // Every image is there before the (large) spectra are read.
         for (n, smp) in samples.iter().enumerate() {
             if !smp.file.is_file() {
@@ -168,18 +180,6 @@ impl Dataset {
                     ),
                 ));
             }
-        }
-        let sp = dir.join("spectra.f32");
-        let (mut f, have) = crate::io::open_limited(&sp, &crate::io::DATASET_SPECTRA)?;
-        let want = (samples.len() as u64) * (BANDS as u64) * 4;
-        if have != want {
-            return Err(ds_err(
-                dir,
-                format!(
-                    "spectra.f32 has {have} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
-                    samples.len()
-                ),
-            ));
         }
         // Read straight into the f32 buffer: the file is held once, never as bytes and floats.
         let mut spectra = vec![0f32; samples.len() * BANDS];

@@ -122,6 +122,10 @@ fn a_dataset_claiming_gigabytes_is_refused_before_reading() {
     finetune(&ds, &out, &[])
         .refused(&["spectra.f32 has 4294967296 bytes; 1 rows × 1550 bands × 4 bytes = 6200"]);
     // A missing image is found before the spectra are read.
+    std::fs::File::create(ds.join("spectra.f32"))
+        .unwrap()
+        .set_len(6200)
+        .unwrap();
     std::fs::write(
         ds.join("index.csv"),
         "file,class,split,mu\nmissing.png,grass,train,0.5\n",

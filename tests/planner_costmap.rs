@@ -127,11 +127,13 @@ fn bad_files_are_clear_errors() {
         "image: a.png\nresolution: 0.1\norigin: [0, 0, 0.5]\nmode: raw\n",
     )));
     assert!(e.contains("rotated"), "{e}");
-    // A missing image is an I/O error naming the file.
+    // A missing image is a file error naming the file and what it is.
     let r = CostMap::load(write(
         d,
         "9.yaml",
         "image: nope.png\nresolution: 0.1\norigin: [0, 0, 0]\nmode: raw\n",
     ));
-    assert!(matches!(r, Err(Error::Io { ref path, .. }) if path.ends_with("nope.png")));
+    assert!(
+        matches!(r, Err(Error::File { what: "map image", ref path, .. }) if path.ends_with("nope.png"))
+    );
 }

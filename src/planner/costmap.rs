@@ -479,15 +479,17 @@ fn read_map_yaml(path: &Path) -> Result<String> {
 }
 
 /// An upper bound on the nesting depth of a YAML text, in one pass without parsing: flow
-/// brackets (`[`, `{`) outside quotes and comments, plus block indentation levels and
-/// `- ` sequence entries. Stops counting once past [`MAX_YAML_DEPTH`].
+/// brackets (`[`, `{`) outside quoted scalars and comments, plus block indentation levels
+/// and `- ` sequence entries. A quote opens a scalar only where a value starts (as in YAML:
+/// `robot's map` is plain text) and closes by the end of its line (map files have no
+/// multi-line strings), so nothing can hide brackets from the count. Stops counting once
+/// past [`MAX_YAML_DEPTH`].
 fn yaml_depth(text: &str) -> usize {
     let mut deepest = 0usize;
     let mut flow = 0usize;
     let mut indents: Vec<usize> = Vec::new();
-    let (mut single, mut double) = (false, false);
     for line in text.lines() {
-        if flow == 0 && !single && !double {
+        if flow == 0 {
             // Block structure: the indentation plus leading "- " markers.
             let trimmed = line.trim_start_matches(' ');
             if trimmed.is_empty() || trimmed.starts_with('#') {
@@ -511,20 +513,46 @@ fn yaml_depth(text: &str) -> usize {
             indents.extend(levels);
             deepest = deepest.max(indents.len());
         }
-        let mut prev_space = true;
-        for c in line.chars() {
+        // None: outside quotes; Some(q): inside a scalar quoted with q.
+        let mut quote: Option<char> = None;
+        let mut last: Option<char> = None; // last non-blank character outside quotes
+        let mut blank_before = true; // line start or after a blank: where `#` starts a comment
+        let mut escaped = false;
+        let mut chars = line.chars().peekable();
+        while let Some(c) = chars.next() {
+            if let Some(q) = quote {
+                if q == '"' && c == '\\' && !escaped {
+                    escaped = true;
+                    continue;
+                }
+                if q == '\'' && c == '\'' && chars.peek() == Some(&'\'') {
+                    chars.next(); // '' is a quote inside a single-quoted scalar
+                    continue;
+                }
+                if c == q && !escaped {
+                    quote = None;
+                    last = Some(c);
+                    blank_before = false;
+                }
+                escaped = false;
+                continue;
+            }
             match c {
-                '\'' if !double => single = !single,
-                '"' if !single => double = !double,
-                '#' if !single && !double && prev_space => break,
-                '[' | '{' if !single && !double => {
+                '\'' | '"' if matches!(last, None | Some(':' | '-' | '[' | '{' | ',' | '?')) => {
+                    quote = Some(c)
+                }
+                '#' if blank_before => break,
+                '[' | '{' => {
                     flow += 1;
                     deepest = deepest.max(indents.len() + flow);
                 }
-                ']' | '}' if !single && !double => flow = flow.saturating_sub(1),
+                ']' | '}' => flow = flow.saturating_sub(1),
                 _ => {}
             }
-            prev_space = c == ' ' || c == '\t';
+            blank_before = c.is_whitespace();
+            if !blank_before {
+                last = Some(c);
+            }
         }
         if deepest > MAX_YAML_DEPTH {
             break;
@@ -611,6 +639,11 @@ mod tests {
         );
         assert_eq!(yaml_depth("origin:\n  - 1\n  - 2\n"), 3);
         assert_eq!(yaml_depth("image: \"[[[[[[[[[[\"  # [[[[[[[[[[[\n"), 1);
+        assert_eq!(yaml_depth("image: 'a''[[[[[[[[[['\n"), 1);
+        assert_eq!(yaml_depth("image: \"a\\\"[[[[[[[[[[\"\n"), 1);
+        // An apostrophe inside a plain scalar opens nothing: the brackets after it count.
+        assert!(yaml_depth(&format!("robot's: {}", "[".repeat(100))) > MAX_YAML_DEPTH);
+        assert!(yaml_depth(&format!("a: 'x\n{}", "[".repeat(100))) > MAX_YAML_DEPTH);
         assert!(yaml_depth(&"[".repeat(200_000)) > MAX_YAML_DEPTH);
         assert!(yaml_depth(&"- ".repeat(200_000)) > MAX_YAML_DEPTH);
         let stairs: String = (0..100)
