@@ -92,15 +92,13 @@ pub const QUOTE_MAX_ITEMS: usize = 8;
 pub fn quote(s: &str) -> String {
     let mut out = String::with_capacity(s.len().min(QUOTE_MAX_CHARS * 2) + 2);
     out.push('"');
-    let mut n = 0;
-    for c in s.chars() {
+    for (n, c) in s.chars().enumerate() {
         if n == QUOTE_MAX_CHARS {
             let rest = s.chars().count() - n;
             out.push_str(&format!("\"… ({rest} more characters)"));
             return out;
         }
         out.extend(c.escape_debug());
-        n += 1;
     }
     out.push('"');
     out

@@ -92,8 +92,7 @@ fn training_that_diverges_is_an_error_not_garbage_weights() {
     };
     let y = Targets::Values(vec![0.5; n]);
     let e = rsnet::finetune::train_head(&x, &y, &x, &y, &cfg, |_, _, _| {})
-        .err()
-        .expect("NaN lr is refused")
+        .expect_err("NaN lr is refused")
         .to_string();
     assert!(e.contains("learning rate must be finite"), "{e}");
 }

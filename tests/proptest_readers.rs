@@ -136,9 +136,11 @@ fn rezip(entries: &[(String, Vec<u8>)], pkl: &[u8]) -> Vec<u8> {
     zip(&e)
 }
 
-fn checkpoint() -> &'static (Vec<u8>, Vec<(String, Vec<u8>)>, Vec<u8>) {
-    static C: std::sync::OnceLock<(Vec<u8>, Vec<(String, Vec<u8>)>, Vec<u8>)> =
-        std::sync::OnceLock::new();
+/// The checkpoint's raw bytes, its entries, and its pickle.
+type Checkpoint = (Vec<u8>, Vec<(String, Vec<u8>)>, Vec<u8>);
+
+fn checkpoint() -> &'static Checkpoint {
+    static C: std::sync::OnceLock<Checkpoint> = std::sync::OnceLock::new();
     C.get_or_init(|| {
         let raw = tiny_checkpoint();
         let entries = unzip(&raw);

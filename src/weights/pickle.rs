@@ -319,7 +319,7 @@ impl<'a> Parser<'a> {
     }
     /// Adds `items` (key, value pairs) to the dict on top of the stack.
     fn set_items(&mut self, items: Vec<Node>) -> Result<(), String> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return Err("pickle SETITEMS with an odd number of items".into());
         }
         let top = self.top()?;

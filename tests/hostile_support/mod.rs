@@ -24,7 +24,8 @@ pub struct Outcome {
     pub signal: Option<i32>,
     pub stdout: String,
     pub stderr: String,
-    /// Peak resident set of the child (KiB), from `wait4`'s rusage.
+    /// Peak resident set of the child (KiB), from `wait4`'s rusage. An upper bound: Linux
+    /// counts the forked test process's pages before `exec` too.
     pub peak_kib: i64,
 }
 
