@@ -13,7 +13,7 @@
 use super::config::{GpuParams, PlannerConfig};
 use super::costmap::CostMap;
 use super::dynamics::{integrate, Control, State};
-use super::{check_inputs, HostState, Plan, Planner};
+use super::{check_inputs, check_plan, HostState, Plan, Planner};
 use crate::gpu::failure::{read_mapped, scoped, staging};
 use crate::gpu::kernels::{self, Dispatch, OpSpec};
 use crate::gpu::pipelines::{PipeKey, Pipelines};
@@ -275,6 +275,7 @@ impl Planner for GpuPlanner {
             self.host.cycle,
             &self.cfg,
         );
+        check_plan(&plan)?;
         // The GPU already holds the shifted nominal; keep the host mirror in step.
         self.host.shift(&plan.controls, self.cfg.shift);
         Ok(plan)
