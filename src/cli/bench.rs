@@ -9,6 +9,8 @@ pub enum BenchCommand {
     Network(crate::cli::bench_network::Args),
     /// One Smooth-MPPI planning cycle (K samples × T steps).
     Planner(crate::cli::plan::BenchArgs),
+    /// One camera frame through perception (segment, crops + network, fusion, projection).
+    Map(crate::cli::map::BenchArgs),
 }
 
 /// Runs the chosen benchmark.
@@ -16,5 +18,6 @@ pub fn run(cmd: BenchCommand) -> crate::Result<()> {
     match cmd {
         BenchCommand::Network(a) => crate::cli::bench_network::run(a),
         BenchCommand::Planner(a) => crate::cli::plan::bench(a),
+        BenchCommand::Map(a) => crate::cli::map::bench(a),
     }
 }

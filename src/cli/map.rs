@@ -1,37 +1,94 @@
-//! `rsnet map`: an image (and optionally its segment mask) → terrain, friction and OOD maps
-//! aligned with the image, and a ground cost map `rsnet plan` reads.
+//! `rsnet map`: an image (and optionally its segment masks, camera and point cloud) →
+//! terrain, friction and OOD maps aligned with the image, a ground cost map `rsnet plan`
+//! reads, and its layers. The work is `perception::pipeline`; this file parses and prints.
 
 use super::common::{parse_floats, EngineArgs};
 use crate::error::{Error, Result};
-use crate::perception::ground::{ground_grid, PinholeCamera, Projection};
+use crate::perception::camera::Camera;
+use crate::perception::felzenszwalb::FelzenszwalbParams;
+use crate::perception::ground::{GroundRect, Projection};
+use crate::perception::outputs::{self, RunInfo};
+use crate::perception::pipeline::{self, FrameOptions, FrameResult, Segments};
+use crate::perception::points::GroundParams;
+use crate::perception::segmenter::{Method, SegmenterOptions};
 use crate::perception::segments::Segmentation;
-use crate::perception::{self, render, CostRules, MapOptions};
-use crate::preprocess::load_image;
-use serde_json::json;
+use crate::perception::slic::SlicParams;
+use crate::perception::{self, CostRules, MapOptions};
+use crate::preprocess::{load_image, Rgb8};
+use serde_json::{json, Value};
 use std::path::PathBuf;
 
-/// Arguments of `rsnet map`.
+/// `--segmenter` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SegmenterArg {
+    /// SLIC superpixels, then neighbours of similar colour merged (the default without
+    /// --segments).
+    Slic,
+    /// Felzenszwalb–Huttenlocher graph segmentation, then the same merging.
+    Felzenszwalb,
+    /// A regular grid of --cell pixels.
+    Grid,
+    /// Masks given with --segments (the default with --segments).
+    Mask,
+}
+
+/// Everything from the frame to the ground grid: shared by `map` and `navigate`.
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub struct PerceptionArgs {
     #[command(flatten)]
-    engine: EngineArgs,
-    /// Segment mask (PNG, same size as the image): each distinct value is one segment, e.g.
-    /// SAM's masks saved as an index image: 8/16-bit grey, or RGB(A) read as
-    /// `r<<16 | g<<8 | b` (alpha ignored). Default: a grid of --cell.
-    #[arg(long, value_name = "MASK")]
+    pub(crate) engine: EngineArgs,
+    /// How to segment the frame. Default: mask when --segments is given, else slic.
+    #[arg(long, value_enum)]
+    segmenter: Option<SegmenterArg>,
+    /// Segment masks: a folder of binary PNGs (SAM's automatic mask generator output, one
+    /// segment per file) or one index image (each distinct value a segment: 8/16-bit grey,
+    /// or RGB(A) read as `r<<16 | g<<8 | b`). Same size as the image.
+    #[arg(long, value_name = "MASKS")]
     segments: Option<PathBuf>,
-    /// Mask value that belongs to no segment (unsegmented pixels; for RGB masks
-    /// `r<<16 | g<<8 | b`).
+    /// Index-image value that belongs to no segment.
     #[arg(long, value_name = "VALUE", requires = "segments")]
     background: Option<u32>,
-    /// Side of the grid cells (pixels) when no --segments mask is given.
+    /// Side of the grid cells (pixels) for --segmenter grid.
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..))]
     cell: u32,
-    /// Segments whose largest inscribed square is smaller (pixels) are left unclassified.
-    #[arg(long, default_value_t = 16)]
-    min_side: usize,
-    /// Patches per batch.
-    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    /// SLIC: superpixels on the working image before merging.
+    #[arg(long, default_value_t = 200)]
+    slic_segments: usize,
+    /// SLIC: compactness (space against colour; larger is squarer).
+    #[arg(long, default_value_t = 10.0)]
+    compactness: f32,
+    /// SLIC: k-means iterations.
+    #[arg(long, default_value_t = 10)]
+    slic_iters: usize,
+    /// Felzenszwalb: scale k (larger gives larger components; 0–255 intensities).
+    #[arg(long, default_value_t = 300.0)]
+    fh_scale: f32,
+    /// Felzenszwalb: Gaussian smoothing sigma (working pixels).
+    #[arg(long, default_value_t = 0.8)]
+    fh_sigma: f32,
+    /// Felzenszwalb: smallest component (working pixels).
+    #[arg(long, default_value_t = 100)]
+    fh_min_size: usize,
+    /// Adjacent segments whose mean colours differ by less than this ΔE (CIE Lab) merge
+    /// (0: no colour merging).
+    #[arg(long, default_value_t = 4.0)]
+    merge_delta_e: f32,
+    /// Most segments a frame: slic/felzenszwalb merge down to it; with grid or masks, the
+    /// segments with the smallest squares beyond it stay unknown. The network's budget.
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..65535))]
+    max_segments: u32,
+    /// Long side of the image the segmenter works on (pixels; 0: full size).
+    #[arg(long, default_value_t = 640)]
+    work_side: usize,
+    /// Crops per segment, each --patch-px square inside the segment; outputs are fused.
+    #[arg(long, default_value_t = perception::crops::DEFAULT_CROPS as u32, value_parser = clap::value_parser!(u32).range(1..=64))]
+    crops: u32,
+    /// Crop side in image pixels: the patch scale the weights were trained at. Default: the
+    /// weights' `patch_px` metadata, else 64 (the bundled stand-in's patches).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    patch_px: Option<u32>,
+    /// Patches per network batch.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=4096))]
     batch: u32,
     /// Traversal cost overrides `class=cost` (costmap_2d 0..=252, 253/254 lethal, 255
     /// unknown); other classes use the built-in table (see the README).
@@ -44,24 +101,37 @@ pub struct Args {
     /// Top-down projection: metres per image pixel (the default projection).
     #[arg(long, default_value_t = 0.05, conflicts_with = "camera")]
     resolution: f32,
-    /// Camera projection onto flat ground instead: `fx,fy,cx,cy,height_m,pitch_deg`
-    /// (pinhole, looking forward, pitched down).
-    #[arg(long, value_name = "FX,FY,CX,CY,H,PITCH", allow_hyphen_values = true)]
-    camera: Option<String>,
-    /// Ground grid for --camera: `range_m,half_width_m,resolution_m`.
-    #[arg(
-        long,
-        default_value = "8,4,0.05",
-        value_name = "RANGE,HALF_WIDTH,RES",
-        requires = "camera"
-    )]
+    /// Camera: a YAML file (ROS camera_info plus a `pose:`; see the README), or
+    /// `fx,fy,cx,cy,height_m,pitch_deg` for a forward pinhole pitched down.
+    #[arg(long, value_name = "CAM.yaml|FX,FY,CX,CY,H,PITCH", allow_hyphen_values = true)]
+    pub(crate) camera: Option<String>,
+    /// Ground grid with --camera: `range,half_width,res` (x ∈ [0, range], y ∈ ±half_width) or
+    /// `x_min,x_max,y_min,y_max,res`, metres.
+    #[arg(long, default_value = "8,4,0.05", value_name = "RANGE,HALF_WIDTH,RES", requires = "camera", allow_hyphen_values = true)]
     ground: String,
+    /// Point cloud (.pcd or .ply, robot frame) whose points take the label of the pixel they
+    /// land on; ground points paint terrain cost, obstacle points lethal. Needs --camera.
+    #[arg(long, value_name = "CLOUD", requires = "camera")]
+    points: Option<PathBuf>,
+    /// Points closer than this to the fitted ground plane are ground (m).
+    #[arg(long, default_value_t = 0.1)]
+    ground_distance: f32,
+    /// Points higher than this above the ground plane are ignored (m).
+    #[arg(long, default_value_t = 2.0)]
+    max_height: f32,
     /// Output directory (created).
     #[arg(short, long, value_name = "DIR")]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// The image (PNG or JPEG).
     #[arg(value_name = "IMAGE")]
-    image: PathBuf,
+    pub(crate) image: PathBuf,
+}
+
+/// Arguments of `rsnet map`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    p: PerceptionArgs,
 }
 
 /// `--outliers` values.
@@ -81,60 +151,92 @@ fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
             let (n, c) = s
                 .split_once('=')
                 .ok_or_else(|| Error::Input(format!("--costs: \"{s}\" is not CLASS=N")))?;
-            let c: u8 = c.trim().parse().map_err(|_| {
-                Error::Input(format!(
-                    "--costs: cost in \"{s}\" must be an integer 0..=255"
-                ))
-            })?;
+            let c: u8 = c
+                .trim()
+                .parse()
+                .map_err(|_| Error::Input(format!("--costs: cost in \"{s}\" must be an integer 0..=255")))?;
             Ok((n.trim().to_string(), c))
         })
         .collect()
 }
 
-fn projection(a: &Args) -> Result<Projection> {
-    match &a.camera {
-        None => {
-            if !(a.resolution.is_finite() && a.resolution > 0.0) {
-                return Err(Error::Input(format!(
-                    "--resolution must be > 0 (got {})",
-                    a.resolution
-                )));
-            }
-            Ok(Projection::TopDown {
-                resolution: a.resolution,
-            })
+fn projection(a: &PerceptionArgs, image: &Rgb8) -> Result<Projection> {
+    let Some(c) = &a.camera else {
+        if !(a.resolution.is_finite() && a.resolution > 0.0) {
+            return Err(Error::Input(format!("--resolution must be > 0 (got {})", a.resolution)));
         }
-        Some(c) => {
-            let v = parse_floats(c, 6, "camera")?;
-            let g = parse_floats(&a.ground, 3, "ground")?;
-            let camera = PinholeCamera {
-                fx: v[0],
-                fy: v[1],
-                cx: v[2],
-                cy: v[3],
-                height: v[4],
-                pitch: v[5].to_radians(),
-            };
-            camera.validate()?;
-            Ok(Projection::Camera {
-                camera,
-                range: g[0],
-                half_width: g[1],
-                resolution: g[2],
-            })
-        }
+        return Ok(Projection::TopDown { resolution: a.resolution });
+    };
+    let path = std::path::Path::new(c);
+    let camera = if path.is_file() || c.ends_with(".yaml") || c.ends_with(".yml") {
+        Camera::load(path)?
+    } else {
+        let v = parse_floats(c, 6, "camera")?;
+        Camera::pinhole(
+            v[0] as f64,
+            v[1] as f64,
+            v[2] as f64,
+            v[3] as f64,
+            (image.width, image.height),
+            v[4] as f64,
+            (v[5] as f64).to_radians(),
+        )
+        .map_err(|e| Error::Input(format!("--camera: {e}")))?
+    };
+    let n = a.ground.split(',').count();
+    let grid = if n == 5 {
+        let g = parse_floats(&a.ground, 5, "ground")?;
+        GroundRect { x_min: g[0], x_max: g[1], y_min: g[2], y_max: g[3], resolution: g[4] }
+    } else {
+        let g = parse_floats(&a.ground, 3, "ground")?;
+        GroundRect::ahead(g[0], g[1], g[2])
+    };
+    let i = &camera.intrinsics;
+    if (i.width, i.height) != (image.width, image.height) {
+        return Err(Error::Input(format!(
+            "camera {c} is calibrated for {}×{} images but {} is {}×{}",
+            i.width,
+            i.height,
+            a.image.display(),
+            image.width,
+            image.height
+        )));
     }
+    Ok(Projection::Camera { camera: Box::new(camera), grid })
 }
 
-/// Runs `rsnet map`.
-pub fn run(a: Args) -> Result<()> {
-    // Check everything cheap before loading weights or running the network.
-    let proj = projection(&a)?;
+/// A frame through perception, as the arguments ask; what `map` and `navigate` share.
+pub(crate) struct Perceived {
+    pub image: Rgb8,
+    pub frame: FrameResult,
+    pub projection: Projection,
+    pub summary: Value,
+}
+
+/// Parses, checks everything cheap, loads the weights, runs the frame and writes the outputs.
+pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
     let overrides = parse_costs(&a.costs)?;
     let image = load_image(&a.image)?;
-    let seg = match &a.segments {
+    let proj = projection(a, &image)?;
+    let method = match a.segmenter {
+        Some(SegmenterArg::Mask) | None if a.segments.is_some() => SegmenterArg::Mask,
+        Some(SegmenterArg::Mask) => {
+            return Err(Error::Input("--segmenter mask needs --segments MASKS".into()))
+        }
         Some(m) => {
-            let s = Segmentation::load(m, a.background)?;
+            if a.segments.is_some() {
+                return Err(Error::Input(format!(
+                    "--segments gives masks, but --segmenter is {m:?}; drop one of them"
+                )));
+            }
+            m
+        }
+        None => SegmenterArg::Slic,
+    };
+    let (segments, segmenter) = match method {
+        SegmenterArg::Mask => {
+            let m = a.segments.as_ref().expect("checked");
+            let s = Segmentation::load_masks(m, a.background)?;
             if (s.width(), s.height()) != (image.width, image.height) {
                 return Err(Error::Input(format!(
                     "segment mask {} is {}×{} but the image {} is {}×{}",
@@ -146,22 +248,50 @@ pub fn run(a: Args) -> Result<()> {
                     image.height
                 )));
             }
-            s
+            if s.count() == 0 {
+                return Err(Error::Input(format!("segment mask {}: no segments (all background)", m.display())));
+            }
+            (Segments::Given(s), json!({"name": "mask", "masks": m.display().to_string()}))
         }
-        None => Segmentation::grid(image.width, image.height, a.cell as usize)?,
+        SegmenterArg::Grid => (Segments::Grid(a.cell as usize), json!({"name": "grid", "cell": a.cell})),
+        SegmenterArg::Slic | SegmenterArg::Felzenszwalb => {
+            let m = if method == SegmenterArg::Slic {
+                Method::Slic(SlicParams {
+                    n_segments: a.slic_segments,
+                    compactness: a.compactness,
+                    iterations: a.slic_iters,
+                    ..SlicParams::default()
+                })
+            } else {
+                Method::Felzenszwalb(FelzenszwalbParams { scale: a.fh_scale, sigma: a.fh_sigma, min_size: a.fh_min_size })
+            };
+            let o = SegmenterOptions {
+                method: m.clone(),
+                merge_delta_e: a.merge_delta_e,
+                max_segments: a.max_segments as usize,
+                work_side: a.work_side,
+            };
+            let desc = match &m {
+                Method::Slic(p) => json!({"name": "slic", "n_segments": p.n_segments, "compactness": p.compactness, "iterations": p.iterations}),
+                Method::Felzenszwalb(p) => json!({"name": "felzenszwalb", "scale": p.scale, "sigma": p.sigma, "min_size": p.min_size}),
+            };
+            let mut desc = desc;
+            desc["merge_delta_e"] = json!(a.merge_delta_e);
+            desc["max_segments"] = json!(a.max_segments);
+            desc["work_side"] = json!(a.work_side);
+            (Segments::Builtin(o), desc)
+        }
     };
-    if seg.count() == 0 {
-        return Err(Error::Input(
-            "the mask has no segments (all background)".into(),
-        ));
-    }
-    if seg.count() >= u16::MAX as usize {
-        return Err(Error::Input(format!(
-            "{} segments: at most {} (segment_ids.png is 16-bit); use a larger --cell",
-            seg.count(),
-            u16::MAX - 1
-        )));
-    }
+    let points = match &a.points {
+        Some(p) => {
+            let pts = crate::perception::points::load(p)?;
+            if pts.is_empty() {
+                return Err(Error::Input(format!("point cloud {}: no finite points", p.display())));
+            }
+            Some(pts)
+        }
+        None => None,
+    };
     let mut engine = a.engine.open()?;
     let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
         Error::Input(format!(
@@ -169,128 +299,155 @@ pub fn run(a: Args) -> Result<()> {
             engine.weights().origin
         ))
     })?;
-    if labels.len() > 254 {
-        return Err(Error::Input(format!(
-            "{} terrain classes: label_ids.png holds at most 254 (255 = none)",
-            labels.len()
-        )));
-    }
+    outputs::check_id_limits(0, labels.len())?;
     let mut rules = CostRules::for_labels(&labels, &overrides)?;
     if a.outliers == OutlierCost::Class {
         rules.outlier = None;
     }
-    let trained = engine.weights().meta.trained;
-    let ood = crate::ood::OodStats::from_meta(&engine.weights().meta)?;
-    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
-
-    let opts = MapOptions {
-        min_side: a.min_side,
-        batch: a.batch as usize,
+    let patch_px = match a.patch_px {
+        Some(p) => p as usize,
+        None => perception::patch_px(engine.weights())?,
     };
-    let bar = super::common::progress_bar(0, "", "segments");
-    let maps = perception::map_image(&mut engine, &image, seg, &opts, |done, total| {
+    let trained = engine.weights().meta.trained;
+    let opts = FrameOptions {
+        segments,
+        map: MapOptions {
+            patch_px,
+            crops: a.crops as usize,
+            max_segments: a.max_segments as usize,
+            batch: a.batch as usize,
+        },
+        rules: rules.clone(),
+        projection: proj.clone(),
+        points,
+        ground: GroundParams { distance: a.ground_distance, max_height: a.max_height, ..GroundParams::default() },
+    };
+    let bar = super::common::progress_bar(0, "", "crops");
+    let frame = pipeline::process_frame(&mut engine, &image, &opts, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
-    })?;
-    bar.finish_and_clear();
-
-    let (w, h) = (image.width, image.height);
-    let out = &a.out;
-    // machine-readable maps
-    let seg_ids: Vec<u16> = maps
-        .segmentation
-        .ids()
-        .iter()
-        .map(|&i| {
-            if i == perception::segments::NONE {
-                u16::MAX
-            } else {
-                i as u16
-            }
-        })
-        .collect();
-    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids)
-        .expect("one id per pixel");
-    crate::io::write_png_atomic(&out.join("segment_ids.png"), &seg_ids.into())?;
-    let mut label_ids = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            label_ids.push(
-                maps.at(x, y)
-                    .and_then(|s| s.label)
-                    .map_or(255u8, |l| l as u8),
-            );
-        }
-    }
-    let label_ids =
-        image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
-    crate::io::write_png_atomic(&out.join("label_ids.png"), &label_ids.into())?;
-    let spectra: Vec<u8> = maps.spectra.iter().flat_map(|v| v.to_le_bytes()).collect();
-    crate::io::write_atomic(&out.join("spectra.f32"), &spectra)?;
-    let cost = ground_grid(&proj, w, h, |x, y| rules.cost(&maps, x, y))?;
-    cost.save(out.join("costmap.yaml"))?;
-    // pictures
-    let png = |name: &str, px: Vec<u8>| -> Result<()> {
-        crate::io::write_atomic(
-            &out.join(name),
-            &crate::plot::png_bytes(w as u32, h as u32, &px)?,
-        )
-    };
-    png("labels.png", render::labels_rgb(&maps))?;
-    png("friction.png", render::friction_rgb(&maps))?;
-    match &ood {
-        Some(st) => png("ood.png", render::ood_rgb(&maps, st.train_p99))?,
-        // no statistics: leave no ood.png from an earlier run behind
-        None => match std::fs::remove_file(out.join("ood.png")) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(Error::io(out.join("ood.png"), e))
-            }
-            _ => {}
-        },
-    }
-    render::overview_png(
-        &out.join("overview.png"),
-        &image,
-        &maps,
-        ood.as_ref().map(|s| s.train_p99),
-    )?;
-
-    let classified = maps.segments.iter().filter(|s| s.square.is_some()).count();
-    let outliers = maps.segments.iter().filter(|s| s.outlier).count();
-    let mut per_class = vec![0usize; labels.len()];
-    for y in 0..h {
-        for x in 0..w {
-            if let Some(l) = maps.at(x, y).and_then(|s| s.label) {
-                per_class[l] += 1;
-            }
-        }
-    }
-    let summary = json!({
-        "image": a.image.display().to_string(),
-        "width": w, "height": h,
-        "backend": engine.backend().name(),
-        "trained": trained,
-        "labels": labels,
-        "class_costs": rules.class_costs,
-        "segments": maps.segments.len(),
-        "classified": classified,
-        "ood_outliers": outliers,
-        "ood_threshold": ood.as_ref().map(|s| s.train_p99),
-        "pixels_per_class": labels.iter().cloned().zip(per_class)
-            .map(|(k, v)| (k, json!(v))).collect::<serde_json::Map<_, _>>(),
-        "costmap": {"yaml": out.join("costmap.yaml").display().to_string(),
-                     "width": cost.width(), "height": cost.height(), "resolution": cost.resolution(),
-                     "origin": cost.origin()},
-        "out": out.display().to_string(),
     });
-    let mut doc = summary.clone();
-    doc["segment_results"] = json!(maps.segments);
-    crate::io::write_atomic(
-        &out.join("segments.json"),
-        serde_json::to_string_pretty(&doc)
-            .expect("serialisable")
-            .as_bytes(),
+    bar.finish_and_clear();
+    let frame = frame?;
+    for w in &frame.warnings {
+        eprintln!("rsnet: warning: {w}");
+    }
+    let info = RunInfo {
+        image: a.image.display().to_string(),
+        backend: engine.backend().name().to_string(),
+        trained,
+        labels,
+        segmenter,
+        patch_px,
+        crops: a.crops as usize,
+    };
+    let summary = outputs::write_outputs(&a.out, &image, &frame, &rules, &info)?;
+    Ok(Perceived { image, frame, projection: proj, summary })
+}
+
+/// Runs `rsnet map`.
+pub fn run(a: Args) -> Result<()> {
+    let p = perceive(&a.p)?;
+    println!("{}", p.summary);
+    Ok(())
+}
+
+/// Arguments of `rsnet bench map`.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    #[command(flatten)]
+    engine: EngineArgs,
+    /// Frame width (pixels).
+    #[arg(long, default_value_t = 1280)]
+    width: usize,
+    /// Frame height (pixels).
+    #[arg(long, default_value_t = 720)]
+    height: usize,
+    /// Segment budget (--max-segments).
+    #[arg(long, default_value_t = 32)]
+    segments: usize,
+    /// Crops per segment.
+    #[arg(long, default_value_t = perception::crops::DEFAULT_CROPS)]
+    crops: usize,
+    /// Segmenter.
+    #[arg(long, value_enum, default_value_t = SegmenterArg::Slic)]
+    segmenter: SegmenterArg,
+    /// Timed frames (after one warm-up frame).
+    #[arg(long, default_value_t = 3)]
+    iters: usize,
+}
+
+/// Runs `rsnet bench map`: a synthetic frame through segmentation, crops and the network,
+/// fusion and the ground projection; median milliseconds per stage.
+pub fn bench(a: BenchArgs) -> Result<()> {
+    if a.iters == 0 || a.segments == 0 || a.crops == 0 {
+        return Err(Error::Input("--iters, --segments and --crops must be ≥ 1".into()));
+    }
+    let image = pipeline::synthetic_frame(a.width, a.height)?;
+    let mut engine = a.engine.open()?;
+    let labels = engine.weights().meta.labels.clone().unwrap_or_default();
+    let rules = CostRules::for_labels(&labels, &[])?;
+    let patch_px = perception::patch_px(engine.weights())?;
+    let method = match a.segmenter {
+        SegmenterArg::Felzenszwalb => Method::Felzenszwalb(FelzenszwalbParams::default()),
+        SegmenterArg::Slic => Method::Slic(SlicParams::default()),
+        other => return Err(Error::Input(format!("bench map segments with slic or felzenszwalb, not {other:?}"))),
+    };
+    let camera = Camera::pinhole(
+        0.7 * a.width as f64,
+        0.7 * a.width as f64,
+        a.width as f64 / 2.0,
+        a.height as f64 / 2.0,
+        (a.width, a.height),
+        1.2,
+        25f64.to_radians(),
     )?;
-    println!("{summary}");
+    let opts = FrameOptions {
+        segments: Segments::Builtin(SegmenterOptions { method, max_segments: a.segments, ..SegmenterOptions::default() }),
+        map: MapOptions { patch_px, crops: a.crops, max_segments: a.segments, ..MapOptions::default() },
+        rules,
+        projection: Projection::Camera { camera: Box::new(camera), grid: GroundRect::ahead(8.0, 4.0, 0.05) },
+        points: None,
+        ground: GroundParams::default(),
+    };
+    eprintln!(
+        "rsnet bench map: {}×{} synthetic frame, {:?}, ≤ {} segments × ≤ {} crops of {} px, backend {}",
+        a.width,
+        a.height,
+        a.segmenter,
+        a.segments,
+        a.crops,
+        patch_px,
+        engine.backend().name()
+    );
+    let mut runs = Vec::with_capacity(a.iters);
+    let mut patches = 0;
+    for i in 0..=a.iters {
+        let f = pipeline::process_frame(&mut engine, &image, &opts, |_, _| {})?;
+        patches = f.maps.segments.iter().map(|s| s.crops.len()).sum::<usize>();
+        if i > 0 {
+            runs.push(f.ms);
+        }
+    }
+    let median = |g: &dyn Fn(&pipeline::StageMs) -> f64| {
+        let mut v: Vec<f64> = runs.iter().map(g).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let total = median(&|m| m.total);
+    let out = json!({
+        "what": "map",
+        "backend": engine.backend().name(),
+        "width": a.width, "height": a.height,
+        "segmenter": format!("{:?}", a.segmenter).to_lowercase(),
+        "max_segments": a.segments,
+        "crops_per_segment": a.crops,
+        "frames": a.iters,
+        "frames_per_s": 1e3 / total,
+        "ms": {"segment": median(&|m| m.segment), "infer": median(&|m| m.infer), "fuse": median(&|m| m.fuse),
+               "project": median(&|m| m.project), "total": total},
+        "patches": patches,
+    });
+    println!("{out}");
     Ok(())
 }

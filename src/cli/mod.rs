@@ -11,6 +11,7 @@ pub mod finetune;
 pub mod gridworld;
 pub mod infer;
 pub mod map;
+pub mod navigate;
 pub mod plan;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
@@ -27,6 +28,8 @@ enum Command {
     Infer(infer::Args),
     /// Terrain, friction and OOD maps of an image (per segment), and a ground cost map for `plan`.
     Map(map::Args),
+    /// One camera frame to a plan: segments, terrain maps, ground grid, Smooth MPPI, pictures.
+    Navigate(navigate::Args),
     /// Convert a PyTorch checkpoint or reference safetensors into the engine's weights file.
     Convert(convert::Args),
     /// Evaluate weights on a dataset directory: spectral MSE, terrain accuracy, friction MAE, OOD AUROC.
@@ -37,7 +40,7 @@ enum Command {
     Plan(plan::Args),
     /// The paper's grid world: geometry-only vs terrain-aware MPPI.
     Gridworld(gridworld::Args),
-    /// Benchmarks (`network`, `planner`); the last line printed is JSON.
+    /// Benchmarks (`network`, `planner`, `map`); the last line printed is JSON.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
 }
@@ -48,6 +51,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Infer(a) => infer::run(a),
         Command::Map(a) => map::run(a),
+        Command::Navigate(a) => navigate::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Finetune(a) => finetune::run(a),

@@ -6,15 +6,26 @@
 //! results, [`ground`] projects pixel costs onto the ground, [`render`] draws the pictures.
 //! `rsnet map` is the command-line face of this module.
 
+pub mod camera;
+pub(crate) mod colour;
+pub mod crops;
+pub mod felzenszwalb;
 pub mod ground;
+pub mod layers;
+pub mod outputs;
+pub mod pipeline;
+pub mod points;
 pub mod render;
+pub mod segmenter;
 pub mod segments;
+pub mod slic;
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};
 use crate::ood::OodStats;
 use crate::planner::costmap::UNKNOWN;
 use crate::preprocess::Rgb8;
+use crops::crop_squares;
 use segments::{Segmentation, Square, NONE};
 
 /// Default traversal cost per terrain class name (ROS costmap_2d scale, 0 free … 252): paved
@@ -38,8 +49,14 @@ pub const DEFAULT_CLASS_COSTS: &[(&str, u8)] = &[
 /// Options of [`map_image`].
 #[derive(Clone, Debug)]
 pub struct MapOptions {
-    /// Segments whose largest square is smaller than this (pixels) are not classified.
-    pub min_side: usize,
+    /// Side of the crops (pixels of the frame): the patch scale the weights were trained at
+    /// ([`patch_px`]).
+    pub patch_px: usize,
+    /// Crops per segment (at most; see [`crops`]).
+    pub crops: usize,
+    /// At most this many segments are classified; the rest (smallest largest squares first)
+    /// are reported and stay unknown.
+    pub max_segments: usize,
     /// Patches per engine batch.
     pub batch: usize,
 }
@@ -47,9 +64,31 @@ pub struct MapOptions {
 impl Default for MapOptions {
     fn default() -> Self {
         MapOptions {
-            min_side: 16,
-            batch: 16,
+            patch_px: DEFAULT_PATCH_PX,
+            crops: crops::DEFAULT_CROPS,
+            max_segments: 32,
+            batch: 64,
         }
+    }
+}
+
+/// Patch side the bundled stand-in was trained on (64-px patches enlarged to the input).
+pub const DEFAULT_PATCH_PX: usize = 64;
+
+/// Metadata key of a weights file giving the patch side (pixels) it was trained on.
+pub const PATCH_PX_KEY: &str = "patch_px";
+
+/// The training patch side of `weights`: their `patch_px` metadata, else
+/// [`DEFAULT_PATCH_PX`]. A value that is not a positive integer is an error naming the key.
+pub fn patch_px(weights: &crate::weights::Weights) -> Result<usize> {
+    match weights.meta.extra.get(PATCH_PX_KEY) {
+        None => Ok(DEFAULT_PATCH_PX),
+        Some(v) => v.trim().parse::<usize>().ok().filter(|&p| p > 0).ok_or_else(|| {
+            Error::weights(
+                &weights.origin,
+                format!("metadata {PATCH_PX_KEY} = {v:?} is not a positive integer"),
+            )
+        }),
     }
 }
 
@@ -62,22 +101,47 @@ pub struct SegmentResult {
     pub mask_value: u32,
     /// Pixels in the segment.
     pub area: usize,
-    /// The square that was classified (`None`: segment skipped).
+    /// The largest square inside the segment.
     pub square: Option<Square>,
-    /// Why the segment was skipped, if it was.
+    /// The crops that were classified (empty: segment not classified).
+    pub crops: Vec<Square>,
+    /// Why the segment was not classified, if it was not.
     pub skipped: Option<String>,
-    /// Row of [`TerrainMaps::spectra`] holding its spectrum.
+    /// Row of [`TerrainMaps::spectra`] holding its (fused) spectrum.
     pub spectrum_index: Option<usize>,
-    /// Terrain class index (into the weights' labels).
+    /// Terrain class index (into the weights' labels): the most probable class of the
+    /// fused probabilities.
     pub label: Option<usize>,
-    /// Terrain class probabilities.
+    /// Terrain class probabilities (mean over crops).
     pub probabilities: Option<Vec<f32>>,
-    /// Predicted friction coefficient.
+    /// Predicted friction coefficient (mean over crops).
     pub friction: Option<f32>,
-    /// OOD score of the patch's x_f texture statistics (see [`crate::ood`]).
+    /// OOD score (mean over crops) of the crops' x_f texture statistics (see [`crate::ood`]).
     pub ood: Option<f32>,
     /// Whether the OOD score is above the training split's 99th percentile.
     pub outlier: bool,
+    /// Spread across crops: standard deviations and the crops' agreement with the label.
+    pub spread: Option<Spread>,
+}
+
+/// How much a segment's crops disagreed.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Spread {
+    /// Standard deviation of each class probability across crops.
+    pub probabilities_std: Option<Vec<f32>>,
+    /// Standard deviation of μ.
+    pub friction_std: Option<f32>,
+    /// Standard deviation of the OOD score.
+    pub ood_std: Option<f32>,
+    /// Fraction of crops whose own most probable class is the segment's label.
+    pub agreement: Option<f32>,
+}
+
+impl SegmentResult {
+    /// Whether the network classified this segment.
+    pub fn classified(&self) -> bool {
+        self.spectrum_index.is_some()
+    }
 }
 
 /// Per-segment results of one image, and the segmentation that places them.
@@ -91,6 +155,8 @@ pub struct TerrainMaps {
     pub spectra: Vec<f32>,
     /// Terrain class names, when the weights have a terrain head.
     pub labels: Option<Vec<String>>,
+    /// The outlier threshold of the OOD score (training p99), when the weights carry one.
+    pub ood_threshold: Option<f64>,
 }
 
 impl TerrainMaps {
@@ -99,13 +165,40 @@ impl TerrainMaps {
         let id = self.segmentation.id(x, y);
         (id != NONE)
             .then(|| &self.segments[id as usize])
-            .filter(|s| s.square.is_some())
+            .filter(|s| s.classified())
     }
 
     /// The spectrum of a classified segment.
     pub fn spectrum(&self, s: &SegmentResult) -> Option<&[f32]> {
         let b = crate::model::config::BANDS;
         s.spectrum_index.map(|i| &self.spectra[i * b..(i + 1) * b])
+    }
+
+    /// Classified segments.
+    pub fn classified(&self) -> usize {
+        self.segments.iter().filter(|s| s.classified()).count()
+    }
+
+    /// Classified segments flagged as OOD outliers.
+    pub fn outliers(&self) -> usize {
+        self.segments.iter().filter(|s| s.outlier).count()
+    }
+
+    /// Fraction of the frame's pixels in classified segments flagged as OOD outliers,
+    /// among the pixels of classified segments (0 when none is classified).
+    pub fn outlier_pixel_fraction(&self) -> f64 {
+        let (mut all, mut out) = (0usize, 0usize);
+        for s in self.segments.iter().filter(|s| s.classified()) {
+            all += s.area;
+            if s.outlier {
+                out += s.area;
+            }
+        }
+        if all == 0 {
+            0.0
+        } else {
+            out as f64 / all as f64
+        }
     }
 }
 
@@ -125,16 +218,32 @@ pub fn crop(image: &Rgb8, sq: Square) -> Result<Rgb8> {
     Rgb8::new(sq.side, sq.side, data)
 }
 
-/// Classifies every segment of `image`: its largest square is cropped, resized to the
-/// network input and run through `engine` in batches; `progress(done, total)` is called
-/// before the first batch and after each one, with patches done and patches to do.
+/// Classifies the segments of `image`: each segment's largest square is found, up to
+/// `opts.crops` crops of `opts.patch_px` are laid inside it ([`crops::crop_squares`]), all
+/// crops run through `engine` (in batches of `opts.batch`), and each segment's crop outputs
+/// are fused ([`crops::fuse`]). A segment too small for one crop, or over the
+/// `max_segments` budget, stays unclassified with the reason in `skipped`.
+/// `progress(done, total)` is called before the first batch and after each one, in crops.
 pub fn map_image(
     engine: &mut Engine,
     image: &Rgb8,
     seg: Segmentation,
     opts: &MapOptions,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> Result<TerrainMaps> {
+    map_image_timed(engine, image, seg, opts, progress).map(|r| r.0)
+}
+
+/// [`map_image`], also returning the milliseconds spent on inference (crops, preprocessing,
+/// network) and on fusion.
+pub(crate) fn map_image_timed(
+    engine: &mut Engine,
+    image: &Rgb8,
+    seg: Segmentation,
+    opts: &MapOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<(TerrainMaps, f64, f64)> {
+    let t_infer = std::time::Instant::now();
     if (seg.width(), seg.height()) != (image.width, image.height) {
         return Err(Error::Input(format!(
             "segment mask is {}×{} but the image is {}×{}",
@@ -142,6 +251,12 @@ pub fn map_image(
             seg.height(),
             image.width,
             image.height
+        )));
+    }
+    if opts.patch_px == 0 || opts.crops == 0 || opts.max_segments == 0 {
+        return Err(Error::Input(format!(
+            "patch size, crops and max segments must be ≥ 1 (got {}, {}, {})",
+            opts.patch_px, opts.crops, opts.max_segments
         )));
     }
     let ood = OodStats::from_meta(&engine.weights().meta)?;
@@ -152,69 +267,126 @@ pub fn map_image(
         .into_iter()
         .enumerate()
         .map(|(id, sq)| {
-            let small = sq.is_none_or(|s| s.side < opts.min_side.max(1));
+            let crops = sq.map_or(Vec::new(), |s| crop_squares(s, opts.patch_px, opts.crops));
             SegmentResult {
                 id,
                 mask_value: seg.value(id),
                 area: areas[id],
-                square: if small { None } else { sq },
-                skipped: small.then(|| {
+                square: sq,
+                skipped: crops.is_empty().then(|| {
                     format!(
-                        "largest square {} px < --min-side {}",
+                        "largest square {} px is smaller than one {} px crop",
                         sq.map_or(0, |s| s.side),
-                        opts.min_side
+                        opts.patch_px
                     )
                 }),
+                crops,
                 spectrum_index: None,
                 label: None,
                 probabilities: None,
                 friction: None,
                 ood: None,
                 outlier: false,
+                spread: None,
             }
         })
         .collect();
-    let todo: Vec<usize> = segments
+    // The budget: the segments with the largest squares (then areas) are classified.
+    let mut order: Vec<usize> = (0..segments.len())
+        .filter(|&i| !segments[i].crops.is_empty())
+        .collect();
+    order.sort_by_key(|&i| {
+        (
+            std::cmp::Reverse(segments[i].square.map_or(0, |s| s.side)),
+            std::cmp::Reverse(segments[i].area),
+            i,
+        )
+    });
+    for &i in order.iter().skip(opts.max_segments) {
+        segments[i].crops.clear();
+        segments[i].skipped = Some(format!(
+            "over the budget of {} segments a frame",
+            opts.max_segments
+        ));
+    }
+    let todo: Vec<(usize, Square)> = segments
         .iter()
-        .filter(|s| s.square.is_some())
-        .map(|s| s.id)
+        .flat_map(|s| s.crops.iter().map(move |&c| (s.id, c)))
         .collect();
     let b = crate::model::config::BANDS;
-    let mut spectra = Vec::with_capacity(todo.len() * b);
+    // per crop: spectrum, probabilities, friction, ood
+    let mut spec = Vec::with_capacity(todo.len() * b);
+    let mut probs: Vec<Option<Vec<f32>>> = Vec::with_capacity(todo.len());
+    let mut fric = Vec::with_capacity(todo.len());
+    let mut oods = Vec::with_capacity(todo.len());
     progress(0, todo.len());
     for chunk in todo.chunks(opts.batch.max(1)) {
-        let crops = chunk
+        let imgs = chunk
             .iter()
-            .map(|&id| crop(image, segments[id].square.expect("classified")))
+            .map(|&(_, sq)| crop(image, sq))
             .collect::<Result<Vec<_>>>()?;
-        let out = engine.run_images(&crops)?;
-        for (i, &id) in chunk.iter().enumerate() {
-            let s = &mut segments[id];
-            let spec = out.spectrum(i);
-            if spec.iter().any(|v| !v.is_finite()) {
+        let out = engine.run_images(&imgs)?;
+        for (i, &(id, _)) in chunk.iter().enumerate() {
+            let s = out.spectrum(i);
+            if s.iter().any(|v| !v.is_finite()) {
                 return Err(Error::Other(format!(
                     "segment {id}: the network produced a non-finite spectrum"
                 )));
             }
-            s.spectrum_index = Some(spectra.len() / b);
-            spectra.extend_from_slice(spec);
-            s.label = out.terrain_class(i);
-            s.probabilities = out.terrain_probs(i).map(<[f32]>::to_vec);
-            s.friction = out.friction(i);
-            if let Some(st) = &ood {
-                let score = st.score(out.xf_stats(i))?;
-                s.ood = Some(score);
-                s.outlier = f64::from(score) > st.train_p99;
-            }
+            spec.extend_from_slice(s);
+            probs.push(out.terrain_probs(i).map(<[f32]>::to_vec));
+            fric.push(out.friction(i));
+            oods.push(match &ood {
+                Some(st) => Some(st.score(out.xf_stats(i))?),
+                None => None,
+            });
         }
-        progress(spectra.len() / b, todo.len());
+        progress(fric.len(), todo.len());
     }
-    Ok(TerrainMaps {
+    let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
+    let t_fuse = std::time::Instant::now();
+    let mut spectra = Vec::new();
+    let mut at = 0usize;
+    for s in segments.iter_mut() {
+        let n = s.crops.len();
+        if n == 0 {
+            continue;
+        }
+        let outs: Vec<crops::CropOutput> = (at..at + n)
+            .map(|j| crops::CropOutput {
+                spectrum: &spec[j * b..(j + 1) * b],
+                probabilities: probs[j].as_deref(),
+                friction: fric[j],
+                ood: oods[j],
+            })
+            .collect();
+        let f = crops::fuse(&outs);
+        at += n;
+        s.spectrum_index = Some(spectra.len() / b);
+        spectra.extend_from_slice(&f.spectrum);
+        s.label = f.label;
+        s.probabilities = f.probabilities;
+        s.friction = f.friction;
+        s.ood = f.ood;
+        s.outlier = match (&ood, f.ood) {
+            (Some(st), Some(score)) => f64::from(score) > st.train_p99,
+            _ => false,
+        };
+        s.spread = Some(Spread {
+            probabilities_std: f.probabilities_std,
+            friction_std: f.friction_std,
+            ood_std: f.ood_std,
+            agreement: f.agreement,
+        });
+    }
+    let maps = TerrainMaps {
         segmentation: seg,
         segments,
         spectra,
         labels,
-    })
+        ood_threshold: ood.as_ref().map(|s| s.train_p99),
+    };
+    Ok((maps, infer_ms, t_fuse.elapsed().as_secs_f64() * 1e3))
 }
 
 /// Traversal cost of each terrain class, plus what unclassified pixels and OOD outliers cost.

@@ -56,6 +56,38 @@ impl Segmentation {
         })
     }
 
+    /// Segments from dense per-pixel ids `0..count` (or [`NONE`]), as a segmenter makes
+    /// them; each segment's "mask value" is its id.
+    pub fn from_ids(width: usize, height: usize, ids: Vec<u32>) -> Self {
+        assert_eq!(ids.len(), width * height, "one id per pixel");
+        let count = ids
+            .iter()
+            .filter(|&&i| i != NONE)
+            .map(|&i| i as usize + 1)
+            .max()
+            .unwrap_or(0);
+        Segmentation {
+            width,
+            height,
+            ids,
+            count,
+            values: (0..count as u32).collect(),
+        }
+    }
+
+    /// Pixels on a segment boundary: those whose right or lower neighbour is in another
+    /// segment (row-major, one flag per pixel).
+    pub fn boundaries(&self) -> Vec<bool> {
+        let (w, h) = (self.width, self.height);
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                (x + 1 < w && self.ids[i] != self.ids[i + 1])
+                    || (y + 1 < h && self.ids[i] != self.ids[i + w])
+            })
+            .collect()
+    }
+
     /// Segments from per-pixel mask values: each distinct value is a segment (numbered in
     /// increasing value order); pixels equal to `background` belong to none.
     pub fn from_values(
@@ -117,6 +149,68 @@ impl Segmentation {
             }
         };
         Self::from_values(w, h, &values, background)
+    }
+
+    /// Reads SAM-style masks: a folder of binary PNGs (one segment each, non-zero pixels in
+    /// it, as SAM's automatic mask generator writes them), or one index image
+    /// ([`Segmentation::load`]). Where folder masks overlap, the smaller mask wins (the more
+    /// specific region); each segment's mask value is its file's index in name order. An
+    /// empty mask, or one whose size differs from the first, is an error naming the file.
+    pub fn load_masks(path: &Path, background: Option<u32>) -> Result<Self> {
+        if !path.is_dir() {
+            return Self::load(path, background);
+        }
+        let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| Error::io(path, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(Error::Input(format!("mask folder {} has no .png masks", path.display())));
+        }
+        if files.len() >= u16::MAX as usize {
+            return Err(Error::Input(format!(
+                "mask folder {}: {} masks, at most {}",
+                path.display(),
+                files.len(),
+                u16::MAX - 1
+            )));
+        }
+        let mut masks: Vec<(usize, Vec<u32>)> = Vec::with_capacity(files.len());
+        let mut size = None;
+        for (k, f) in files.iter().enumerate() {
+            let img = crate::preprocess::decode_checked(f)?.into_luma8();
+            let dims = img.dimensions();
+            if *size.get_or_insert(dims) != dims {
+                return Err(Error::Image {
+                    path: f.clone(),
+                    msg: format!("mask is {}×{} but the first mask is {}×{}", dims.0, dims.1, size.unwrap().0, size.unwrap().1),
+                });
+            }
+            let on: Vec<u32> = img
+                .as_raw()
+                .iter()
+                .enumerate()
+                .filter(|(_, &v)| v != 0)
+                .map(|(i, _)| i as u32)
+                .collect();
+            if on.is_empty() {
+                return Err(Error::Image { path: f.clone(), msg: "mask is empty (no non-zero pixel)".into() });
+            }
+            masks.push((k, on));
+        }
+        let (w, h) = size.expect("at least one mask");
+        let (w, h) = (w as usize, h as usize);
+        // larger masks first, so smaller ones paint over them
+        masks.sort_by_key(|(k, on)| (std::cmp::Reverse(on.len()), *k));
+        let mut values = vec![u32::MAX; w * h];
+        for (k, on) in &masks {
+            for &i in on {
+                values[i as usize] = *k as u32;
+            }
+        }
+        Self::from_values(w, h, &values, Some(u32::MAX))
     }
 
     /// Width in pixels.

@@ -1,0 +1,163 @@
+//! The files a processed frame leaves in its output folder, and its JSON summary.
+//!
+//! Machine-readable: `segment_ids.png` (16-bit, segment id per pixel, 65535 none),
+//! `label_ids.png` (class index per pixel, 255 none), `spectra.f32` (little-endian f32, one
+//! 1550-band row per classified segment), `costmap.yaml` + `costmap.png` (map_server, `mode:
+//! raw`), `layers.yaml` + `layer_*.npy` ([`super::layers`]), `points_labelled.ply` (when a
+//! cloud was given) and `segments.json` (the summary plus every segment's result).
+//! Pictures: `labels.png`, `friction.png`, `ood.png`, `overview.png` ([`super::render`]).
+//! Every file is written atomically.
+
+use super::pipeline::FrameResult;
+use super::render::{self, MapPicture};
+use super::CostRules;
+use crate::error::{Error, Result};
+use crate::preprocess::Rgb8;
+use serde_json::{json, Value};
+use std::path::Path;
+
+/// What the summary says about the run besides the frame's own results.
+#[derive(Clone, Debug)]
+pub struct RunInfo {
+    /// The image file, as the user named it.
+    pub image: String,
+    /// The backend that ran the network (`"cpu"`, `"gpu"`).
+    pub backend: String,
+    /// Whether the weights are trained.
+    pub trained: bool,
+    /// The weights' class names.
+    pub labels: Vec<String>,
+    /// How the frame was segmented (name and parameters).
+    pub segmenter: Value,
+    /// Crop side (pixels) and crops per segment.
+    pub patch_px: usize,
+    /// Crops per segment asked for.
+    pub crops: usize,
+}
+
+/// Checks the id images can hold the frame's segments and classes.
+pub fn check_id_limits(segments: usize, classes: usize) -> Result<()> {
+    if segments >= u16::MAX as usize {
+        return Err(Error::Input(format!(
+            "{segments} segments: at most {} (segment_ids.png is 16-bit)",
+            u16::MAX - 1
+        )));
+    }
+    if classes > 254 {
+        return Err(Error::Input(format!(
+            "{classes} terrain classes: label_ids.png holds at most 254 (255 = none)"
+        )));
+    }
+    Ok(())
+}
+
+/// Writes every output of `frame` into `dir` (created) and returns the summary.
+pub fn write_outputs(dir: &Path, image: &Rgb8, frame: &FrameResult, rules: &CostRules, info: &RunInfo) -> Result<Value> {
+    let maps = &frame.maps;
+    check_id_limits(maps.segments.len(), info.labels.len())?;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let (w, h) = (image.width, image.height);
+    let seg_ids: Vec<u16> = maps
+        .segmentation
+        .ids()
+        .iter()
+        .map(|&i| if i == super::segments::NONE { u16::MAX } else { i as u16 })
+        .collect();
+    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids).expect("one id per pixel");
+    crate::io::write_png_atomic(&dir.join("segment_ids.png"), &seg_ids.into())?;
+    let mut label_ids = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            label_ids.push(maps.at(x, y).and_then(|s| s.label).map_or(255u8, |l| l as u8));
+        }
+    }
+    let label_ids = image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
+    crate::io::write_png_atomic(&dir.join("label_ids.png"), &label_ids.into())?;
+    let spectra: Vec<u8> = maps.spectra.iter().flat_map(|v| v.to_le_bytes()).collect();
+    crate::io::write_atomic(&dir.join("spectra.f32"), &spectra)?;
+    let cost = &frame.layers.cost;
+    cost.save(dir.join("costmap.yaml"))?;
+    frame.layers.save(dir, &info.labels)?;
+    let ply = dir.join("points_labelled.ply");
+    match &frame.cloud {
+        Some(c) => super::points::write_labelled_ply(&ply, &c.points, &info.labels)?,
+        None => remove_stale(&ply)?,
+    }
+    render::map_png(&dir.join("labels.png"), maps, MapPicture::Labels)?;
+    render::map_png(&dir.join("friction.png"), maps, MapPicture::Friction)?;
+    match maps.ood_threshold {
+        Some(t) => render::map_png(&dir.join("ood.png"), maps, MapPicture::Ood(t))?,
+        None => remove_stale(&dir.join("ood.png"))?,
+    }
+    render::overview_png(&dir.join("overview.png"), image, maps, maps.ood_threshold)?;
+
+    let mut per_class = vec![0usize; info.labels.len()];
+    for y in 0..h {
+        for x in 0..w {
+            if let Some(l) = maps.at(x, y).and_then(|s| s.label) {
+                per_class[l] += 1;
+            }
+        }
+    }
+    let too_small = maps
+        .segments
+        .iter()
+        .filter(|s| s.crops.is_empty() && s.skipped.as_deref().is_some_and(|r| r.contains("smaller than")))
+        .count();
+    let crops_run: usize = maps.segments.iter().map(|s| s.crops.len()).sum();
+    let cloud = frame.cloud.as_ref().map(|c| {
+        let count = |k| c.points.iter().filter(|p| p.kind == k).count();
+        json!({
+            "points": c.points.len(),
+            "ground": count(super::points::PointKind::Ground),
+            "obstacle": count(super::points::PointKind::Obstacle),
+            "overhead": count(super::points::PointKind::Overhead),
+            "behind_camera": c.behind_camera,
+            "outside_image": c.outside_image,
+            "outside_grid": c.outside_grid,
+            "ground_plane": {"normal": c.plane.normal, "d": c.plane.d},
+            "ply": ply.display().to_string(),
+        })
+    });
+    let summary = json!({
+        "image": info.image,
+        "width": w, "height": h,
+        "backend": info.backend,
+        "trained": info.trained,
+        "labels": info.labels,
+        "class_costs": rules.class_costs,
+        "segmenter": info.segmenter,
+        "patch_px": info.patch_px,
+        "crops_per_segment": info.crops,
+        "segments": maps.segments.len(),
+        "classified": maps.classified(),
+        "too_small": too_small,
+        "crops": crops_run,
+        "ood_outliers": maps.outliers(),
+        "ood_threshold": maps.ood_threshold,
+        "ood_fraction": frame.ood_fraction,
+        "warnings": frame.warnings,
+        "pixels_per_class": info.labels.iter().cloned().zip(per_class)
+            .map(|(k, v)| (k, json!(v))).collect::<serde_json::Map<_, _>>(),
+        "costmap": {"yaml": dir.join("costmap.yaml").display().to_string(),
+                    "width": cost.width(), "height": cost.height(),
+                    "resolution": (cost.resolution() as f64 * 1e6).round() / 1e6,
+                    "origin": cost.origin()},
+        "layers": dir.join("layers.yaml").display().to_string(),
+        "cloud": cloud,
+        "ms": frame.ms,
+        "out": dir.display().to_string(),
+    });
+    let mut doc = summary.clone();
+    doc["segment_results"] = json!(maps.segments);
+    crate::io::write_atomic(&dir.join("segments.json"), serde_json::to_string_pretty(&doc).expect("serialisable").as_bytes())?;
+    Ok(summary)
+}
+
+/// Leaves no file from an earlier run behind where this run has none.
+fn remove_stale(p: &Path) -> Result<()> {
+    match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(p, e)),
+        _ => Ok(()),
+    }
+}
