@@ -224,6 +224,13 @@ impl Camera {
         r_max * r_max
     }
 
+    /// Depth of a robot-frame point along the optical axis (m; ≤ 0: behind the camera).
+    pub fn depth(&self, p: [f64; 3]) -> f64 {
+        let r = &self.rotation;
+        let d = [p[0] - self.translation[0], p[1] - self.translation[1], p[2] - self.translation[2]];
+        r[0][0] * d[0] + r[1][0] * d[1] + r[2][0] * d[2]
+    }
+
     /// The pixel (u, v) where a robot-frame point appears, or `None` when it is behind the
     /// camera or outside the range the distortion model holds for. The pixel may still be
     /// outside the image ([`Camera::contains`]).

@@ -204,14 +204,13 @@ fn paint_cloud(
     let mut out = Vec::with_capacity(pts.len());
     for (&p, &kind) in pts.iter().zip(&kinds) {
         let mut lp = LabelledPoint { p, kind, label: None, friction: None, ood: None, cost: UNKNOWN };
-        let px = match camera.project([p[0] as f64, p[1] as f64, p[2] as f64]) {
-            None => {
-                behind += 1;
-                out.push(lp);
-                continue;
-            }
-            Some((u, v)) => camera.contains(u, v),
-        };
+        let q = [p[0] as f64, p[1] as f64, p[2] as f64];
+        if camera.depth(q) <= 1e-9 {
+            behind += 1;
+            out.push(lp);
+            continue;
+        }
+        let px = camera.project(q).and_then(|(u, v)| camera.contains(u, v));
         let Some((u, v)) = px else {
             outside += 1;
             out.push(lp);
