@@ -270,15 +270,27 @@ fn sam_mask_folders_and_camera_files() {
     let masks = dir.path().join("masks");
     std::fs::create_dir(&masks).unwrap();
     for (k, left) in [(0, true), (1, false)] {
-        let m = image::GrayImage::from_fn(128, 64, |x, _| image::Luma([if (x < 64) == left { 255 } else { 0 }]));
+        let m = image::GrayImage::from_fn(128, 64, |x, _| {
+            image::Luma([if (x < 64) == left { 255 } else { 0 }])
+        });
         m.save(masks.join(format!("{k}.png"))).unwrap();
     }
     let cam = camera_yaml(dir.path(), "cam.yaml", CAMERA);
     let run = |seg: &Path, out: &str| -> Value {
         let out = dir.path().join(out);
         let o = rsnet(&[
-            "map", img.to_str().unwrap(), "--segments", seg.to_str().unwrap(), "--backend", "cpu",
-            "--camera", cam.to_str().unwrap(), "--ground", "6,2,0.1", "-o", out.to_str().unwrap(),
+            "map",
+            img.to_str().unwrap(),
+            "--segments",
+            seg.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--camera",
+            cam.to_str().unwrap(),
+            "--ground",
+            "6,2,0.1",
+            "-o",
+            out.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap()
@@ -300,18 +312,27 @@ fn sam_mask_folders_and_camera_files() {
     // is the left/right boundary, so just left of it is the left segment
     let left = &a["segment_results"][0];
     let costs: Vec<u8> = serde_json::from_value(a["class_costs"].clone()).unwrap();
-    let want = if left["outlier"].as_bool().unwrap() { 255 } else { costs[left["label"].as_u64().unwrap() as usize] };
+    let want = if left["outlier"].as_bool().unwrap() {
+        255
+    } else {
+        costs[left["label"].as_u64().unwrap() as usize]
+    };
     assert_eq!(m.cost_at(1.73, 0.15), want);
     let layers = std::fs::read_to_string(dir.path().join("index/layers.yaml")).unwrap();
-    assert!(layers.contains("layer_label.npy") && layers.contains("width: 60"), "{layers}");
+    assert!(
+        layers.contains("layer_label.npy") && layers.contains("width: 60"),
+        "{layers}"
+    );
 }
 
 #[test]
 fn the_built_in_segmenters_run_on_a_frame() {
     let dir = tempfile::tempdir().unwrap();
     // 256 × 256: four quadrants tiled from four classes' patches
-    let tiles: Vec<image::RgbImage> =
-        ["asphalt", "grass", "sand", "tile"].iter().map(|c| image::open(patch(c)).unwrap().to_rgb8()).collect();
+    let tiles: Vec<image::RgbImage> = ["asphalt", "grass", "sand", "tile"]
+        .iter()
+        .map(|c| image::open(patch(c)).unwrap().to_rgb8())
+        .collect();
     let img = image::RgbImage::from_fn(256, 256, |x, y| {
         let q = (x / 128 + 2 * (y / 128)) as usize;
         *tiles[q].get_pixel(x % 64, y % 64)
@@ -321,11 +342,27 @@ fn the_built_in_segmenters_run_on_a_frame() {
     for seg in ["slic", "felzenszwalb"] {
         let out = dir.path().join(seg);
         let o = rsnet(&[
-            "map", ip.to_str().unwrap(), "--segmenter", seg, "--max-segments", "8", "--crops", "2",
-            "--backend", "cpu", "-o", out.to_str().unwrap(),
+            "map",
+            ip.to_str().unwrap(),
+            "--segmenter",
+            seg,
+            "--max-segments",
+            "8",
+            "--crops",
+            "2",
+            "--backend",
+            "cpu",
+            "-o",
+            out.to_str().unwrap(),
         ]);
-        assert!(o.status.success(), "{seg}: {}", String::from_utf8_lossy(&o.stderr));
-        let s: Value = serde_json::from_str(String::from_utf8(o.stdout).unwrap().lines().last().unwrap()).unwrap();
+        assert!(
+            o.status.success(),
+            "{seg}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let s: Value =
+            serde_json::from_str(String::from_utf8(o.stdout).unwrap().lines().last().unwrap())
+                .unwrap();
         assert_eq!(s["segmenter"]["name"], seg);
         let n = s["segments"].as_u64().unwrap();
         assert!((4..=8).contains(&n), "{seg}: {n} segments");
@@ -334,8 +371,15 @@ fn the_built_in_segmenters_run_on_a_frame() {
         for k in ["segment", "infer", "fuse", "project", "total"] {
             assert!(s["ms"][k].as_f64().unwrap() >= 0.0, "{k}");
         }
-        let doc: Value = serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
-        let first = doc["segment_results"].as_array().unwrap().iter().find(|r| r["spread"].is_object()).unwrap();
+        let doc: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap())
+                .unwrap();
+        let first = doc["segment_results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["spread"].is_object())
+            .unwrap();
         assert!(first["crops"][0]["side"] == 64, "{first}");
     }
 }
@@ -347,32 +391,98 @@ fn bad_frames_masks_cameras_and_clouds_are_clear_errors() {
     let (img, _) = two_patch_scene(d, &patch("grass"), &patch("sand"));
     let empty = d.join("empty_masks");
     std::fs::create_dir(&empty).unwrap();
-    image::GrayImage::new(128, 64).save(empty.join("0.png")).unwrap();
+    image::GrayImage::new(128, 64)
+        .save(empty.join("0.png"))
+        .unwrap();
     let corrupt = d.join("corrupt.png");
     std::fs::write(&corrupt, b"\x89PNG\r\n\x1a\nnot really").unwrap();
-    let no_matrix = camera_yaml(d, "a.yaml", &CAMERA.replace("camera_matrix:", "camera_matrx:"));
-    let nan = camera_yaml(d, "b.yaml", &CAMERA.replace("data: [100, 0, 64,", "data: [.nan, 0, 64,"));
+    let no_matrix = camera_yaml(
+        d,
+        "a.yaml",
+        &CAMERA.replace("camera_matrix:", "camera_matrx:"),
+    );
+    let nan = camera_yaml(
+        d,
+        "b.yaml",
+        &CAMERA.replace("data: [100, 0, 64,", "data: [.nan, 0, 64,"),
+    );
     let no_pose = camera_yaml(d, "c.yaml", CAMERA.split("pose:").next().unwrap());
-    let wrong_size = camera_yaml(d, "d.yaml", &CAMERA.replace("image_width: 128", "image_width: 640"));
+    let wrong_size = camera_yaml(
+        d,
+        "d.yaml",
+        &CAMERA.replace("image_width: 128", "image_width: 640"),
+    );
     let cam = camera_yaml(d, "cam.yaml", CAMERA);
     let bad_pcd = d.join("c.pcd");
     std::fs::write(&bad_pcd, b"# .PCD v0.7\nVERSION 0.7\nFIELDS x y\nSIZE 4 4\nTYPE F F\nCOUNT 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2\n").unwrap();
     let garbage_ply = d.join("g.ply");
     std::fs::write(&garbage_ply, b"not a ply at all").unwrap();
     let tiny = d.join("tiny.png");
-    image::RgbImage::from_pixel(40, 40, image::Rgb([90, 120, 60])).save(&tiny).unwrap();
+    image::RgbImage::from_pixel(40, 40, image::Rgb([90, 120, 60]))
+        .save(&tiny)
+        .unwrap();
     let s = |p: &Path| p.display().to_string();
     let cases: Vec<(PathBuf, Vec<String>, Vec<&str>)> = vec![
-        (img.clone(), vec!["--segments".into(), s(&empty)], vec!["0.png", "empty"]),
-        (img.clone(), vec!["--segments".into(), s(&corrupt)], vec!["corrupt.png"]),
-        (img.clone(), vec!["--camera".into(), s(&no_matrix)], vec!["a.yaml", "camera_matrix", "missing"]),
-        (img.clone(), vec!["--camera".into(), s(&nan)], vec!["b.yaml", "camera_matrix.data[0]", "finite"]),
-        (img.clone(), vec!["--camera".into(), s(&no_pose)], vec!["c.yaml", "pose", "missing"]),
-        (img.clone(), vec!["--camera".into(), s(&wrong_size)], vec!["d.yaml", "640×64"]),
-        (img.clone(), vec!["--camera".into(), s(&cam), "--points".into(), s(&bad_pcd)], vec!["c.pcd", "\"z\""]),
-        (img.clone(), vec!["--camera".into(), s(&cam), "--points".into(), s(&garbage_ply)], vec!["g.ply"]),
-        (img.clone(), vec!["--segmenter".into(), "slic".into(), "--segments".into(), s(&corrupt)], vec!["--segmenter"]),
-        (tiny.clone(), vec![], vec!["no usable segment", "64 px crop"]),
+        (
+            img.clone(),
+            vec!["--segments".into(), s(&empty)],
+            vec!["0.png", "empty"],
+        ),
+        (
+            img.clone(),
+            vec!["--segments".into(), s(&corrupt)],
+            vec!["corrupt.png"],
+        ),
+        (
+            img.clone(),
+            vec!["--camera".into(), s(&no_matrix)],
+            vec!["a.yaml", "camera_matrix", "missing"],
+        ),
+        (
+            img.clone(),
+            vec!["--camera".into(), s(&nan)],
+            vec!["b.yaml", "camera_matrix.data[0]", "finite"],
+        ),
+        (
+            img.clone(),
+            vec!["--camera".into(), s(&no_pose)],
+            vec!["c.yaml", "pose", "missing"],
+        ),
+        (
+            img.clone(),
+            vec!["--camera".into(), s(&wrong_size)],
+            vec!["d.yaml", "640×64"],
+        ),
+        (
+            img.clone(),
+            vec!["--camera".into(), s(&cam), "--points".into(), s(&bad_pcd)],
+            vec!["c.pcd", "\"z\""],
+        ),
+        (
+            img.clone(),
+            vec![
+                "--camera".into(),
+                s(&cam),
+                "--points".into(),
+                s(&garbage_ply),
+            ],
+            vec!["g.ply"],
+        ),
+        (
+            img.clone(),
+            vec![
+                "--segmenter".into(),
+                "slic".into(),
+                "--segments".into(),
+                s(&corrupt),
+            ],
+            vec!["--segmenter"],
+        ),
+        (
+            tiny.clone(),
+            vec![],
+            vec!["no usable segment", "64 px crop"],
+        ),
     ];
     for (image, extra, msgs) in cases {
         let mut args: Vec<String> = vec!["map".into(), s(&image), "--backend".into(), "cpu".into()];

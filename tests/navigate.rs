@@ -13,18 +13,37 @@ fn root() -> &'static Path {
 }
 
 fn rsnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsnet")).current_dir(root()).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn patch(class: &str) -> PathBuf {
     let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
-    let line = idx.lines().skip(1).find(|l| l.split(',').nth(1) == Some(class)).unwrap();
-    root().join("data/test_subset").join(line.split(',').next().unwrap())
+    let line = idx
+        .lines()
+        .skip(1)
+        .find(|l| l.split(',').nth(1) == Some(class))
+        .unwrap();
+    root()
+        .join("data/test_subset")
+        .join(line.split(',').next().unwrap())
 }
 
 fn scene(dir: &Path) -> (PathBuf, PathBuf) {
-    let (a, b) = (image::open(patch("sand")).unwrap().to_rgb8(), image::open(patch("grass")).unwrap().to_rgb8());
-    let img = image::RgbImage::from_fn(320, 192, |x, y| if x < 160 { *a.get_pixel(x % 64, y % 64) } else { *b.get_pixel(x % 64, y % 64) });
+    let (a, b) = (
+        image::open(patch("sand")).unwrap().to_rgb8(),
+        image::open(patch("grass")).unwrap().to_rgb8(),
+    );
+    let img = image::RgbImage::from_fn(320, 192, |x, y| {
+        if x < 160 {
+            *a.get_pixel(x % 64, y % 64)
+        } else {
+            *b.get_pixel(x % 64, y % 64)
+        }
+    });
     let ip = dir.join("frame.png");
     img.save(&ip).unwrap();
     let cam = dir.join("cam.yaml");
@@ -44,15 +63,38 @@ fn navigate_plans_from_a_frame_and_draws_it() {
     let (ip, cam) = scene(dir.path());
     let out = dir.path().join("nav");
     let o = rsnet(&[
-        "navigate", ip.to_str().unwrap(), "--camera", cam.to_str().unwrap(), "--ground", "6,2,0.05",
-        "--goal", "4,0", "--backend", "cpu", "--iters", "20", "--samples", "256", "--crops", "2",
-        "-o", out.to_str().unwrap(),
+        "navigate",
+        ip.to_str().unwrap(),
+        "--camera",
+        cam.to_str().unwrap(),
+        "--ground",
+        "6,2,0.05",
+        "--goal",
+        "4,0",
+        "--backend",
+        "cpu",
+        "--iters",
+        "20",
+        "--samples",
+        "256",
+        "--crops",
+        "2",
+        "-o",
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let last = String::from_utf8(o.stdout).unwrap().lines().last().unwrap().to_string();
+    let last = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .last()
+        .unwrap()
+        .to_string();
     let s: Value = serde_json::from_str(&last).unwrap();
     let v = s["control"]["v"].as_f64().unwrap();
-    assert!(v > 0.0 && v <= 2.0, "drives forward towards a goal ahead: {s}");
+    assert!(
+        v > 0.0 && v <= 2.0,
+        "drives forward towards a goal ahead: {s}"
+    );
     assert!(s["min_cost"].as_f64().unwrap().is_finite());
     for k in ["segment", "infer", "fuse", "project", "plan", "total"] {
         assert!(s["ms"][k].as_f64().unwrap() >= 0.0, "ms.{k}: {s}");
@@ -61,7 +103,14 @@ fn navigate_plans_from_a_frame_and_draws_it() {
     let end = &s["trajectory_end"];
     let d = (end["x"].as_f64().unwrap() - 4.0).hypot(end["y"].as_f64().unwrap());
     assert!(d < 3.0, "{s}");
-    for f in ["plan.png", "overlay.png", "plan.json", "costmap.yaml", "layers.yaml", "overview.png"] {
+    for f in [
+        "plan.png",
+        "overlay.png",
+        "plan.json",
+        "costmap.yaml",
+        "layers.yaml",
+        "overview.png",
+    ] {
         assert!(out.join(f).is_file(), "{f}");
     }
     let ov = image::open(out.join("overlay.png")).unwrap();
@@ -76,13 +125,32 @@ fn navigate_refuses_a_goal_off_the_grid_and_a_missing_camera() {
     let (ip, cam) = scene(dir.path());
     let out = dir.path().join("nav");
     let o = rsnet(&[
-        "navigate", ip.to_str().unwrap(), "--camera", cam.to_str().unwrap(), "--ground", "6,2,0.05",
-        "--goal", "10,0", "--backend", "cpu", "-o", out.to_str().unwrap(),
+        "navigate",
+        ip.to_str().unwrap(),
+        "--camera",
+        cam.to_str().unwrap(),
+        "--ground",
+        "6,2,0.05",
+        "--goal",
+        "10,0",
+        "--backend",
+        "cpu",
+        "-o",
+        out.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("--goal (10, 0) is off the ground grid"), "{e}");
-    let o = rsnet(&["navigate", ip.to_str().unwrap(), "--goal", "1,0", "--backend", "cpu", "-o", out.to_str().unwrap()]);
+    let o = rsnet(&[
+        "navigate",
+        ip.to_str().unwrap(),
+        "--goal",
+        "1,0",
+        "--backend",
+        "cpu",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("navigate needs --camera"));
 }

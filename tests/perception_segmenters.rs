@@ -35,7 +35,13 @@ fn within(a: &[bool], b: &[bool], w: usize, h: usize, tol: usize) -> f64 {
 
 fn reference(name: &str, method: &str) -> Vec<bool> {
     let p = dir().join(format!("{name}_{method}.png"));
-    image::open(&p).unwrap().to_luma8().as_raw().iter().map(|&v| v > 127).collect()
+    image::open(&p)
+        .unwrap()
+        .to_luma8()
+        .as_raw()
+        .iter()
+        .map(|&v| v > 127)
+        .collect()
 }
 
 /// (precision, recall) of our boundaries against scikit-image's, and of a grid's.
@@ -56,28 +62,51 @@ fn agreement(name: &str, method: &str, m: &Method) -> ((f64, f64), (f64, f64), u
 
 #[test]
 fn slic_boundaries_agree_with_scikit_image() {
-    let m = Method::Slic(SlicParams { n_segments: 100, compactness: 10.0, iterations: 10, min_size_factor: 0.5 });
+    let m = Method::Slic(SlicParams {
+        n_segments: 100,
+        compactness: 10.0,
+        iterations: 10,
+        min_size_factor: 0.5,
+    });
     for name in ["astronaut", "coffee", "mosaic"] {
         let ((p, r), (gp, gr), n) = agreement(name, "slic", &m);
-        eprintln!("slic {name}: {n} segments, precision {p:.3} recall {r:.3} (grid {gp:.3} {gr:.3})");
+        eprintln!(
+            "slic {name}: {n} segments, precision {p:.3} recall {r:.3} (grid {gp:.3} {gr:.3})"
+        );
         // ±S search windows (scikit-image: ±2S) move some boundaries by more than 2 px
-        assert!(p > 0.75 && r > 0.75, "slic {name}: precision {p:.3}, recall {r:.3}");
+        assert!(
+            p > 0.75 && r > 0.75,
+            "slic {name}: precision {p:.3}, recall {r:.3}"
+        );
         if name != "mosaic" {
             // (the mosaic's tile edges are a grid: a grid agrees with them too)
-            assert!(gp + gr < p + r - 0.15, "slic {name}: a grid scores {gp:.3}/{gr:.3}");
+            assert!(
+                gp + gr < p + r - 0.15,
+                "slic {name}: a grid scores {gp:.3}/{gr:.3}"
+            );
         }
     }
 }
 
 #[test]
 fn felzenszwalb_boundaries_agree_with_scikit_image() {
-    let m = Method::Felzenszwalb(FelzenszwalbParams { scale: 100.0, sigma: 0.8, min_size: 20 });
+    let m = Method::Felzenszwalb(FelzenszwalbParams {
+        scale: 100.0,
+        sigma: 0.8,
+        min_size: 20,
+    });
     for name in ["astronaut", "coffee", "mosaic"] {
         let ((p, r), (gp, gr), n) = agreement(name, "felzenszwalb", &m);
         eprintln!("felzenszwalb {name}: {n} segments, precision {p:.3} recall {r:.3} (grid {gp:.3} {gr:.3})");
-        assert!(p > 0.85 && r > 0.85, "felzenszwalb {name}: precision {p:.3}, recall {r:.3}");
+        assert!(
+            p > 0.85 && r > 0.85,
+            "felzenszwalb {name}: precision {p:.3}, recall {r:.3}"
+        );
         if name != "mosaic" {
-            assert!(gp + gr < p + r - 0.15, "felzenszwalb {name}: a grid scores {gp:.3}/{gr:.3}");
+            assert!(
+                gp + gr < p + r - 0.15,
+                "felzenszwalb {name}: a grid scores {gp:.3}/{gr:.3}"
+            );
         }
     }
 }

@@ -103,11 +103,21 @@ pub struct PerceptionArgs {
     resolution: f32,
     /// Camera: a YAML file (ROS camera_info plus a `pose:`; see the README), or
     /// `fx,fy,cx,cy,height_m,pitch_deg` for a forward pinhole pitched down.
-    #[arg(long, value_name = "CAM.yaml|FX,FY,CX,CY,H,PITCH", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "CAM.yaml|FX,FY,CX,CY,H,PITCH",
+        allow_hyphen_values = true
+    )]
     pub(crate) camera: Option<String>,
     /// Ground grid with --camera: `range,half_width,res` (x ∈ [0, range], y ∈ ±half_width) or
     /// `x_min,x_max,y_min,y_max,res`, metres.
-    #[arg(long, default_value = "8,4,0.05", value_name = "RANGE,HALF_WIDTH,RES", requires = "camera", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        default_value = "8,4,0.05",
+        value_name = "RANGE,HALF_WIDTH,RES",
+        requires = "camera",
+        allow_hyphen_values = true
+    )]
     ground: String,
     /// Point cloud (.pcd or .ply, robot frame) whose points take the label of the pixel they
     /// land on; ground points paint terrain cost, obstacle points lethal. Needs --camera.
@@ -151,10 +161,11 @@ fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
             let (n, c) = s
                 .split_once('=')
                 .ok_or_else(|| Error::Input(format!("--costs: \"{s}\" is not CLASS=N")))?;
-            let c: u8 = c
-                .trim()
-                .parse()
-                .map_err(|_| Error::Input(format!("--costs: cost in \"{s}\" must be an integer 0..=255")))?;
+            let c: u8 = c.trim().parse().map_err(|_| {
+                Error::Input(format!(
+                    "--costs: cost in \"{s}\" must be an integer 0..=255"
+                ))
+            })?;
             Ok((n.trim().to_string(), c))
         })
         .collect()
@@ -163,9 +174,14 @@ fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
 fn projection(a: &PerceptionArgs, image: &Rgb8) -> Result<Projection> {
     let Some(c) = &a.camera else {
         if !(a.resolution.is_finite() && a.resolution > 0.0) {
-            return Err(Error::Input(format!("--resolution must be > 0 (got {})", a.resolution)));
+            return Err(Error::Input(format!(
+                "--resolution must be > 0 (got {})",
+                a.resolution
+            )));
         }
-        return Ok(Projection::TopDown { resolution: a.resolution });
+        return Ok(Projection::TopDown {
+            resolution: a.resolution,
+        });
     };
     let path = std::path::Path::new(c);
     let camera = if path.is_file() || c.ends_with(".yaml") || c.ends_with(".yml") {
@@ -186,7 +202,13 @@ fn projection(a: &PerceptionArgs, image: &Rgb8) -> Result<Projection> {
     let n = a.ground.split(',').count();
     let grid = if n == 5 {
         let g = parse_floats(&a.ground, 5, "ground")?;
-        GroundRect { x_min: g[0], x_max: g[1], y_min: g[2], y_max: g[3], resolution: g[4] }
+        GroundRect {
+            x_min: g[0],
+            x_max: g[1],
+            y_min: g[2],
+            y_max: g[3],
+            resolution: g[4],
+        }
     } else {
         let g = parse_floats(&a.ground, 3, "ground")?;
         GroundRect::ahead(g[0], g[1], g[2])
@@ -202,7 +224,10 @@ fn projection(a: &PerceptionArgs, image: &Rgb8) -> Result<Projection> {
             image.height
         )));
     }
-    Ok(Projection::Camera { camera: Box::new(camera), grid })
+    Ok(Projection::Camera {
+        camera: Box::new(camera),
+        grid,
+    })
 }
 
 /// A frame through perception, as the arguments ask; what `map` and `navigate` share.
@@ -221,7 +246,9 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
     let method = match a.segmenter {
         Some(SegmenterArg::Mask) | None if a.segments.is_some() => SegmenterArg::Mask,
         Some(SegmenterArg::Mask) => {
-            return Err(Error::Input("--segmenter mask needs --segments MASKS".into()))
+            return Err(Error::Input(
+                "--segmenter mask needs --segments MASKS".into(),
+            ))
         }
         Some(m) => {
             if a.segments.is_some() {
@@ -249,11 +276,20 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
                 )));
             }
             if s.count() == 0 {
-                return Err(Error::Input(format!("segment mask {}: no segments (all background)", m.display())));
+                return Err(Error::Input(format!(
+                    "segment mask {}: no segments (all background)",
+                    m.display()
+                )));
             }
-            (Segments::Given(s), json!({"name": "mask", "masks": m.display().to_string()}))
+            (
+                Segments::Given(s),
+                json!({"name": "mask", "masks": m.display().to_string()}),
+            )
         }
-        SegmenterArg::Grid => (Segments::Grid(a.cell as usize), json!({"name": "grid", "cell": a.cell})),
+        SegmenterArg::Grid => (
+            Segments::Grid(a.cell as usize),
+            json!({"name": "grid", "cell": a.cell}),
+        ),
         SegmenterArg::Slic | SegmenterArg::Felzenszwalb => {
             let m = if method == SegmenterArg::Slic {
                 Method::Slic(SlicParams {
@@ -263,7 +299,11 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
                     ..SlicParams::default()
                 })
             } else {
-                Method::Felzenszwalb(FelzenszwalbParams { scale: a.fh_scale, sigma: a.fh_sigma, min_size: a.fh_min_size })
+                Method::Felzenszwalb(FelzenszwalbParams {
+                    scale: a.fh_scale,
+                    sigma: a.fh_sigma,
+                    min_size: a.fh_min_size,
+                })
             };
             let o = SegmenterOptions {
                 method: m.clone(),
@@ -272,8 +312,12 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
                 work_side: a.work_side,
             };
             let desc = match &m {
-                Method::Slic(p) => json!({"name": "slic", "n_segments": p.n_segments, "compactness": p.compactness, "iterations": p.iterations}),
-                Method::Felzenszwalb(p) => json!({"name": "felzenszwalb", "scale": p.scale, "sigma": p.sigma, "min_size": p.min_size}),
+                Method::Slic(p) => {
+                    json!({"name": "slic", "n_segments": p.n_segments, "compactness": p.compactness, "iterations": p.iterations})
+                }
+                Method::Felzenszwalb(p) => {
+                    json!({"name": "felzenszwalb", "scale": p.scale, "sigma": p.sigma, "min_size": p.min_size})
+                }
             };
             let mut desc = desc;
             desc["merge_delta_e"] = json!(a.merge_delta_e);
@@ -286,7 +330,10 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
         Some(p) => {
             let pts = crate::perception::points::load(p)?;
             if pts.is_empty() {
-                return Err(Error::Input(format!("point cloud {}: no finite points", p.display())));
+                return Err(Error::Input(format!(
+                    "point cloud {}: no finite points",
+                    p.display()
+                )));
             }
             Some(pts)
         }
@@ -320,7 +367,11 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
         rules: rules.clone(),
         projection: proj.clone(),
         points,
-        ground: GroundParams { distance: a.ground_distance, max_height: a.max_height, ..GroundParams::default() },
+        ground: GroundParams {
+            distance: a.ground_distance,
+            max_height: a.max_height,
+            ..GroundParams::default()
+        },
     };
     let bar = super::common::progress_bar(0, "", "crops");
     let frame = pipeline::process_frame(&mut engine, &image, &opts, |done, total| {
@@ -342,7 +393,12 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
         crops: a.crops as usize,
     };
     let summary = outputs::write_outputs(&a.out, &image, &frame, &rules, &info)?;
-    Ok(Perceived { image, frame, projection: proj, summary })
+    Ok(Perceived {
+        image,
+        frame,
+        projection: proj,
+        summary,
+    })
 }
 
 /// Runs `rsnet map`.
@@ -381,7 +437,9 @@ pub struct BenchArgs {
 /// fusion and the ground projection; median milliseconds per stage.
 pub fn bench(a: BenchArgs) -> Result<()> {
     if a.iters == 0 || a.segments == 0 || a.crops == 0 {
-        return Err(Error::Input("--iters, --segments and --crops must be ≥ 1".into()));
+        return Err(Error::Input(
+            "--iters, --segments and --crops must be ≥ 1".into(),
+        ));
     }
     let image = pipeline::synthetic_frame(a.width, a.height)?;
     let mut engine = a.engine.open()?;
@@ -391,7 +449,11 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let method = match a.segmenter {
         SegmenterArg::Felzenszwalb => Method::Felzenszwalb(FelzenszwalbParams::default()),
         SegmenterArg::Slic => Method::Slic(SlicParams::default()),
-        other => return Err(Error::Input(format!("bench map segments with slic or felzenszwalb, not {other:?}"))),
+        other => {
+            return Err(Error::Input(format!(
+                "bench map segments with slic or felzenszwalb, not {other:?}"
+            )))
+        }
     };
     let camera = Camera::pinhole(
         0.7 * a.width as f64,
@@ -403,10 +465,22 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         25f64.to_radians(),
     )?;
     let opts = FrameOptions {
-        segments: Segments::Builtin(SegmenterOptions { method, max_segments: a.segments, ..SegmenterOptions::default() }),
-        map: MapOptions { patch_px, crops: a.crops, max_segments: a.segments, ..MapOptions::default() },
+        segments: Segments::Builtin(SegmenterOptions {
+            method,
+            max_segments: a.segments,
+            ..SegmenterOptions::default()
+        }),
+        map: MapOptions {
+            patch_px,
+            crops: a.crops,
+            max_segments: a.segments,
+            ..MapOptions::default()
+        },
         rules,
-        projection: Projection::Camera { camera: Box::new(camera), grid: GroundRect::ahead(8.0, 4.0, 0.05) },
+        projection: Projection::Camera {
+            camera: Box::new(camera),
+            grid: GroundRect::ahead(8.0, 4.0, 0.05),
+        },
         points: None,
         ground: GroundParams::default(),
     };
@@ -429,6 +503,25 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             runs.push(f.ms);
         }
     }
+    // The segmenter alone, timed by the thread's on-CPU time as well as by the wall clock:
+    // on a loaded machine the CPU time is what one core of its own would take.
+    let seg_opts = match &opts.segments {
+        Segments::Builtin(o) => o.clone(),
+        _ => unreachable!("bench segments with the built-in segmenter"),
+    };
+    let (mut seg_wall, mut seg_cpu) = (Vec::new(), Vec::new());
+    for _ in 0..10 {
+        let (c0, t0) = (thread_cpu_ns(), std::time::Instant::now());
+        std::hint::black_box(crate::perception::segmenter::segment(&image, &seg_opts)?);
+        seg_wall.push(t0.elapsed().as_secs_f64() * 1e3);
+        if let (Some(a), Some(b)) = (c0, thread_cpu_ns()) {
+            seg_cpu.push((b - a) as f64 / 1e6);
+        }
+    }
+    let med = |mut v: Vec<f64>| -> Option<f64> {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied()
+    };
     let median = |g: &dyn Fn(&pipeline::StageMs) -> f64| {
         let mut v: Vec<f64> = runs.iter().map(g).collect();
         v.sort_by(f64::total_cmp);
@@ -447,7 +540,18 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "ms": {"segment": median(&|m| m.segment), "infer": median(&|m| m.infer), "fuse": median(&|m| m.fuse),
                "project": median(&|m| m.project), "total": total},
         "patches": patches,
+        "segmenter_alone": {"runs": 10, "wall_ms": med(seg_wall), "cpu_ms": med(seg_cpu)},
     });
     println!("{out}");
     Ok(())
+}
+
+/// On-CPU time of the calling thread in nanoseconds (Linux `/proc/thread-self/schedstat`).
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
 }

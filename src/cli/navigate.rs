@@ -40,11 +40,17 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let t_all = Instant::now();
     if a.p.camera.is_none() {
-        return Err(Error::Input("navigate needs --camera CAM.yaml (the plan is on the ground the camera sees)".into()));
+        return Err(Error::Input(
+            "navigate needs --camera CAM.yaml (the plan is on the ground the camera sees)".into(),
+        ));
     }
     let s = parse_floats(&a.start, 3, "start")?;
     let g = parse_floats(&a.goal, 2, "goal")?;
-    let start = State { x: s[0], y: s[1], theta: s[2] };
+    let start = State {
+        x: s[0],
+        y: s[1],
+        theta: s[2],
+    };
     let goal = [g[0], g[1]];
     let per = perceive(&a.p)?;
     let map = &per.frame.layers.cost;
@@ -73,11 +79,25 @@ pub fn run(a: Args) -> Result<()> {
     }
     let plan_ms = t_plan.elapsed().as_secs_f64() * 1e3;
     let out = &a.p.out;
-    render::plan_png(&out.join("plan.png"), map, &plan.trajectory, plan.best_trajectory.as_deref(), start, goal)?;
+    render::plan_png(
+        &out.join("plan.png"),
+        map,
+        &plan.trajectory,
+        plan.best_trajectory.as_deref(),
+        start,
+        goal,
+    )?;
     let Projection::Camera { camera, .. } = &per.projection else {
         unreachable!("navigate checked --camera")
     };
-    render::overlay_png(&out.join("overlay.png"), &per.image, &per.frame.maps, camera, &plan.trajectory, goal)?;
+    render::overlay_png(
+        &out.join("overlay.png"),
+        &per.image,
+        &per.frame.maps,
+        camera,
+        &plan.trajectory,
+        goal,
+    )?;
     let plan_doc = json!({
         "dt": cfg.dt, "min_cost": plan.min_cost, "control": plan.control,
         "controls": plan.controls, "trajectory": plan.trajectory,

@@ -124,9 +124,21 @@ pub fn rotation_quaternion(q: [f64; 4]) -> Option<[[f64; 3]; 3]> {
     }
     let [x, y, z, w] = q.map(|v| v / n);
     Some([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ])
 }
 
@@ -141,10 +153,16 @@ impl Camera {
         let i = &intrinsics;
         let bad = |m: String| Err(Error::Input(format!("camera: {m}")));
         if !(i.fx.is_finite() && i.fy.is_finite() && i.fx > 0.0 && i.fy > 0.0) {
-            return bad(format!("focal lengths must be finite and > 0 (fx {}, fy {})", i.fx, i.fy));
+            return bad(format!(
+                "focal lengths must be finite and > 0 (fx {}, fy {})",
+                i.fx, i.fy
+            ));
         }
         if !(i.cx.is_finite() && i.cy.is_finite()) {
-            return bad(format!("principal point must be finite ({}, {})", i.cx, i.cy));
+            return bad(format!(
+                "principal point must be finite ({}, {})",
+                i.cx, i.cy
+            ));
         }
         if i.width == 0 || i.height == 0 {
             return bad(format!("image size {}×{} must be ≥ 1", i.width, i.height));
@@ -182,14 +200,25 @@ impl Camera {
         height: f64,
         pitch: f64,
     ) -> Result<Camera> {
-        if !(height.is_finite() && height > 0.0 && pitch.is_finite() && pitch.abs() < std::f64::consts::FRAC_PI_2) {
+        if !(height.is_finite()
+            && height > 0.0
+            && pitch.is_finite()
+            && pitch.abs() < std::f64::consts::FRAC_PI_2)
+        {
             return Err(Error::Input(format!(
                 "camera: height must be finite and > 0 and |pitch| < 90° (got {height} m, {}°)",
                 pitch.to_degrees()
             )));
         }
         Camera::new(
-            Intrinsics { fx, fy, cx, cy, width: size.0, height: size.1 },
+            Intrinsics {
+                fx,
+                fy,
+                cx,
+                cy,
+                width: size.0,
+                height: size.1,
+            },
             None,
             [0.0, 0.0, height],
             rotation_rpy(0.0, pitch, 0.0),
@@ -204,7 +233,12 @@ impl Camera {
         };
         let i = &self.intrinsics;
         let mut r2: f64 = 0.0;
-        for (u, v) in [(0.0, 0.0), (i.width as f64, 0.0), (0.0, i.height as f64), (i.width as f64, i.height as f64)] {
+        for (u, v) in [
+            (0.0, 0.0),
+            (i.width as f64, 0.0),
+            (0.0, i.height as f64),
+            (i.width as f64, i.height as f64),
+        ] {
             let (x, y) = d.undistort((u - i.cx) / i.fx, (v - i.cy) / i.fy);
             r2 = r2.max(x * x + y * y);
         }
@@ -227,7 +261,11 @@ impl Camera {
     /// Depth of a robot-frame point along the optical axis (m; ≤ 0: behind the camera).
     pub fn depth(&self, p: [f64; 3]) -> f64 {
         let r = &self.rotation;
-        let d = [p[0] - self.translation[0], p[1] - self.translation[1], p[2] - self.translation[2]];
+        let d = [
+            p[0] - self.translation[0],
+            p[1] - self.translation[1],
+            p[2] - self.translation[2],
+        ];
         r[0][0] * d[0] + r[1][0] * d[1] + r[2][0] * d[2]
     }
 
@@ -279,8 +317,7 @@ impl Camera {
         let err = |field: &str, m: String| {
             Error::Input(format!("camera file {}: {field}: {m}", path.display()))
         };
-        let doc: Value = serde_norway::from_str(&text)
-            .map_err(|e| err("YAML", e.to_string()))?;
+        let doc: Value = serde_norway::from_str(&text).map_err(|e| err("YAML", e.to_string()))?;
         if !doc.is_mapping() {
             return Err(err("YAML", "expected a mapping of camera_info keys".into()));
         }
@@ -295,16 +332,27 @@ impl Camera {
             }
         };
         let get = |v: &Value, key: &str, field: &str| -> Result<Value> {
-            v.get(key).cloned().ok_or_else(|| err(field, "missing".into()))
+            v.get(key)
+                .cloned()
+                .ok_or_else(|| err(field, "missing".into()))
         };
         let list = |v: &Value, field: &str, n: &[usize]| -> Result<Vec<f64>> {
-            let seq = v
-                .as_sequence()
-                .ok_or_else(|| err(field, format!("expected a list of numbers, got {}", show(v))))?;
+            let seq = v.as_sequence().ok_or_else(|| {
+                err(
+                    field,
+                    format!("expected a list of numbers, got {}", show(v)),
+                )
+            })?;
             if !n.contains(&seq.len()) {
-                return Err(err(field, format!("expected {n:?} numbers, got {}", seq.len())));
+                return Err(err(
+                    field,
+                    format!("expected {n:?} numbers, got {}", seq.len()),
+                ));
             }
-            seq.iter().enumerate().map(|(i, x)| num(x, &format!("{field}[{i}]"))).collect()
+            seq.iter()
+                .enumerate()
+                .map(|(i, x)| num(x, &format!("{field}[{i}]")))
+                .collect()
         };
         let size = |key: &str| -> Result<usize> {
             let v = get(&doc, key, key)?;
@@ -312,17 +360,34 @@ impl Camera {
             if x >= 1.0 && x.fract() == 0.0 && x <= crate::preprocess::MAX_SIDE as f64 {
                 Ok(x as usize)
             } else {
-                Err(err(key, format!("must be a whole number of pixels ≥ 1 (got {x})")))
+                Err(err(
+                    key,
+                    format!("must be a whole number of pixels ≥ 1 (got {x})"),
+                ))
             }
         };
         let (width, height) = (size("image_width")?, size("image_height")?);
         let k = list(
-            &get(&get(&doc, "camera_matrix", "camera_matrix")?, "data", "camera_matrix.data")?,
+            &get(
+                &get(&doc, "camera_matrix", "camera_matrix")?,
+                "data",
+                "camera_matrix.data",
+            )?,
             "camera_matrix.data",
             &[9],
         )?;
-        let intrinsics = Intrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5], width, height };
-        let model = doc.get("distortion_model").and_then(Value::as_str).unwrap_or("");
+        let intrinsics = Intrinsics {
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            width,
+            height,
+        };
+        let model = doc
+            .get("distortion_model")
+            .and_then(Value::as_str)
+            .unwrap_or("");
         let coeffs = match doc.get("distortion_coefficients") {
             Some(d) => Some(list(
                 &get(d, "data", "distortion_coefficients.data")?,
@@ -349,7 +414,11 @@ impl Camera {
             }
         };
         let pose = get(&doc, "pose", "pose")?;
-        let t = list(&get(&pose, "translation", "pose.translation")?, "pose.translation", &[3])?;
+        let t = list(
+            &get(&pose, "translation", "pose.translation")?,
+            "pose.translation",
+            &[3],
+        )?;
         let rotation = if let Some(q) = pose.get("quaternion") {
             let q = list(q, "pose.quaternion", &[4])?;
             rotation_quaternion([q[0], q[1], q[2], q[3]])
@@ -361,7 +430,11 @@ impl Camera {
             let r = list(r, "pose.rpy", &[3])?;
             rotation_rpy(r[0], r[1], r[2])
         } else {
-            return Err(err("pose", "needs one of quaternion: [x, y, z, w], rpy_deg: [r, p, y] or rpy: [r, p, y]".into()));
+            return Err(err(
+                "pose",
+                "needs one of quaternion: [x, y, z, w], rpy_deg: [r, p, y] or rpy: [r, p, y]"
+                    .into(),
+            ));
         };
         Camera::new(intrinsics, distortion, [t[0], t[1], t[2]], rotation)
             .map_err(|e| err("values", e.to_string()))
@@ -369,7 +442,9 @@ impl Camera {
 }
 
 fn show(v: &Value) -> String {
-    serde_norway::to_string(v).map(|s| s.trim().to_string()).unwrap_or_else(|_| "?".into())
+    serde_norway::to_string(v)
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "?".into())
 }
 
 #[cfg(test)]
@@ -378,7 +453,14 @@ mod tests {
 
     fn cam(distortion: Option<PlumbBob>) -> Camera {
         Camera::new(
-            Intrinsics { fx: 500.0, fy: 500.0, cx: 320.0, cy: 240.0, width: 640, height: 480 },
+            Intrinsics {
+                fx: 500.0,
+                fy: 500.0,
+                cx: 320.0,
+                cy: 240.0,
+                width: 640,
+                height: 480,
+            },
             distortion,
             [0.0, 0.0, 1.0],
             rotation_rpy(0.0, 30f64.to_radians(), 0.0),
@@ -391,7 +473,10 @@ mod tests {
         let c = cam(None);
         let x = 1.0 / 30f64.to_radians().tan();
         let (u, v) = c.project([x, 0.0, 0.0]).unwrap();
-        assert!((u - 320.0).abs() < 1e-9 && (v - 240.0).abs() < 1e-9, "{u} {v}");
+        assert!(
+            (u - 320.0).abs() < 1e-9 && (v - 240.0).abs() < 1e-9,
+            "{u} {v}"
+        );
         // left of the robot is left in the image; farther is higher in the image
         assert!(c.project([x, 0.5, 0.0]).unwrap().0 < 320.0);
         assert!(c.project([2.0 * x, 0.0, 0.0]).unwrap().1 < 240.0);
@@ -408,7 +493,12 @@ mod tests {
         assert!((u - 320.0).abs() < 1e-9 && (v - 240.0).abs() < 1e-9);
         // q for yaw 90° then pitch 30° = q_z(90°)·q_y(30°)
         let (hz, hy) = (45f64.to_radians(), 15f64.to_radians());
-        let q = [-hz.sin() * hy.sin(), hz.cos() * hy.sin(), hz.sin() * hy.cos(), hz.cos() * hy.cos()];
+        let q = [
+            -hz.sin() * hy.sin(),
+            hz.cos() * hy.sin(),
+            hz.sin() * hy.cos(),
+            hz.cos() * hy.cos(),
+        ];
         let r = rotation_quaternion(q).unwrap();
         for i in 0..3 {
             for j in 0..3 {
@@ -419,7 +509,13 @@ mod tests {
 
     #[test]
     fn plumb_bob_round_trips_and_bends_outwards_for_negative_k1() {
-        let d = PlumbBob { k1: -0.2, k2: 0.05, p1: 0.001, p2: -0.002, k3: 0.0 };
+        let d = PlumbBob {
+            k1: -0.2,
+            k2: 0.05,
+            p1: 0.001,
+            p2: -0.002,
+            k3: 0.0,
+        };
         let (x, y) = (0.31, -0.22);
         let (xd, yd) = d.distort(x, y);
         let (xu, yu) = d.undistort(xd, yd);

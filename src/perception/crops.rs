@@ -165,23 +165,78 @@ mod tests {
 
     #[test]
     fn crops_tile_the_square_without_overlap() {
-        let sq = Square { x: 10, y: 20, side: 200 };
+        let sq = Square {
+            x: 10,
+            y: 20,
+            side: 200,
+        };
         let c = crop_squares(sq, 64, 4);
         assert_eq!(c.len(), 4);
-        assert_eq!(c[0], Square { x: 10, y: 20, side: 64 });
-        assert_eq!(c[3], Square { x: 146, y: 156, side: 64 });
+        assert_eq!(
+            c[0],
+            Square {
+                x: 10,
+                y: 20,
+                side: 64
+            }
+        );
+        assert_eq!(
+            c[3],
+            Square {
+                x: 146,
+                y: 156,
+                side: 64
+            }
+        );
         // one crop: centred
-        assert_eq!(crop_squares(sq, 64, 1), vec![Square { x: 78, y: 88, side: 64 }]);
+        assert_eq!(
+            crop_squares(sq, 64, 1),
+            vec![Square {
+                x: 78,
+                y: 88,
+                side: 64
+            }]
+        );
         // a square of 100 px holds one 64-px crop whatever n asks
-        assert_eq!(crop_squares(Square { x: 0, y: 0, side: 100 }, 64, 9).len(), 1);
-        assert!(crop_squares(Square { x: 0, y: 0, side: 63 }, 64, 4).is_empty());
+        assert_eq!(
+            crop_squares(
+                Square {
+                    x: 0,
+                    y: 0,
+                    side: 100
+                },
+                64,
+                9
+            )
+            .len(),
+            1
+        );
+        assert!(crop_squares(
+            Square {
+                x: 0,
+                y: 0,
+                side: 63
+            },
+            64,
+            4
+        )
+        .is_empty());
         for n in 1..12 {
-            let c = crop_squares(Square { x: 0, y: 0, side: 300 }, 64, n);
+            let c = crop_squares(
+                Square {
+                    x: 0,
+                    y: 0,
+                    side: 300,
+                },
+                64,
+                n,
+            );
             assert_eq!(c.len(), n.min(16));
             for (i, a) in c.iter().enumerate() {
                 assert!(a.x + 64 <= 300 && a.y + 64 <= 300);
                 for b in &c[i + 1..] {
-                    let apart = a.x + 64 <= b.x || b.x + 64 <= a.x || a.y + 64 <= b.y || b.y + 64 <= a.y;
+                    let apart =
+                        a.x + 64 <= b.x || b.x + 64 <= a.x || a.y + 64 <= b.y || b.y + 64 <= a.y;
                     assert!(apart, "n {n}: {a:?} overlaps {b:?}");
                 }
             }
@@ -190,7 +245,9 @@ mod tests {
 
     #[test]
     fn fusing_identical_crops_is_one_crop() {
-        let spec: Vec<f32> = (0..1550).map(|i| (i as f32 * 0.37).sin() * 0.3 + 0.4).collect();
+        let spec: Vec<f32> = (0..1550)
+            .map(|i| (i as f32 * 0.37).sin() * 0.3 + 0.4)
+            .collect();
         let probs = [0.1f32, 0.7, 0.2];
         let one = CropOutput {
             spectrum: &spec,
@@ -217,8 +274,18 @@ mod tests {
         let (s1, s2) = (vec![0.0f32; 4], vec![1.0f32; 4]);
         let (p1, p2) = ([0.9f32, 0.1], [0.2f32, 0.8]);
         let f = fuse(&[
-            CropOutput { spectrum: &s1, probabilities: Some(&p1), friction: Some(0.2), ood: None },
-            CropOutput { spectrum: &s2, probabilities: Some(&p2), friction: Some(0.6), ood: None },
+            CropOutput {
+                spectrum: &s1,
+                probabilities: Some(&p1),
+                friction: Some(0.2),
+                ood: None,
+            },
+            CropOutput {
+                spectrum: &s2,
+                probabilities: Some(&p2),
+                friction: Some(0.6),
+                ood: None,
+            },
         ]);
         assert_eq!(f.spectrum, vec![0.5; 4]);
         assert_eq!(f.label, Some(0)); // mean 0.55 vs 0.45

@@ -165,7 +165,10 @@ pub(crate) fn felzenszwalb(rgb: &Planes, p: &FelzenszwalbParams) -> (Vec<u32>, u
     for &e in &order {
         let (a, b) = ends(e);
         let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-        if ra != rb && ((size[ra as usize] as usize) < p.min_size || (size[rb as usize] as usize) < p.min_size) {
+        if ra != rb
+            && ((size[ra as usize] as usize) < p.min_size
+                || (size[rb as usize] as usize) < p.min_size)
+        {
             let (keep, gone) = if size[ra as usize] >= size[rb as usize] {
                 (ra, rb)
             } else {
@@ -208,7 +211,13 @@ mod tests {
 
     #[test]
     fn blur_keeps_constants_and_mass() {
-        let p = planes(9, 7, |x, y| [5.0, (x + y) as f32, if x == 4 && y == 3 { 100.0 } else { 0.0 }]);
+        let p = planes(9, 7, |x, y| {
+            [
+                5.0,
+                (x + y) as f32,
+                if x == 4 && y == 3 { 100.0 } else { 0.0 },
+            ]
+        });
         let b = gaussian_blur(&p, 0.8);
         assert!(b.c[0].iter().all(|v| (v - 5.0).abs() < 1e-4));
         // reflect mode keeps an interior impulse's mass
@@ -226,7 +235,14 @@ mod tests {
             (true, false) => [20.0, 20.0, 200.0],
             (false, false) => [200.0, 200.0, 20.0],
         });
-        let (l, n) = felzenszwalb(&p, &FelzenszwalbParams { scale: 100.0, sigma: 0.0, min_size: 10 });
+        let (l, n) = felzenszwalb(
+            &p,
+            &FelzenszwalbParams {
+                scale: 100.0,
+                sigma: 0.0,
+                min_size: 10,
+            },
+        );
         assert_eq!(n, 4);
         assert_ne!(l[0], l[39]);
         assert_ne!(l[0], l[29 * 40]);

@@ -41,9 +41,15 @@ impl GroundRect {
     }
 
     fn check(&self) -> Result<(usize, usize)> {
-        let ok = [self.x_min, self.x_max, self.y_min, self.y_max, self.resolution]
-            .iter()
-            .all(|v| v.is_finite())
+        let ok = [
+            self.x_min,
+            self.x_max,
+            self.y_min,
+            self.y_max,
+            self.resolution,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
             && self.x_max > self.x_min
             && self.y_max > self.y_min
             && self.resolution > 0.0;
@@ -118,7 +124,8 @@ impl GroundLookup {
                         i.width, i.height
                     )));
                 }
-                let grid = CostMap::filled(w, h, rect.resolution, [rect.x_min, rect.y_min], UNKNOWN)?;
+                let grid =
+                    CostMap::filled(w, h, rect.resolution, [rect.x_min, rect.y_min], UNKNOWN)?;
                 let mut pixel = vec![UNSEEN; w * h];
                 for iy in 0..h {
                     for ix in 0..w {
@@ -168,20 +175,37 @@ mod tests {
     use crate::perception::camera::Camera;
 
     fn cam() -> Box<Camera> {
-        Box::new(Camera::pinhole(500.0, 500.0, 320.0, 240.0, (640, 480), 1.0, 30f64.to_radians()).unwrap())
+        Box::new(
+            Camera::pinhole(
+                500.0,
+                500.0,
+                320.0,
+                240.0,
+                (640, 480),
+                1.0,
+                30f64.to_radians(),
+            )
+            .unwrap(),
+        )
     }
 
     #[test]
     fn camera_grid_marks_unseen_cells_unknown() {
         // pixel cost = 10 in the left half of the image, 20 in the right half
-        let p = Projection::Camera { camera: cam(), grid: GroundRect::ahead(6.0, 3.0, 0.1) };
+        let p = Projection::Camera {
+            camera: cam(),
+            grid: GroundRect::ahead(6.0, 3.0, 0.1),
+        };
         let m = ground_grid(&p, 640, 480, |u, _| if u < 320 { 10 } else { 20 }).unwrap();
         assert_eq!((m.width(), m.height()), (60, 60));
         assert_eq!(m.cost_at(0.05, 0.0), UNKNOWN); // under the camera: out of view
         assert_eq!(m.cost_at(2.0, 0.3), 10); // left of the robot
         assert_eq!(m.cost_at(2.0, -0.3), 20);
         assert_eq!(m.cost_at(2.0, 2.9), UNKNOWN); // beyond the field of view
-        assert!(ground_grid(&p, 320, 240, |_, _| 0).is_err(), "calibrated size is checked");
+        assert!(
+            ground_grid(&p, 320, 240, |_, _| 0).is_err(),
+            "calibrated size is checked"
+        );
     }
 
     #[test]

@@ -50,11 +50,41 @@ impl GroundLayers {
         let (w, h) = (self.cost.width(), self.cost.height());
         let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
         let files: [(&str, &str, Vec<u8>, &str, &str); 5] = [
-            ("label", "<f4", f32s(&self.label), ".nan", "class index into labels"),
-            ("friction", "<f4", f32s(&self.friction), ".nan", "friction coefficient mu"),
-            ("ood", "<f4", f32s(&self.ood), ".nan", "OOD score (relative Mahalanobis; > ood_threshold is an outlier)"),
-            ("cost", "|u1", self.cost.data().to_vec(), "255", "costmap_2d cost: 0 free .. 252, 253 inscribed, 254 lethal, 255 unknown"),
-            ("points", "<u4", self.points.iter().flat_map(|x| x.to_le_bytes()).collect(), "0", "point-cloud points in the cell"),
+            (
+                "label",
+                "<f4",
+                f32s(&self.label),
+                ".nan",
+                "class index into labels",
+            ),
+            (
+                "friction",
+                "<f4",
+                f32s(&self.friction),
+                ".nan",
+                "friction coefficient mu",
+            ),
+            (
+                "ood",
+                "<f4",
+                f32s(&self.ood),
+                ".nan",
+                "OOD score (relative Mahalanobis; > ood_threshold is an outlier)",
+            ),
+            (
+                "cost",
+                "|u1",
+                self.cost.data().to_vec(),
+                "255",
+                "costmap_2d cost: 0 free .. 252, 253 inscribed, 254 lethal, 255 unknown",
+            ),
+            (
+                "points",
+                "<u4",
+                self.points.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                "0",
+                "point-cloud points in the cell",
+            ),
         ];
         let mut yaml = String::from(
             "# rsnet ground layers: each layer_<name>.npy is a height x width array, row-major\n\
@@ -70,7 +100,11 @@ impl GroundLayers {
         ));
         yaml.push_str(&format!(
             "labels: [{}]\nlayers:\n",
-            labels.iter().map(|l| format!("{l:?}")).collect::<Vec<_>>().join(", ")
+            labels
+                .iter()
+                .map(|l| format!("{l:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
         for (name, descr, data, none, what) in files {
             let file = format!("layer_{name}.npy");
@@ -98,7 +132,10 @@ mod tests {
         let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
         assert_eq!((10 + hl) % 64, 0);
         let head = std::str::from_utf8(&b[10..10 + hl]).unwrap();
-        assert!(head.contains("'shape': (2, 3)") && head.ends_with('\n'), "{head}");
+        assert!(
+            head.contains("'shape': (2, 3)") && head.ends_with('\n'),
+            "{head}"
+        );
         assert_eq!(b.len(), 10 + hl + 24);
     }
 }

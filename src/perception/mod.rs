@@ -83,12 +83,17 @@ pub const PATCH_PX_KEY: &str = "patch_px";
 pub fn patch_px(weights: &crate::weights::Weights) -> Result<usize> {
     match weights.meta.extra.get(PATCH_PX_KEY) {
         None => Ok(DEFAULT_PATCH_PX),
-        Some(v) => v.trim().parse::<usize>().ok().filter(|&p| p > 0).ok_or_else(|| {
-            Error::weights(
-                &weights.origin,
-                format!("metadata {PATCH_PX_KEY} = {v:?} is not a positive integer"),
-            )
-        }),
+        Some(v) => v
+            .trim()
+            .parse::<usize>()
+            .ok()
+            .filter(|&p| p > 0)
+            .ok_or_else(|| {
+                Error::weights(
+                    &weights.origin,
+                    format!("metadata {PATCH_PX_KEY} = {v:?} is not a positive integer"),
+                )
+            }),
     }
 }
 

@@ -52,7 +52,13 @@ pub fn check_id_limits(segments: usize, classes: usize) -> Result<()> {
 }
 
 /// Writes every output of `frame` into `dir` (created) and returns the summary.
-pub fn write_outputs(dir: &Path, image: &Rgb8, frame: &FrameResult, rules: &CostRules, info: &RunInfo) -> Result<Value> {
+pub fn write_outputs(
+    dir: &Path,
+    image: &Rgb8,
+    frame: &FrameResult,
+    rules: &CostRules,
+    info: &RunInfo,
+) -> Result<Value> {
     let maps = &frame.maps;
     check_id_limits(maps.segments.len(), info.labels.len())?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -61,17 +67,29 @@ pub fn write_outputs(dir: &Path, image: &Rgb8, frame: &FrameResult, rules: &Cost
         .segmentation
         .ids()
         .iter()
-        .map(|&i| if i == super::segments::NONE { u16::MAX } else { i as u16 })
+        .map(|&i| {
+            if i == super::segments::NONE {
+                u16::MAX
+            } else {
+                i as u16
+            }
+        })
         .collect();
-    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids).expect("one id per pixel");
+    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids)
+        .expect("one id per pixel");
     crate::io::write_png_atomic(&dir.join("segment_ids.png"), &seg_ids.into())?;
     let mut label_ids = Vec::with_capacity(w * h);
     for y in 0..h {
         for x in 0..w {
-            label_ids.push(maps.at(x, y).and_then(|s| s.label).map_or(255u8, |l| l as u8));
+            label_ids.push(
+                maps.at(x, y)
+                    .and_then(|s| s.label)
+                    .map_or(255u8, |l| l as u8),
+            );
         }
     }
-    let label_ids = image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
+    let label_ids =
+        image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
     crate::io::write_png_atomic(&dir.join("label_ids.png"), &label_ids.into())?;
     let spectra: Vec<u8> = maps.spectra.iter().flat_map(|v| v.to_le_bytes()).collect();
     crate::io::write_atomic(&dir.join("spectra.f32"), &spectra)?;
@@ -102,7 +120,12 @@ pub fn write_outputs(dir: &Path, image: &Rgb8, frame: &FrameResult, rules: &Cost
     let too_small = maps
         .segments
         .iter()
-        .filter(|s| s.crops.is_empty() && s.skipped.as_deref().is_some_and(|r| r.contains("smaller than")))
+        .filter(|s| {
+            s.crops.is_empty()
+                && s.skipped
+                    .as_deref()
+                    .is_some_and(|r| r.contains("smaller than"))
+        })
         .count();
     let crops_run: usize = maps.segments.iter().map(|s| s.crops.len()).sum();
     let cloud = frame.cloud.as_ref().map(|c| {
@@ -150,7 +173,12 @@ pub fn write_outputs(dir: &Path, image: &Rgb8, frame: &FrameResult, rules: &Cost
     });
     let mut doc = summary.clone();
     doc["segment_results"] = json!(maps.segments);
-    crate::io::write_atomic(&dir.join("segments.json"), serde_json::to_string_pretty(&doc).expect("serialisable").as_bytes())?;
+    crate::io::write_atomic(
+        &dir.join("segments.json"),
+        serde_json::to_string_pretty(&doc)
+            .expect("serialisable")
+            .as_bytes(),
+    )?;
     Ok(summary)
 }
 

@@ -123,11 +123,19 @@ pub fn process_frame(
     };
     let segment_ms = ms(t);
     if seg.count() == 0 {
-        return Err(Error::Input("the image has no segments (the mask is all background)".into()));
+        return Err(Error::Input(
+            "the image has no segments (the mask is all background)".into(),
+        ));
     }
     let (maps, infer_ms, fuse_ms) = map_image_timed(engine, image, seg, &opts.map, progress)?;
     if maps.classified() == 0 {
-        let biggest = maps.segments.iter().filter_map(|s| s.square).map(|s| s.side).max().unwrap_or(0);
+        let biggest = maps
+            .segments
+            .iter()
+            .filter_map(|s| s.square)
+            .map(|s| s.side)
+            .max()
+            .unwrap_or(0);
         return Err(Error::Input(format!(
             "no usable segment: the largest square inside any of the {} segments is {biggest} px, smaller than one {} px crop",
             maps.segments.len(),
@@ -182,7 +190,15 @@ pub fn process_frame(
         project: project_ms,
         total: ms(t_all),
     };
-    Ok(FrameResult { maps, layers, lookup, cloud, ood_fraction, warnings, ms })
+    Ok(FrameResult {
+        maps,
+        layers,
+        lookup,
+        cloud,
+        ood_fraction,
+        warnings,
+        ms,
+    })
 }
 
 /// Projects the cloud into the image for labels, separates ground from obstacles and paints
@@ -195,7 +211,9 @@ fn paint_cloud(
     layers: &mut GroundLayers,
 ) -> Result<CloudResult> {
     let Projection::Camera { camera, .. } = &opts.projection else {
-        return Err(Error::Input("a point cloud needs a camera (its pose places the points in the image)".into()));
+        return Err(Error::Input(
+            "a point cloud needs a camera (its pose places the points in the image)".into(),
+        ));
     };
     let plane = points::fit_ground(pts, &opts.ground)?;
     let kinds = points::classify(pts, &plane, &opts.ground);
@@ -203,7 +221,14 @@ fn paint_cloud(
     let mut painted = vec![false; layers.points.len()];
     let mut out = Vec::with_capacity(pts.len());
     for (&p, &kind) in pts.iter().zip(&kinds) {
-        let mut lp = LabelledPoint { p, kind, label: None, friction: None, ood: None, cost: UNKNOWN };
+        let mut lp = LabelledPoint {
+            p,
+            kind,
+            label: None,
+            friction: None,
+            ood: None,
+            cost: UNKNOWN,
+        };
         let q = [p[0] as f64, p[1] as f64, p[2] as f64];
         if camera.depth(q) <= 1e-9 {
             behind += 1;
@@ -254,24 +279,39 @@ fn paint_cloud(
         }
         out.push(lp);
     }
-    Ok(CloudResult { plane, points: out, behind_camera: behind, outside_image: outside, outside_grid: off_grid })
+    Ok(CloudResult {
+        plane,
+        points: out,
+        behind_camera: behind,
+        outside_image: outside,
+        outside_grid: off_grid,
+    })
 }
 
-/// A synthetic `width × height` frame for benchmarks: four quadrants of procedural textures
-/// (dark speckled asphalt-like, green blades, beige grains, a tile grid), deterministic.
+/// A synthetic `width × height` frame for benchmarks: an 8 × 4 grid of blocks, each a
+/// procedural texture (speckled asphalt-like, grass blades, sand grains, a tile grid) in its
+/// own tint, so a segmenter finds about 32 regions; deterministic.
 pub fn synthetic_frame(width: usize, height: usize) -> Result<Rgb8> {
+    let (bw, bh) = (width.div_ceil(8).max(1), height.div_ceil(4).max(1));
     let mut data = Vec::with_capacity(width * height * 3);
     for y in 0..height {
         for x in 0..width {
+            let (bx, by) = (x / bw, y / bh);
+            let block = (by * 8 + bx) as i32;
+            let tint = [
+                (block * 37) % 60 - 30,
+                (block * 53) % 60 - 30,
+                (block * 71) % 60 - 30,
+            ];
             let n = (crate::rng::hash4(7, x as u32, y as u32, 0) % 40) as i32 - 20;
-            let c: [i32; 3] = match (x < width / 2, y < height / 2) {
-                (true, true) => [70 + n, 70 + n, 78 + n],
-                (false, true) => {
+            let c: [i32; 3] = match (bx + by) % 4 {
+                0 => [70 + n, 70 + n, 78 + n],
+                1 => {
                     let blade = ((x * 7 + y * 3) % 11 < 4) as i32 * 30;
                     [50 + n / 2, 120 + blade + n, 40 + n / 2]
                 }
-                (true, false) => [200 + n / 2, 175 + n / 2, 120 + n / 2],
-                (false, false) => {
+                2 => [200 + n / 2, 175 + n / 2, 120 + n / 2],
+                _ => {
                     if x % 48 < 3 || y % 48 < 3 {
                         [90, 80, 75]
                     } else {
@@ -279,7 +319,7 @@ pub fn synthetic_frame(width: usize, height: usize) -> Result<Rgb8> {
                     }
                 }
             };
-            data.extend(c.map(|v| v.clamp(0, 255) as u8));
+            data.extend((0..3).map(|k| (c[k] + tint[k]).clamp(0, 255) as u8));
         }
     }
     Rgb8::new(width, height, data)

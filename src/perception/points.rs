@@ -40,7 +40,10 @@ pub fn load(path: &Path) -> Result<Vec<[f32; 3]>> {
             )))
         }
     };
-    Ok(pts.into_iter().filter(|p| p.iter().all(|v| v.is_finite())).collect())
+    Ok(pts
+        .into_iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .collect())
 }
 
 fn cloud_err(path: &Path, m: impl std::fmt::Display) -> Error {
@@ -50,7 +53,13 @@ fn cloud_err(path: &Path, m: impl std::fmt::Display) -> Error {
 fn load_pcd(path: &Path) -> Result<Vec<[f32; 3]>> {
     let meta = pcd_rs::PcdMeta::from_path(path).map_err(|e| cloud_err(path, e))?;
     if meta.num_points as usize > MAX_POINTS {
-        return Err(cloud_err(path, format!("POINTS {} exceeds the limit of {MAX_POINTS}", meta.num_points)));
+        return Err(cloud_err(
+            path,
+            format!(
+                "POINTS {} exceeds the limit of {MAX_POINTS}",
+                meta.num_points
+            ),
+        ));
     }
     let idx = |n: &str| {
         meta.field_defs
@@ -74,7 +83,10 @@ fn load_pcd(path: &Path) -> Result<Vec<[f32; 3]>> {
             match rec.0.get(i) {
                 Some(F::F32(v)) if v.len() == 1 => Ok(v[0]),
                 Some(F::F64(v)) if v.len() == 1 => Ok(v[0] as f32),
-                _ => Err(cloud_err(path, format!("field \"{name}\" must be a float (F 4 or F 8)"))),
+                _ => Err(cloud_err(
+                    path,
+                    format!("field \"{name}\" must be a float (F 4 or F 8)"),
+                )),
             }
         };
         out.push([get(ix, "x")?, get(iy, "y")?, get(iz, "z")?]);
@@ -85,7 +97,9 @@ fn load_pcd(path: &Path) -> Result<Vec<[f32; 3]>> {
 /// pcd-rs allocates the compressed block the header claims before reading it: check the
 /// claim against the file's size first.
 fn check_compressed_sizes(path: &Path) -> Result<()> {
-    let len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
     let mut head = Vec::new();
     std::fs::File::open(path)
         .map_err(|e| Error::io(path, e))?
@@ -126,7 +140,11 @@ impl ply_rs_bw::ply::PropertyAccess for Xyz {
     fn new() -> Self {
         Xyz::default()
     }
-    fn set_property(&mut self, name: &str, prop: ply_rs_bw::ply::Property) -> ply_rs_bw::ply::PropertyAccessResult {
+    fn set_property(
+        &mut self,
+        name: &str,
+        prop: ply_rs_bw::ply::Property,
+    ) -> ply_rs_bw::ply::PropertyAccessResult {
         use ply_rs_bw::ply::{Property as P, PropertyAccessResult as R};
         let k = match name {
             "x" => 0,
@@ -155,13 +173,21 @@ fn load_ply(path: &Path) -> Result<Vec<[f32; 3]>> {
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = ply_rs_bw::parser::Reader::new(std::io::BufReader::new(f));
     let parser = ply_rs_bw::parser::Parser::<Xyz>::new();
-    let header = parser.read_header(&mut reader).map_err(|e| cloud_err(path, e))?;
+    let header = parser
+        .read_header(&mut reader)
+        .map_err(|e| cloud_err(path, e))?;
     if header.elements.get("vertex").is_none() {
         return Err(cloud_err(path, "no \"vertex\" element"));
     }
     for (name, def) in header.elements.iter() {
         if def.count > MAX_POINTS {
-            return Err(cloud_err(path, format!("element \"{name}\" claims {} items (limit {MAX_POINTS})", def.count)));
+            return Err(cloud_err(
+                path,
+                format!(
+                    "element \"{name}\" claims {} items (limit {MAX_POINTS})",
+                    def.count
+                ),
+            ));
         }
         if name == "vertex" {
             for k in ["x", "y", "z"] {
@@ -172,7 +198,11 @@ fn load_ply(path: &Path) -> Result<Vec<[f32; 3]>> {
             let v = parser
                 .read_payload_for_element(&mut reader, def, &header)
                 .map_err(|e| cloud_err(path, e))?;
-            return Ok(v.into_iter().filter(|p| p.set.iter().all(|&s| s)).map(|p| p.p).collect());
+            return Ok(v
+                .into_iter()
+                .filter(|p| p.set.iter().all(|&s| s))
+                .map(|p| p.p)
+                .collect());
         }
         // elements before the vertices are read past
         parser
@@ -218,7 +248,10 @@ pub struct Plane {
 impl Plane {
     /// Signed height of `p` above the plane.
     pub fn height(&self, p: [f32; 3]) -> f64 {
-        self.normal[0] * p[0] as f64 + self.normal[1] * p[1] as f64 + self.normal[2] * p[2] as f64 + self.d
+        self.normal[0] * p[0] as f64
+            + self.normal[1] * p[1] as f64
+            + self.normal[2] * p[2] as f64
+            + self.d
     }
 }
 
@@ -237,7 +270,11 @@ pub enum PointKind {
 fn plane3(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> Option<Plane> {
     let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
     let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-    let mut n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+    let mut n = [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ];
     let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
     if len < 1e-12 {
         return None;
@@ -246,7 +283,10 @@ fn plane3(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> Option<Plane> {
         n = n.map(|x| -x);
     }
     let n = n.map(|x| x / len);
-    Some(Plane { normal: n, d: -(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) })
+    Some(Plane {
+        normal: n,
+        d: -(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]),
+    })
 }
 
 /// Least-squares plane (PCA: the covariance's smallest eigenvector) through `pts`.
@@ -273,18 +313,27 @@ fn pca_plane(pts: &[[f64; 3]]) -> Option<Plane> {
     if nrm[2] < 0.0 {
         nrm = nrm.map(|x| -x);
     }
-    Some(Plane { normal: nrm, d: -(nrm[0] * c[0] + nrm[1] * c[1] + nrm[2] * c[2]) })
+    Some(Plane {
+        normal: nrm,
+        d: -(nrm[0] * c[0] + nrm[1] * c[1] + nrm[2] * c[2]),
+    })
 }
 
 /// Fits the ground plane (see the module docs). Fewer than 3 seed cells, or no level plane
 /// among them, is an error saying so.
 pub fn fit_ground(points: &[[f32; 3]], p: &GroundParams) -> Result<Plane> {
     if !(p.seed_cell > 0.0 && p.distance > 0.0 && p.max_height > p.distance) {
-        return Err(Error::Input(format!("ground parameters {p:?}: need cell > 0, distance > 0, max height > distance")));
+        return Err(Error::Input(format!(
+            "ground parameters {p:?}: need cell > 0, distance > 0, max height > distance"
+        )));
     }
-    let mut lowest: std::collections::HashMap<(i64, i64), [f32; 3]> = std::collections::HashMap::new();
+    let mut lowest: std::collections::HashMap<(i64, i64), [f32; 3]> =
+        std::collections::HashMap::new();
     for q in points {
-        let key = ((q[0] / p.seed_cell).floor() as i64, (q[1] / p.seed_cell).floor() as i64);
+        let key = (
+            (q[0] / p.seed_cell).floor() as i64,
+            (q[1] / p.seed_cell).floor() as i64,
+        );
         let e = lowest.entry(key).or_insert(*q);
         if q[2] < e[2] {
             *e = *q;
@@ -307,7 +356,10 @@ pub fn fit_ground(points: &[[f32; 3]], p: &GroundParams) -> Result<Plane> {
         seeds
             .iter()
             .copied()
-            .filter(|s| (pl.normal[0] * s[0] + pl.normal[1] * s[1] + pl.normal[2] * s[2] + pl.d).abs() < p.distance as f64)
+            .filter(|s| {
+                (pl.normal[0] * s[0] + pl.normal[1] * s[1] + pl.normal[2] * s[2] + pl.d).abs()
+                    < p.distance as f64
+            })
             .collect()
     };
     let mut best: Option<(usize, Plane)> = None;
@@ -326,9 +378,13 @@ pub fn fit_ground(points: &[[f32; 3]], p: &GroundParams) -> Result<Plane> {
         }
     }
     let (_, pl) = best.ok_or_else(|| {
-        Error::Input("point cloud: no ground plane within 45° of level among the lowest points".into())
+        Error::Input(
+            "point cloud: no ground plane within 45° of level among the lowest points".into(),
+        )
     })?;
-    let refined = pca_plane(&inliers(&pl)).filter(|r| r.normal[2] >= 0.707).unwrap_or(pl);
+    let refined = pca_plane(&inliers(&pl))
+        .filter(|r| r.normal[2] >= 0.707)
+        .unwrap_or(pl);
     Ok(refined)
 }
 
@@ -373,9 +429,20 @@ pub fn write_labelled_ply(path: &Path, pts: &[LabelledPoint], labels: &[String])
     let mut out = Vec::with_capacity(64 * 8 + pts.len() * 23);
     let mut header = String::from("ply\nformat binary_little_endian 1.0\ncomment rsnet labelled cloud (robot frame, metres)\n");
     header.push_str(&format!("comment labels {}\n", labels.join(",")));
-    header.push_str("comment kind 0 ground 1 obstacle 2 overhead; label 255 none; friction/ood NaN none\n");
+    header.push_str(
+        "comment kind 0 ground 1 obstacle 2 overhead; label 255 none; friction/ood NaN none\n",
+    );
     header.push_str(&format!("element vertex {}\n", pts.len()));
-    for p in ["float x", "float y", "float z", "uchar label", "float friction", "float ood", "uchar kind", "uchar cost"] {
+    for p in [
+        "float x",
+        "float y",
+        "float z",
+        "uchar label",
+        "float friction",
+        "float ood",
+        "uchar kind",
+        "uchar cost",
+    ] {
         header.push_str(&format!("property {p}\n"));
     }
     header.push_str("end_header\n");
@@ -430,7 +497,13 @@ mod tests {
         assert!(pl.normal[1].abs() < 2e-3, "{pl:?}");
         let k = classify(&pts, &pl, &g);
         let n = pts.len();
-        assert_eq!(k[..2400].iter().filter(|&&k| k == PointKind::Ground).count(), 2400);
+        assert_eq!(
+            k[..2400]
+                .iter()
+                .filter(|&&k| k == PointKind::Ground)
+                .count(),
+            2400
+        );
         assert!(k[2400..2500].iter().all(|&k| k == PointKind::Obstacle));
         assert_eq!(k[n - 2], PointKind::Obstacle, "a drop is an obstacle");
         assert_eq!(k[n - 1], PointKind::Overhead);
@@ -456,7 +529,11 @@ mod tests {
         assert_eq!(back.len(), 5);
         assert_eq!(back[3], [3.0, -3.0, 0.5]);
         let bad = dir.path().join("bad.ply");
-        std::fs::write(&bad, b"ply\nformat ascii 1.0\nelement vertex 99999999999\nproperty float x\nend_header\n").unwrap();
+        std::fs::write(
+            &bad,
+            b"ply\nformat ascii 1.0\nelement vertex 99999999999\nproperty float x\nend_header\n",
+        )
+        .unwrap();
         assert!(load(&bad).is_err());
         let txt = dir.path().join("c.xyz");
         std::fs::write(&txt, b"1 2 3").unwrap();

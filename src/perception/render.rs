@@ -63,7 +63,11 @@ pub fn ramp(t: f32) -> [u8; 3] {
         [94.0, 201.0, 98.0],
         [253.0, 231.0, 37.0],
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * 4.0;
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * 4.0;
     let i = (t.floor() as usize).min(3);
     let f = t - i as f32;
     let mut o = [0u8; 3];
@@ -113,7 +117,9 @@ pub fn labels_rgb(maps: &TerrainMaps) -> Vec<u8> {
 /// μ per pixel on the ramp over 0 … 1.
 pub fn friction_rgb(maps: &TerrainMaps) -> Vec<u8> {
     per_pixel(maps, |x, y| {
-        maps.at(x, y).and_then(|s| s.friction).map_or(unclassified(x, y), ramp)
+        maps.at(x, y)
+            .and_then(|s| s.friction)
+            .map_or(unclassified(x, y), ramp)
     })
 }
 
@@ -142,13 +148,21 @@ fn perr(path: &Path) -> impl Fn(String) -> Error + '_ {
 
 /// Fills the backend pixels `rect` of `root` with `f(fx, fy)`, fx/fy the fractions (0 … 1)
 /// from the left and top edges.
-fn blit(root: &Area, rect: &(Range<i32>, Range<i32>), f: impl Fn(f64, f64) -> [u8; 3]) -> std::result::Result<(), String> {
+fn blit(
+    root: &Area,
+    rect: &(Range<i32>, Range<i32>),
+    f: impl Fn(f64, f64) -> [u8; 3],
+) -> std::result::Result<(), String> {
     let (xr, yr) = rect;
-    let (w, h) = ((xr.end - xr.start).max(1) as f64, (yr.end - yr.start).max(1) as f64);
+    let (w, h) = (
+        (xr.end - xr.start).max(1) as f64,
+        (yr.end - yr.start).max(1) as f64,
+    );
     for py in yr.clone() {
         for px in xr.clone() {
             let c = f((px - xr.start) as f64 / w, (py - yr.start) as f64 / h);
-            root.draw_pixel((px, py), &RGBColor(c[0], c[1], c[2])).map_err(|e| e.to_string())?;
+            root.draw_pixel((px, py), &RGBColor(c[0], c[1], c[2]))
+                .map_err(|e| e.to_string())?;
         }
     }
     Ok(())
@@ -156,7 +170,14 @@ fn blit(root: &Area, rect: &(Range<i32>, Range<i32>), f: impl Fn(f64, f64) -> [u
 
 /// An image panel: a chart with pixel axes (0 at the top-left, as images count) and the
 /// raster drawn in its plotting area.
-fn image_panel(root: &Area, area: &Area, title: &str, rgb: &[u8], w: usize, h: usize) -> std::result::Result<(Range<i32>, Range<i32>), String> {
+fn image_panel(
+    root: &Area,
+    area: &Area,
+    title: &str,
+    rgb: &[u8],
+    w: usize,
+    h: usize,
+) -> std::result::Result<(Range<i32>, Range<i32>), String> {
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 17))
         .margin(6)
@@ -179,7 +200,10 @@ fn image_panel(root: &Area, area: &Area, title: &str, rgb: &[u8], w: usize, h: u
         .map_err(|e| e.to_string())?;
     let rect = chart.plotting_area().get_pixel_range();
     blit(root, &rect, |fx, fy| {
-        let (x, y) = (((fx * w as f64) as usize).min(w - 1), ((fy * h as f64) as usize).min(h - 1));
+        let (x, y) = (
+            ((fx * w as f64) as usize).min(w - 1),
+            ((fy * h as f64) as usize).min(h - 1),
+        );
         let i = (y * w + x) * 3;
         [rgb[i], rgb[i + 1], rgb[i + 2]]
     })?;
@@ -187,11 +211,19 @@ fn image_panel(root: &Area, area: &Area, title: &str, rgb: &[u8], w: usize, h: u
 }
 
 /// A vertical colour bar over [lo, hi] labelled `label`, with an optional marked value.
-fn colour_bar(area: &Area, label: &str, lo: f64, hi: f64, colour: impl Fn(f64) -> [u8; 3], mark: Option<(f64, &str)>) -> std::result::Result<(), String> {
+fn colour_bar(
+    root: &Area,
+    area: &Area,
+    label: &str,
+    lo: f64,
+    hi: f64,
+    colour: impl Fn(f64) -> [u8; 3],
+    mark: Option<(f64, &str)>,
+) -> std::result::Result<(), String> {
     let mut chart = ChartBuilder::on(area)
         .margin_top(30)
         .margin_bottom(40)
-        .margin_right(4)
+        .margin_right(if mark.is_some() { 40 } else { 4 })
         .y_label_area_size(52)
         .build_cartesian_2d(0f64..1f64, lo..hi)
         .map_err(|e| e.to_string())?;
@@ -201,55 +233,99 @@ fn colour_bar(area: &Area, label: &str, lo: f64, hi: f64, colour: impl Fn(f64) -
         .disable_x_axis()
         .y_desc(label)
         .y_labels(6)
+        .y_label_formatter(&|v| {
+            if (hi - lo) > 50.0 {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.1}")
+            }
+        })
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(|e| e.to_string())?;
     let n = 100;
     chart
         .draw_series((0..n).map(|i| {
-            let (a, b) = (lo + (hi - lo) * i as f64 / n as f64, lo + (hi - lo) * (i + 1) as f64 / n as f64);
+            let (a, b) = (
+                lo + (hi - lo) * i as f64 / n as f64,
+                lo + (hi - lo) * (i + 1) as f64 / n as f64,
+            );
             let c = colour((a + b) / 2.0);
             Rectangle::new([(0.0, a), (1.0, b)], RGBColor(c[0], c[1], c[2]).filled())
         }))
         .map_err(|e| e.to_string())?;
     if let Some((v, text)) = mark {
         chart
-            .draw_series(std::iter::once(PathElement::new(vec![(0.0, v), (1.0, v)], RED.stroke_width(3))))
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(0.0, v), (1.0, v)],
+                RED.stroke_width(3),
+            )))
             .map_err(|e| e.to_string())?;
-        chart
-            .draw_series(std::iter::once(Text::new(text.to_string(), (0.0, v), ("sans-serif", 11).into_font().color(&RED))))
+        // the label goes beside the bar, in two lines, so the bar stays readable
+        let (px, py) = chart.backend_coord(&(1.0, v));
+        for (k, line) in text.split('\n').enumerate() {
+            root.draw(&Text::new(
+                line.to_string(),
+                (px + 3, py - 7 + 12 * k as i32),
+                ("sans-serif", 11).into_font().color(&RED),
+            ))
             .map_err(|e| e.to_string())?;
+        }
     }
     Ok(())
 }
 
 /// A swatch legend: a title, then one coloured square (or the unclassified checkerboard)
 /// and a name per entry.
-fn swatch_legend(root: &Area, area: &Area, title: &str, entries: &[(String, Option<[u8; 3]>)]) -> std::result::Result<(), String> {
+fn swatch_legend(
+    root: &Area,
+    area: &Area,
+    title: &str,
+    entries: &[(String, Option<[u8; 3]>)],
+) -> std::result::Result<(), String> {
     let (xr, yr) = area.get_pixel_range();
     let (x0, y0) = (xr.start + 8, yr.start + 40);
-    root.draw(&Text::new(title.to_string(), (x0, yr.start + 14), ("sans-serif", 15).into_font()))
-        .map_err(|e| e.to_string())?;
+    root.draw(&Text::new(
+        title.to_string(),
+        (x0, yr.start + 14),
+        ("sans-serif", 15).into_font(),
+    ))
+    .map_err(|e| e.to_string())?;
     for (i, (name, c)) in entries.iter().enumerate() {
         let y = y0 + 24 * i as i32;
         match c {
             Some(c) => root
-                .draw(&Rectangle::new([(x0, y), (x0 + 18, y + 18)], RGBColor(c[0], c[1], c[2]).filled()))
+                .draw(&Rectangle::new(
+                    [(x0, y), (x0 + 18, y + 18)],
+                    RGBColor(c[0], c[1], c[2]).filled(),
+                ))
                 .map_err(|e| e.to_string())?,
-            None => blit(root, &(x0..x0 + 18, y..y + 18), |fx, fy| unclassified((fx * 18.0) as usize, (fy * 18.0) as usize))?,
+            None => blit(root, &(x0..x0 + 18, y..y + 18), |fx, fy| {
+                unclassified((fx * 18.0) as usize, (fy * 18.0) as usize)
+            })?,
         }
-        root.draw(&Rectangle::new([(x0, y), (x0 + 18, y + 18)], BLACK.stroke_width(1)))
-            .map_err(|e| e.to_string())?;
-        root.draw(&Text::new(name.clone(), (x0 + 26, y + 2), ("sans-serif", 14).into_font()))
-            .map_err(|e| e.to_string())?;
+        root.draw(&Rectangle::new(
+            [(x0, y), (x0 + 18, y + 18)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(|e| e.to_string())?;
+        root.draw(&Text::new(
+            name.clone(),
+            (x0 + 26, y + 2),
+            ("sans-serif", 14).into_font(),
+        ))
+        .map_err(|e| e.to_string())?;
     }
     Ok(())
 }
 
 fn class_entries(maps: &TerrainMaps) -> Vec<(String, Option<[u8; 3]>)> {
     let names = maps.labels.clone().unwrap_or_default();
-    let mut e: Vec<(String, Option<[u8; 3]>)> =
-        names.iter().enumerate().map(|(i, n)| (n.clone(), Some(class_colour(n, i)))).collect();
+    let mut e: Vec<(String, Option<[u8; 3]>)> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.clone(), Some(class_colour(n, i))))
+        .collect();
     e.push(("OOD outlier (stripes)".into(), Some(OUTLIER)));
     e.push(("unclassified".into(), None));
     e
@@ -257,7 +333,10 @@ fn class_entries(maps: &TerrainMaps) -> Vec<(String, Option<[u8; 3]>)> {
 
 fn panel_size(w: usize, h: usize, long: f64) -> (u32, u32) {
     let s = long / w.max(h) as f64;
-    (((w as f64 * s).round() as u32).max(40), ((h as f64 * s).round() as u32).max(40))
+    (
+        ((w as f64 * s).round() as u32).max(40),
+        ((h as f64 * s).round() as u32).max(40),
+    )
 }
 
 fn save(path: &Path, w: u32, h: u32, buf: &[u8]) -> Result<()> {
@@ -289,21 +368,63 @@ pub fn map_png(path: &Path, maps: &TerrainMaps, what: MapPicture) -> Result<()> 
         let e = perr(path);
         match what {
             MapPicture::Labels => {
-                image_panel(&root, &left, "terrain class per segment (fused crops)", &labels_rgb(maps), iw, ih).map_err(&e)?;
+                image_panel(
+                    &root,
+                    &left,
+                    "terrain class per segment (fused crops)",
+                    &labels_rgb(maps),
+                    iw,
+                    ih,
+                )
+                .map_err(&e)?;
                 swatch_legend(&root, &right, "class", &class_entries(maps)).map_err(&e)?;
             }
             MapPicture::Friction => {
-                image_panel(&root, &left, "friction coefficient μ per segment", &friction_rgb(maps), iw, ih).map_err(&e)?;
+                image_panel(
+                    &root,
+                    &left,
+                    "friction coefficient μ per segment",
+                    &friction_rgb(maps),
+                    iw,
+                    ih,
+                )
+                .map_err(&e)?;
                 let (bar, rest) = right.split_horizontally(110);
-                colour_bar(&bar, "friction μ", 0.0, 1.0, |v| ramp(v as f32), None).map_err(&e)?;
+                colour_bar(
+                    &root,
+                    &bar,
+                    "friction μ",
+                    0.0,
+                    1.0,
+                    |v| ramp(v as f32),
+                    None,
+                )
+                .map_err(&e)?;
                 swatch_legend(&root, &rest, "", &[("unclassified".into(), None)]).map_err(&e)?;
             }
             MapPicture::Ood(p99) => {
                 let (lo, hi) = ood_range(maps, p99);
-                image_panel(&root, &left, "OOD score per segment (higher: less like training)", &ood_rgb(maps, p99), iw, ih).map_err(&e)?;
+                image_panel(
+                    &root,
+                    &left,
+                    "OOD score per segment (higher: less like training)",
+                    &ood_rgb(maps, p99),
+                    iw,
+                    ih,
+                )
+                .map_err(&e)?;
                 let (bar, rest) = right.split_horizontally(110);
-                let text = format!("outlier above {p99:.2}");
-                colour_bar(&bar, "OOD score", lo as f64, hi as f64, |v| ramp(((v - lo as f64) / (hi - lo) as f64) as f32), Some((p99, &text))).map_err(&e)?;
+                let text = format!("outlier\n> {p99:.1}");
+                colour_bar(
+                    &root,
+                    &bar,
+                    "OOD score",
+                    lo as f64,
+                    hi as f64,
+                    |v| ramp(((v - lo as f64) / (hi - lo) as f64) as f32),
+                    Some((p99, &text)),
+                )
+                .map_err(&e)?;
                 swatch_legend(&root, &rest, "", &[("unclassified".into(), None)]).map_err(&e)?;
             }
         }
@@ -315,7 +436,12 @@ pub fn map_png(path: &Path, maps: &TerrainMaps, what: MapPicture) -> Result<()> 
 /// The overview PNG: input (with the classified crops outlined), terrain classes over the
 /// input, friction and OOD score, each with pixel axes; class legend; colour bars for μ and
 /// the OOD score (its outlier threshold marked). Written atomically.
-pub fn overview_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, ood_p99: Option<f64>) -> Result<()> {
+pub fn overview_png(
+    path: &Path,
+    image: &Rgb8,
+    maps: &TerrainMaps,
+    ood_p99: Option<f64>,
+) -> Result<()> {
     crate::plot::ensure_fonts();
     let (iw, ih) = (image.width, image.height);
     let (pw, ph) = panel_size(iw, ih, 440.0);
@@ -329,11 +455,20 @@ pub fn overview_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, ood_p99: Opti
         *o = ((*o as u16 * 3 + *i as u16 * 2) / 5) as u8;
     }
     let mut framed = image.data.clone();
+    // frames about 2 picture pixels wide whatever the scale
+    let t = ((2.0 * iw.max(ih) as f64 / pw.max(ph) as f64).ceil() as usize).max(1);
     for s in &maps.segments {
         for q in &s.crops {
-            for k in 0..q.side {
-                for (x, y) in [(q.x + k, q.y), (q.x + k, q.y + q.side - 1), (q.x, q.y + k), (q.x + q.side - 1, q.y + k)] {
-                    framed[(y * iw + x) * 3..(y * iw + x) * 3 + 3].copy_from_slice(&[255, 255, 0]);
+            for y in q.y..q.y + q.side {
+                for x in q.x..q.x + q.side {
+                    let edge = x < q.x + t
+                        || y < q.y + t
+                        || x + t >= q.x + q.side
+                        || y + t >= q.y + q.side;
+                    if edge {
+                        framed[(y * iw + x) * 3..(y * iw + x) * 3 + 3]
+                            .copy_from_slice(&[255, 255, 0]);
+                    }
                 }
             }
         }
@@ -342,7 +477,12 @@ pub fn overview_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, ood_p99: Opti
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         let e = perr(path);
         root.draw(&Text::new(
-            format!("overview: {} segments, {} classified, {} OOD outliers", maps.segments.len(), maps.classified(), maps.outliers()),
+            format!(
+                "overview: {} segments, {} classified, {} OOD outliers",
+                maps.segments.len(),
+                maps.classified(),
+                maps.outliers()
+            ),
             (10, 6),
             ("sans-serif", 18).into_font(),
         ))
@@ -352,25 +492,54 @@ pub fn overview_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, ood_p99: Opti
         let rows = grid.split_evenly((2, 2));
         let cell = |k: usize| rows[k].split_horizontally(cell_w);
         let (a, _) = cell(0);
-        image_panel(&root, &a, "input; yellow: crops classified", &framed, iw, ih).map_err(&e)?;
+        image_panel(
+            &root,
+            &a,
+            "input; yellow: crops classified",
+            &framed,
+            iw,
+            ih,
+        )
+        .map_err(&e)?;
         let (a, _) = cell(1);
         image_panel(&root, &a, "terrain class over the input", &overlay, iw, ih).map_err(&e)?;
         let (a, bar) = cell(2);
         image_panel(&root, &a, "friction μ", &friction_rgb(maps), iw, ih).map_err(&e)?;
-        colour_bar(&bar, "friction μ", 0.0, 1.0, |v| ramp(v as f32), None).map_err(&e)?;
+        colour_bar(
+            &root,
+            &bar,
+            "friction μ",
+            0.0,
+            1.0,
+            |v| ramp(v as f32),
+            None,
+        )
+        .map_err(&e)?;
         let (a, bar) = cell(3);
         match ood_p99 {
             Some(p99) => {
                 let (lo, hi) = ood_range(maps, p99);
                 image_panel(&root, &a, "OOD score", &ood_rgb(maps, p99), iw, ih).map_err(&e)?;
-                let text = format!("outlier above {p99:.2}");
-                colour_bar(&bar, "OOD score", lo as f64, hi as f64, |v| ramp(((v - lo as f64) / (hi - lo) as f64) as f32), Some((p99, &text)))
-                    .map_err(&e)?;
+                let text = format!("outlier\n> {p99:.1}");
+                colour_bar(
+                    &root,
+                    &bar,
+                    "OOD score",
+                    lo as f64,
+                    hi as f64,
+                    |v| ramp(((v - lo as f64) / (hi - lo) as f64) as f32),
+                    Some((p99, &text)),
+                )
+                .map_err(&e)?;
             }
             None => {
                 let (xr, yr) = a.get_pixel_range();
-                root.draw(&Text::new("OOD score: none stored with the weights", (xr.start + 10, yr.start + 30), ("sans-serif", 15).into_font()))
-                    .map_err(|x| e(x.to_string()))?;
+                root.draw(&Text::new(
+                    "OOD score: none stored with the weights",
+                    (xr.start + 10, yr.start + 30),
+                    ("sans-serif", 15).into_font(),
+                ))
+                .map_err(|x| e(x.to_string()))?;
             }
         }
         swatch_legend(&root, &legend, "class", &class_entries(maps)).map_err(&e)?;
@@ -381,7 +550,14 @@ pub fn overview_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, ood_p99: Opti
 
 /// `plan.png`: the ground cost grid (metres, robot frame) with its cost colour bar, the best
 /// sampled rollout, the plan, start and goal, and a legend. Written atomically.
-pub fn plan_png(path: &Path, map: &CostMap, plan: &[State], best: Option<&[State]>, start: State, goal: [f32; 2]) -> Result<()> {
+pub fn plan_png(
+    path: &Path,
+    map: &CostMap,
+    plan: &[State],
+    best: Option<&[State]>,
+    start: State,
+    goal: [f32; 2],
+) -> Result<()> {
     crate::plot::ensure_fonts();
     let (mw, mh) = (map.width(), map.height());
     let (pw, ph) = panel_size(mw, mh, 640.0);
@@ -394,7 +570,10 @@ pub fn plan_png(path: &Path, map: &CostMap, plan: &[State], best: Option<&[State
         let e = perr(path);
         let (left, bar) = root.split_horizontally(pw + 80);
         let mut chart = ChartBuilder::on(&left)
-            .caption("plan over the ground cost grid (robot frame)", ("sans-serif", 18))
+            .caption(
+                "plan over the ground cost grid (robot frame)",
+                ("sans-serif", 18),
+            )
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(52)
@@ -415,26 +594,44 @@ pub fn plan_png(path: &Path, map: &CostMap, plan: &[State], best: Option<&[State
             cost_rgb(map.get(ix, iy))
         })
         .map_err(&e)?;
-        let pts = |s: &[State]| s.iter().map(|p| (p.x as f64, p.y as f64)).collect::<Vec<_>>();
+        let pts = |s: &[State]| {
+            s.iter()
+                .map(|p| (p.x as f64, p.y as f64))
+                .collect::<Vec<_>>()
+        };
         if let Some(b) = best {
             chart
-                .draw_series(std::iter::once(PathElement::new(pts(b), BLUE.stroke_width(2))))
+                .draw_series(std::iter::once(PathElement::new(
+                    pts(b),
+                    BLUE.stroke_width(2),
+                )))
                 .map_err(|x| e(x.to_string()))?
                 .label("best sampled rollout")
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
         }
         chart
-            .draw_series(std::iter::once(PathElement::new(pts(plan), RED.stroke_width(3))))
+            .draw_series(std::iter::once(PathElement::new(
+                pts(plan),
+                RED.stroke_width(3),
+            )))
             .map_err(|x| e(x.to_string()))?
             .label("plan (optimised controls)")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
         chart
-            .draw_series(std::iter::once(Circle::new((start.x as f64, start.y as f64), 6, WHITE.filled().stroke_width(2))))
+            .draw_series(std::iter::once(Circle::new(
+                (start.x as f64, start.y as f64),
+                6,
+                WHITE.filled().stroke_width(2),
+            )))
             .map_err(|x| e(x.to_string()))?
             .label("start")
             .legend(|(x, y)| Circle::new((x + 10, y), 5, WHITE.filled()));
         chart
-            .draw_series(std::iter::once(Circle::new((goal[0] as f64, goal[1] as f64), 6, YELLOW.filled())))
+            .draw_series(std::iter::once(Circle::new(
+                (goal[0] as f64, goal[1] as f64),
+                6,
+                YELLOW.filled(),
+            )))
             .map_err(|x| e(x.to_string()))?
             .label("goal")
             .legend(|(x, y)| Circle::new((x + 10, y), 5, YELLOW.filled()));
@@ -443,12 +640,19 @@ pub fn plan_png(path: &Path, map: &CostMap, plan: &[State], best: Option<&[State
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
             .map_err(|x| e(x.to_string()))?
             .label("unknown (255)")
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(grey[0], grey[1], grey[2]).filled()));
+            .legend(move |(x, y)| {
+                Rectangle::new(
+                    [(x, y - 5), (x + 20, y + 5)],
+                    RGBColor(grey[0], grey[1], grey[2]).filled(),
+                )
+            });
         chart
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
             .map_err(|x| e(x.to_string()))?
             .label("lethal (253-254)")
-            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(20, 20, 20).filled()));
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(20, 20, 20).filled())
+            });
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -457,7 +661,16 @@ pub fn plan_png(path: &Path, map: &CostMap, plan: &[State], best: Option<&[State
             .position(SeriesLabelPosition::UpperRight)
             .draw()
             .map_err(|x| e(x.to_string()))?;
-        colour_bar(&bar, "cost (costmap_2d, 0 free … 252)", 0.0, MAX_NON_OBSTACLE as f64, |v| cost_rgb(v as u8), None).map_err(&e)?;
+        colour_bar(
+            &root,
+            &bar,
+            "cost (costmap_2d, 0 free … 252)",
+            0.0,
+            MAX_NON_OBSTACLE as f64,
+            |v| cost_rgb(v as u8),
+            None,
+        )
+        .map_err(&e)?;
         root.present().map_err(|x| e(x.to_string()))?;
     }
     save(path, w, h, &buf)
@@ -466,7 +679,14 @@ pub fn plan_png(path: &Path, map: &CostMap, plan: &[State], best: Option<&[State
 /// `overlay.png`: the classes over the camera frame with the planned path (on the ground,
 /// z = 0) projected into it, pixel axes, legend. Path points behind the camera or out of
 /// the frame are left out. Written atomically.
-pub fn overlay_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, camera: &Camera, plan: &[State], goal: [f32; 2]) -> Result<()> {
+pub fn overlay_png(
+    path: &Path,
+    image: &Rgb8,
+    maps: &TerrainMaps,
+    camera: &Camera,
+    plan: &[State],
+    goal: [f32; 2],
+) -> Result<()> {
     crate::plot::ensure_fonts();
     let (iw, ih) = (image.width, image.height);
     let (pw, ph) = panel_size(iw, ih, 900.0);
@@ -481,7 +701,15 @@ pub fn overlay_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, camera: &Camer
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         let e = perr(path);
         let (left, right) = root.split_horizontally(pw + 60);
-        let rect = image_panel(&root, &left, "planned path in the camera frame, over the terrain classes", &overlay, iw, ih).map_err(&e)?;
+        let rect = image_panel(
+            &root,
+            &left,
+            "planned path in the camera frame, over the terrain classes",
+            &overlay,
+            iw,
+            ih,
+        )
+        .map_err(&e)?;
         let (xr, yr) = rect;
         let to_px = |u: f64, v: f64| {
             (
@@ -492,7 +720,10 @@ pub fn overlay_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, camera: &Camer
         // split the path into runs that stay in view
         let mut runs: Vec<Vec<(i32, i32)>> = vec![Vec::new()];
         for s in plan {
-            match camera.project([s.x as f64, s.y as f64, 0.0]).and_then(|(u, v)| camera.contains(u, v).map(|_| (u, v))) {
+            match camera
+                .project([s.x as f64, s.y as f64, 0.0])
+                .and_then(|(u, v)| camera.contains(u, v).map(|_| (u, v)))
+            {
                 Some((u, v)) => runs.last_mut().expect("one run").push(to_px(u, v)),
                 None => {
                     if !runs.last().expect("one run").is_empty() {
@@ -502,10 +733,15 @@ pub fn overlay_png(path: &Path, image: &Rgb8, maps: &TerrainMaps, camera: &Camer
             }
         }
         for r in runs.iter().filter(|r| r.len() > 1) {
-            root.draw(&PathElement::new(r.clone(), RED.stroke_width(4))).map_err(|x| e(x.to_string()))?;
+            root.draw(&PathElement::new(r.clone(), RED.stroke_width(4)))
+                .map_err(|x| e(x.to_string()))?;
         }
-        if let Some((u, v)) = camera.project([goal[0] as f64, goal[1] as f64, 0.0]).filter(|&(u, v)| camera.contains(u, v).is_some()) {
-            root.draw(&Circle::new(to_px(u, v), 8, YELLOW.filled())).map_err(|x| e(x.to_string()))?;
+        if let Some((u, v)) = camera
+            .project([goal[0] as f64, goal[1] as f64, 0.0])
+            .filter(|&(u, v)| camera.contains(u, v).is_some())
+        {
+            root.draw(&Circle::new(to_px(u, v), 8, YELLOW.filled()))
+                .map_err(|x| e(x.to_string()))?;
         }
         let mut entries = class_entries(maps);
         entries.insert(0, ("goal (if in view)".into(), Some([255, 255, 0])));
@@ -530,7 +766,12 @@ mod tests {
 
     #[test]
     fn unclassified_is_unlike_every_class_colour() {
-        for (i, n) in ["asphalt", "concrete", "tile", "gravel", "grass", "soil", "mulch", "sand", "ice", "x"].iter().enumerate() {
+        for (i, n) in [
+            "asphalt", "concrete", "tile", "gravel", "grass", "soil", "mulch", "sand", "ice", "x",
+        ]
+        .iter()
+        .enumerate()
+        {
             let c = class_colour(n, i);
             for u in UNCLASSIFIED {
                 let d: i32 = (0..3).map(|k| (c[k] as i32 - u[k] as i32).abs()).sum();

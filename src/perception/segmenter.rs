@@ -63,7 +63,10 @@ pub fn segment(img: &Rgb8, o: &SegmenterOptions) -> Result<Segmentation> {
             o.merge_delta_e
         )));
     }
-    let work = colour::work_image(img, colour::shrink_factor(img.width, img.height, o.work_side));
+    let work = colour::work_image(
+        img,
+        colour::shrink_factor(img.width, img.height, o.work_side),
+    );
     let (labels, n) = match &o.method {
         Method::Slic(p) => {
             if p.n_segments == 0 || !(p.compactness.is_finite() && p.compactness > 0.0) {
@@ -85,7 +88,13 @@ pub fn segment(img: &Rgb8, o: &SegmenterOptions) -> Result<Segmentation> {
         }
     };
     let (labels, _) = merge_regions(&work.lab, &labels, n, o.merge_delta_e, o.max_segments);
-    Ok(upscale(&labels, work.lab.w, img.width, img.height, work.factor))
+    Ok(upscale(
+        &labels,
+        work.lab.w,
+        img.width,
+        img.height,
+        work.factor,
+    ))
 }
 
 /// First-stage labels only (no merging), at working size; for tests against scikit-image.
@@ -268,7 +277,12 @@ mod tests {
     #[test]
     fn merging_recovers_flat_regions_and_respects_the_budget() {
         let (w, h) = (160, 120);
-        let cols = [[200u8, 40, 40], [40, 180, 40], [40, 40, 200], [220, 220, 60]];
+        let cols = [
+            [200u8, 40, 40],
+            [40, 180, 40],
+            [40, 40, 200],
+            [220, 220, 60],
+        ];
         let data: Vec<u8> = (0..w * h)
             .flat_map(|i| {
                 let (x, y) = (i % w, i / w);
@@ -292,11 +306,21 @@ mod tests {
             assert_eq!(seg.id(x, y), q);
         }
         // a budget of 2 merges on past the colour threshold
-        let seg = segment(&img, &SegmenterOptions { max_segments: 2, ..o.clone() }).unwrap();
+        let seg = segment(
+            &img,
+            &SegmenterOptions {
+                max_segments: 2,
+                ..o.clone()
+            },
+        )
+        .unwrap();
         assert_eq!(seg.count(), 2);
         // Felzenszwalb then merging finds the same four, at half working size too
         let f = SegmenterOptions {
-            method: Method::Felzenszwalb(FelzenszwalbParams { sigma: 0.0, ..FelzenszwalbParams::default() }),
+            method: Method::Felzenszwalb(FelzenszwalbParams {
+                sigma: 0.0,
+                ..FelzenszwalbParams::default()
+            }),
             work_side: 80,
             ..o
         };

@@ -167,7 +167,10 @@ impl Segmentation {
             .collect();
         files.sort();
         if files.is_empty() {
-            return Err(Error::Input(format!("mask folder {} has no .png masks", path.display())));
+            return Err(Error::Input(format!(
+                "mask folder {} has no .png masks",
+                path.display()
+            )));
         }
         if files.len() >= u16::MAX as usize {
             return Err(Error::Input(format!(
@@ -185,7 +188,13 @@ impl Segmentation {
             if *size.get_or_insert(dims) != dims {
                 return Err(Error::Image {
                     path: f.clone(),
-                    msg: format!("mask is {}×{} but the first mask is {}×{}", dims.0, dims.1, size.unwrap().0, size.unwrap().1),
+                    msg: format!(
+                        "mask is {}×{} but the first mask is {}×{}",
+                        dims.0,
+                        dims.1,
+                        size.unwrap().0,
+                        size.unwrap().1
+                    ),
                 });
             }
             let on: Vec<u32> = img
@@ -196,7 +205,10 @@ impl Segmentation {
                 .map(|(i, _)| i as u32)
                 .collect();
             if on.is_empty() {
-                return Err(Error::Image { path: f.clone(), msg: "mask is empty (no non-zero pixel)".into() });
+                return Err(Error::Image {
+                    path: f.clone(),
+                    msg: "mask is empty (no non-zero pixel)".into(),
+                });
             }
             masks.push((k, on));
         }

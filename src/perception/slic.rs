@@ -55,13 +55,7 @@ pub(crate) fn slic(lab: &Planes, p: &SlicParams) -> (Vec<u32>, usize) {
     for y in (start..h).step_by(step) {
         for x in (start..w).step_by(step) {
             let i = y * w + x;
-            centres.push([
-                y as f32,
-                x as f32,
-                lab.c[0][i],
-                lab.c[1][i],
-                lab.c[2][i],
-            ]);
+            centres.push([y as f32, x as f32, lab.c[0][i], lab.c[1][i], lab.c[2][i]]);
         }
     }
     if centres.is_empty() {
@@ -220,9 +214,8 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let l = labels[y * w + x];
-                let other = (0..h).any(|yy| {
-                    (0..w).any(|xx| labels[yy * w + xx] == l && ((xx < 25) != (x < 25)))
-                });
+                let other = (0..h)
+                    .any(|yy| (0..w).any(|xx| labels[yy * w + xx] == l && ((xx < 25) != (x < 25))));
                 assert!(!other, "superpixel {l} straddles the edge");
             }
         }
