@@ -105,9 +105,11 @@ fn per_pixel(maps: &TerrainMaps, f: impl Fn(usize, usize) -> [u8; 3]) -> Vec<u8>
 /// Class colour per pixel; OOD outliers get magenta diagonal stripes over their class colour.
 pub fn labels_rgb(maps: &TerrainMaps) -> Vec<u8> {
     let names = maps.labels.clone().unwrap_or_default();
+    // stripes stay visible when the picture is scaled down to ~700 px
+    let stripe = (maps.segmentation.width().max(maps.segmentation.height()) / 60).max(8);
     per_pixel(maps, |x, y| match maps.at(x, y) {
         None => unclassified(x, y),
-        Some(s) if s.outlier && (x + y) % 8 < 2 => OUTLIER,
+        Some(s) if s.outlier && (x + y) % stripe < stripe / 4 => OUTLIER,
         Some(s) => s.label.map_or(unclassified(x, y), |l| {
             class_colour(names.get(l).map_or("", String::as_str), l)
         }),
@@ -227,6 +229,18 @@ fn colour_bar(
         .y_label_area_size(52)
         .build_cartesian_2d(0f64..1f64, lo..hi)
         .map_err(|e| e.to_string())?;
+    let n = 100;
+    chart
+        .draw_series((0..n).map(|i| {
+            let (a, b) = (
+                lo + (hi - lo) * i as f64 / n as f64,
+                lo + (hi - lo) * (i + 1) as f64 / n as f64,
+            );
+            let c = colour((a + b) / 2.0);
+            Rectangle::new([(0.0, a), (1.0, b)], RGBColor(c[0], c[1], c[2]).filled())
+        }))
+        .map_err(|e| e.to_string())?;
+    // the axis after the colours, so no colour covers a tick label
     chart
         .configure_mesh()
         .disable_mesh()
@@ -242,17 +256,6 @@ fn colour_bar(
         })
         .label_style(("sans-serif", 12))
         .draw()
-        .map_err(|e| e.to_string())?;
-    let n = 100;
-    chart
-        .draw_series((0..n).map(|i| {
-            let (a, b) = (
-                lo + (hi - lo) * i as f64 / n as f64,
-                lo + (hi - lo) * (i + 1) as f64 / n as f64,
-            );
-            let c = colour((a + b) / 2.0);
-            Rectangle::new([(0.0, a), (1.0, b)], RGBColor(c[0], c[1], c[2]).filled())
-        }))
         .map_err(|e| e.to_string())?;
     if let Some((v, text)) = mark {
         chart
@@ -359,7 +362,7 @@ pub fn map_png(path: &Path, maps: &TerrainMaps, what: MapPicture) -> Result<()> 
     crate::plot::ensure_fonts();
     let (iw, ih) = (maps.segmentation.width(), maps.segmentation.height());
     let (pw, ph) = panel_size(iw, ih, 720.0);
-    let side = 210u32;
+    let side = 260u32;
     let (w, h) = (pw + 60 + side, ph + 80);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
