@@ -383,6 +383,18 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
     for w in &frame.warnings {
         eprintln!("rsnet: warning: {w}");
     }
+    let unknown = frame
+        .maps
+        .segments
+        .iter()
+        .filter(|s| !s.classified())
+        .count();
+    if unknown > 0 {
+        eprintln!(
+            "rsnet: {unknown} of {} segments stay unknown (too small for one {patch_px} px crop, or over --max-segments); segments.json says which and why",
+            frame.maps.segments.len()
+        );
+    }
     let info = RunInfo {
         image: a.image.display().to_string(),
         backend: engine.backend().name().to_string(),

@@ -1,10 +1,16 @@
-//! Perception (SPEC §3, paper §III-C): image segments → the largest square in each → batched
-//! inference → per-segment terrain class, friction, spectrum and OOD score painted back into
-//! maps aligned with the image → traversal cost per class → the planner's ground grid.
+//! Perception (the RS-Net paper, §III-C) on whole camera frames: segments (built-in SLIC or
+//! Felzenszwalb–Huttenlocher with colour merging, or SAM's masks) → crops at the training
+//! patch scale inside each segment's largest square → one batched network pass → outputs
+//! fused per segment and painted back into maps aligned with the image → traversal cost per
+//! class → the planner's ground grid (top-down, or a calibrated camera over flat ground, with
+//! an optional point cloud) and its layers.
 //!
-//! [`segments`] finds the squares, [`map_image`] runs the engine and keeps the per-segment
-//! results, [`ground`] projects pixel costs onto the ground, [`render`] draws the pictures.
-//! `rsnet map` is the command-line face of this module.
+//! [`segmenter`] ([`slic`], [`felzenszwalb`]) and [`segments`] make and hold segmentations,
+//! [`crops`] places and fuses crops, [`map_image`] runs the engine, [`camera`] and [`ground`]
+//! project onto the ground, [`points`] reads and separates clouds, [`layers`] holds the grid's
+//! layers, [`pipeline`] runs a frame end to end with per-stage timings, [`outputs`] writes the
+//! files, [`render`] draws the pictures. `rsnet map` and `rsnet navigate` are its command-line
+//! faces; `docs/perception.md` says why each stage is as it is.
 
 pub mod camera;
 pub(crate) mod colour;
@@ -482,6 +488,16 @@ mod tests {
             }
         )
         .is_err());
+    }
+
+    #[test]
+    fn patch_px_comes_from_the_metadata_or_defaults_to_64() {
+        let mut w = crate::weights::seeded(0, 64).unwrap();
+        assert_eq!(patch_px(&w).unwrap(), DEFAULT_PATCH_PX);
+        w.meta.extra.insert(PATCH_PX_KEY.into(), "96".into());
+        assert_eq!(patch_px(&w).unwrap(), 96);
+        w.meta.extra.insert(PATCH_PX_KEY.into(), "-3".into());
+        assert!(patch_px(&w).unwrap_err().to_string().contains(PATCH_PX_KEY));
     }
 
     #[test]

@@ -1,9 +1,10 @@
-//! Segments of an image and the largest axis-aligned square inside each (SPEC §3: SAM masks
-//! → largest square → network patch).
+//! Segments of an image and the largest axis-aligned square inside each (the paper's SAM
+//! masks → largest square → network patch).
 //!
-//! A [`Segmentation`] is a per-pixel segment id. It comes from a mask image (each distinct
-//! pixel value is one segment, as SAM's masks are usually saved: an index PNG) or from a
-//! regular grid when no segmenter is at hand.
+//! A [`Segmentation`] is a per-pixel segment id. It comes from masks (an index PNG where each
+//! distinct pixel value is one segment, or a folder of binary PNGs as SAM's automatic mask
+//! generator writes them), from the built-in segmenters ([`super::segmenter`]) or from a
+//! regular grid.
 
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
