@@ -448,7 +448,7 @@ pub fn overview_png(
     crate::plot::ensure_fonts();
     let (iw, ih) = (image.width, image.height);
     let (pw, ph) = panel_size(iw, ih, 440.0);
-    let (cell_w, cell_h, bar_w, legend_w) = (pw + 60, ph + 70, 100u32, 230u32);
+    let (cell_w, cell_h, bar_w, legend_w) = (pw + 60, ph + 70, 125u32, 230u32);
     let w = 2 * (cell_w + bar_w) + legend_w;
     let h = 2 * cell_h + 30;
     let mut buf = vec![255u8; (w * h * 3) as usize];

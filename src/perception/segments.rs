@@ -59,6 +59,9 @@ impl Segmentation {
 
     /// Segments from dense per-pixel ids `0..count` (or [`NONE`]), as a segmenter makes
     /// them; each segment's "mask value" is its id.
+    ///
+    /// # Panics
+    /// If `ids` does not hold one id per pixel (a programming error, not an input error).
     pub fn from_ids(width: usize, height: usize, ids: Vec<u32>) -> Self {
         assert_eq!(ids.len(), width * height, "one id per pixel");
         let count = ids
