@@ -22,6 +22,7 @@ pub mod perception;
 pub mod planner;
 pub mod plot;
 pub mod preprocess;
+pub mod quadruped;
 pub mod rng;
 pub mod weights;
 

@@ -9,6 +9,8 @@ pub enum BenchCommand {
     Network(crate::cli::bench_network::Args),
     /// One Smooth-MPPI planning cycle (K samples × T steps).
     Planner(crate::cli::plan::BenchArgs),
+    /// One quadruped MPC solve (condensed QP build and Clarabel solve, timed separately).
+    Mpc(crate::cli::quadruped::BenchArgs),
 }
 
 /// Runs the chosen benchmark.
@@ -16,5 +18,6 @@ pub fn run(cmd: BenchCommand) -> crate::Result<()> {
     match cmd {
         BenchCommand::Network(a) => crate::cli::bench_network::run(a),
         BenchCommand::Planner(a) => crate::cli::plan::bench(a),
+        BenchCommand::Mpc(a) => crate::cli::quadruped::bench(a),
     }
 }

@@ -12,6 +12,7 @@ pub mod gridworld;
 pub mod infer;
 pub mod map;
 pub mod plan;
+pub mod quadruped;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
 #[derive(Parser, Debug)]
@@ -37,7 +38,12 @@ enum Command {
     Plan(plan::Args),
     /// The paper's grid world: geometry-only vs terrain-aware MPPI.
     Gridworld(gridworld::Args),
-    /// Benchmarks (`network`, `planner`); the last line printed is JSON.
+    /// The quadruped: a friction-cone MPC trotting in a simulator (one episode).
+    #[command(subcommand)]
+    Quadruped(quadruped::QuadrupedCommand),
+    /// Paper Table III: fixed μ vs the network's μ̂ vs the true μ over many episodes.
+    QuadrupedMc(quadruped::McArgs),
+    /// Benchmarks (`network`, `planner`, `mpc`); the last line printed is JSON.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
 }
@@ -53,6 +59,8 @@ pub fn main() -> i32 {
         Command::Finetune(a) => finetune::run(a),
         Command::Plan(a) => plan::run(a),
         Command::Gridworld(a) => gridworld::run(a),
+        Command::Quadruped(q) => quadruped::run(q),
+        Command::QuadrupedMc(a) => quadruped::run_mc(a),
         Command::Bench(b) => bench::run(b),
     };
     match result {

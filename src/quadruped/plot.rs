@@ -1,0 +1,193 @@
+//! Pictures of quadruped episodes: CoM height, forward velocity and foot slip ratio against
+//! time (paper Fig. 7 style), and per-class success rates of the Monte Carlo.
+
+use super::episode::{Trace, FALL_HEIGHT};
+use super::montecarlo::Report;
+use crate::error::{Error, Result};
+use crate::plot::{ensure_fonts, png_bytes};
+use plotters::prelude::*;
+use std::path::Path;
+
+fn perr(path: &Path) -> impl Fn(String) -> Error + '_ {
+    move |e| Error::Other(format!("plot {}: {e}", path.display()))
+}
+
+const COLOURS: [RGBColor; 4] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+/// Three stacked panels (CoM height, forward velocity, slip ratio) for each named trace;
+/// `mu_true` draws the ground's μ on the slip panel. Written atomically as PNG.
+pub fn traces_png(
+    path: &Path,
+    title: &str,
+    series: &[(&str, &Trace)],
+    mu_true: Option<f64>,
+    reference: (f64, f64),
+) -> Result<()> {
+    ensure_fonts();
+    let (w, h) = (1000u32, 900u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let e = perr(path);
+    let t_max = series
+        .iter()
+        .filter_map(|(_, t)| t.t.last().copied())
+        .fold(1.0, f64::max);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let root = root
+            .titled(title, ("sans-serif", 22))
+            .map_err(|x| e(x.to_string()))?;
+        let panels = root.split_evenly((3, 1));
+        type Get = fn(&Trace) -> &Vec<f64>;
+        // The slip panel is scaled to what happened (and the true μ line).
+        let slip_max = series
+            .iter()
+            .flat_map(|(_, t)| t.slip_ratio.iter().copied())
+            .filter(|v| v.is_finite())
+            .fold(mu_true.unwrap_or(0.0), f64::max);
+        let spec: [(&str, Get, f64, f64, Option<f64>, &str); 3] = [
+            ("CoM height (m)", |t| &t.com_z, 0.0, 0.4, Some(reference.0), "reference height"),
+            ("forward velocity (m/s)", |t| &t.vel_x, -0.5, 1.0, Some(reference.1), "reference velocity"),
+            ("slip ratio |f_t|/f_n", |t| &t.slip_ratio, 0.0, (slip_max * 1.3).max(0.1), mu_true, "true μ"),
+        ];
+        for (pi, (panel, (ylab, get, y0, y1, line, line_name))) in
+            panels.iter().zip(spec).enumerate()
+        {
+            let mut chart = ChartBuilder::on(panel)
+                .margin(8)
+                .x_label_area_size(36)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t_max, y0..y1)
+                .map_err(|x| e(x.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc("time (s)")
+                .y_desc(ylab)
+                .draw()
+                .map_err(|x| e(x.to_string()))?;
+            for (i, (name, tr)) in series.iter().enumerate() {
+                let c = COLOURS[i % COLOURS.len()];
+                let pts: Vec<(f64, f64)> = tr
+                    .t
+                    .iter()
+                    .zip(get(tr))
+                    .filter(|(_, v)| v.is_finite())
+                    .map(|(&t, &v)| (t, v.clamp(y0, y1)))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .map_err(|x| e(x.to_string()))?
+                    .label(*name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            }
+            if let Some(v) = line {
+                chart
+                    .draw_series(LineSeries::new(vec![(0.0, v), (t_max, v)], BLACK.stroke_width(1)))
+                    .map_err(|x| e(x.to_string()))?
+                    .label(format!("{line_name} {v:.2}"))
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+            }
+            if pi == 0 {
+                let fall = FALL_HEIGHT;
+                chart
+                    .draw_series(LineSeries::new(
+                        vec![(0.0, fall), (t_max, fall)],
+                        RGBColor(120, 120, 120).stroke_width(1),
+                    ))
+                    .map_err(|x| e(x.to_string()))?
+                    .label("fall threshold 0.25 m")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(120, 120, 120)));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|x| e(x.to_string()))?;
+        }
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
+    crate::io::write_atomic(path, &png_bytes(w, h, &buf)?)
+}
+
+/// Grouped bars: success rate per class for each controller.
+pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<()> {
+    ensure_fonts();
+    let (w, h) = (1000u32, 500u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let e = perr(path);
+    let n = report.classes.len().max(1);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("Success rate per terrain class ({} episodes)", report.episodes),
+                ("sans-serif", 20),
+            )
+            .margin(12)
+            .x_label_area_size(50)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..n as f64, 0.0..110.0)
+            .map_err(|x| e(x.to_string()))?;
+        let names: Vec<String> = report
+            .classes
+            .iter()
+            .map(|c| format!("{} (μ {:.2})", c.class, c.mu_class))
+            .collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n)
+            .x_label_formatter(&|x| {
+                let i = x.floor() as usize;
+                if (x - i as f64 - 0.5).abs() < 0.01 {
+                    names.get(i).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc("terrain class (class μ)")
+            .y_desc("success rate (%)")
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        let groups: [(String, Box<dyn Fn(&super::montecarlo::ClassSummary) -> Option<f64>>); 3] = [
+            (format!("fixed μ = {mu_fixed}"), Box::new(|c| Some(c.fixed))),
+            ("estimated μ̂ (network)".to_string(), Box::new(|c| c.estimated)),
+            ("oracle (true μ)".to_string(), Box::new(|c| Some(c.oracle))),
+        ];
+        for (gi, (name, get)) in groups.iter().enumerate() {
+            let col = COLOURS[gi];
+            let bars: Vec<_> = report
+                .classes
+                .iter()
+                .enumerate()
+                .filter_map(|(i, c)| {
+                    let v = get(c)? * 100.0;
+                    let x0 = i as f64 + 0.1 + 0.27 * gi as f64;
+                    Some(Rectangle::new([(x0, 0.0), (x0 + 0.25, v)], col.filled()))
+                })
+                .collect();
+            chart
+                .draw_series(bars)
+                .map_err(|x| e(x.to_string()))?
+                .label(name.as_str())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], col.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
+    crate::io::write_atomic(path, &png_bytes(w, h, &buf)?)
+}
