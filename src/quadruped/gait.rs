@@ -30,13 +30,14 @@ pub struct LegPhase {
 
 impl Gait {
     /// The paper's trot at 2.75 Hz: diagonal pairs (FR+RL, FL+RR) alternate, half a period
-    /// in stance each, after 0.3 s of standing.
+    /// in stance each, from the first instant (a standing start followed by a sudden trot
+    /// dropped the body by up to 7 cm on ice at the first swing).
     pub fn trot() -> Gait {
         Gait {
             period: 1.0 / 2.75,
             duty: 0.5,
             offsets: [0.0, 0.5, 0.5, 0.0],
-            start_s: 0.3,
+            start_s: 0.0,
         }
     }
 
