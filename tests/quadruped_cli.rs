@@ -1,0 +1,124 @@
+//! `rsnet quadruped run`, `rsnet quadruped-mc` and `rsnet bench mpc` as a user runs them,
+//! and bad inputs (clear message, non-zero exit, never a panic).
+
+use std::process::Command;
+
+fn rsnet() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rsnet"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let o = rsnet().args(args).output().unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
+}
+
+fn last_json(out: &str) -> serde_json::Value {
+    serde_json::from_str(out.lines().last().expect("output")).expect("last line is JSON")
+}
+
+#[test]
+fn run_json_reports_the_fall_on_ice_and_the_oracle_walking() {
+    let (rc, out, err) = run(&["quadruped", "run", "--terrain", "oiled_plate", "--controller", "fixed", "--duration", "2", "--json"]);
+    assert_eq!(rc, 0, "{err}");
+    let v = last_json(&out);
+    for k in [
+        "success", "fell_at_s", "min_com_height_m", "mean_forward_velocity_mps", "mu_true", "mu_used",
+        "slippage_ratio", "tracking_cost", "effort_cost", "solves", "solver_failures",
+        "solve_ms_median", "solve_ms_p99", "max_cone_violation",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k} in {v}");
+    }
+    assert_eq!(v["success"], false);
+    assert!(v["fell_at_s"].as_f64().unwrap() < 2.0);
+    assert_eq!(v["mu_true"], 0.05);
+    assert_eq!(v["mu_used"], 0.5);
+
+    let (rc, out, err) = run(&["quadruped", "run", "--mu-true", "0.05", "--controller", "oracle", "--duration", "2", "--json", "--cone", "pyramid"]);
+    assert_eq!(rc, 0, "{err}");
+    let v = last_json(&out);
+    assert_eq!(v["success"], true);
+    assert!(v["fell_at_s"].is_null());
+    assert_eq!(v["cone"], "pyramid");
+    assert!(v["min_com_height_m"].as_f64().unwrap() > 0.25);
+}
+
+#[test]
+fn run_estimated_uses_the_network_on_a_patch_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("ep.png");
+    let (rc, out, err) = run(&[
+        "quadruped", "run", "--terrain", "asphalt", "--duration", "1", "--json", "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let v = last_json(&out);
+    let mu_hat = v["mu_hat"].as_f64().expect("mu_hat");
+    assert!((0.05..=1.0).contains(&mu_hat));
+    assert_eq!(v["mu_used"].as_f64().unwrap(), mu_hat);
+    assert!(v["images"][0].as_str().unwrap().contains("asphalt"));
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (1000, 900));
+}
+
+#[test]
+fn monte_carlo_json_has_the_table_and_shows_the_fixed_controller_failing_on_ice() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rc, out, err) = run(&[
+        "quadruped-mc", "--episodes", "6", "--terrain", "asphalt,oiled_plate", "--duration", "1.5",
+        "--seed", "3", "--json", "--plot", dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let v = last_json(&out);
+    assert_eq!(v["episodes"], 6);
+    for c in ["fixed", "estimated", "oracle"] {
+        for k in ["success_rate", "slippage_ratio", "tracking_cost", "effort_cost"] {
+            assert!(v[c][k].is_number(), "{c}.{k} in {v}");
+        }
+    }
+    assert_eq!(v["oracle"]["tracking_cost"], 1.0);
+    let classes = v["classes"].as_array().unwrap();
+    let ice = classes.iter().find(|c| c["class"] == "oiled_plate").expect("oiled_plate drawn");
+    assert_eq!(ice["fixed"], 0.0);
+    assert_eq!(ice["oracle"], 1.0);
+    assert!(ice["estimated"].is_null(), "no patch of oiled_plate in the test subset");
+    assert!(dir.path().join("com_height_low_friction.png").is_file());
+    assert!(dir.path().join("success_by_class.png").is_file());
+}
+
+#[test]
+fn bench_mpc_prints_json_last() {
+    let (rc, out, err) = run(&["bench", "mpc", "--iters", "5", "--cone", "pyramid"]);
+    assert_eq!(rc, 0, "{err}");
+    let v = last_json(&out);
+    assert_eq!(v["what"], "mpc");
+    assert_eq!(v["cone"], "pyramid");
+    assert_eq!(v["variables"], 60);
+    for k in ["median_ms", "p99_ms", "build_ms"] {
+        assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
+    }
+}
+
+#[test]
+fn bad_inputs_are_clear_errors() {
+    let cases: [(&[&str], &str); 7] = [
+        (&["quadruped", "run", "--mu-true", "-1", "--controller", "oracle"], "--mu-true"),
+        (&["quadruped", "run", "--terrain", "lava", "--controller", "fixed"], "--terrain \"lava\""),
+        (&["quadruped", "run", "--controller", "fixed"], "--terrain CLASS or --mu-true"),
+        (&["quadruped", "run", "--terrain", "ice"], "no patch of class \"ice\""),
+        (&["quadruped", "run", "--mu-true", "0.5", "--controller", "oracle", "--duration", "0"], "--duration"),
+        (&["quadruped-mc", "--data", "/nonexistent", "--episodes", "2"], "index.csv"),
+        (&["quadruped-mc", "--terrain", "lava", "--episodes", "2"], "built-in table"),
+    ];
+    for (args, want) in cases {
+        let (rc, _, err) = run(args);
+        assert_eq!(rc, 1, "{args:?}: {err}");
+        assert!(err.contains("rsnet: error:") && err.contains(want), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
