@@ -78,13 +78,13 @@ pub struct RunArgs {
     #[arg(long, num_args = 1..)]
     pub image: Vec<PathBuf>,
     /// The ground's true μ (overrides the class's).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub mu_true: Option<f64>,
     /// Which μ the MPC's cone uses.
     #[arg(long, value_enum, default_value_t = ControllerArg::Estimated)]
     pub controller: ControllerArg,
     /// μ of the fixed controller.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
     pub mu_fixed: f64,
     /// MPC friction constraint.
     #[arg(long, value_enum, default_value_t = ConeArg::Exact)]
@@ -93,7 +93,7 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = FrictionArg::Cone)]
     pub friction: FrictionArg,
     /// Simulated time, s.
-    #[arg(long, default_value_t = 6.0)]
+    #[arg(long, default_value_t = 6.0, allow_hyphen_values = true)]
     pub duration: f64,
     /// Seed of the initial perturbation.
     #[arg(long, default_value_t = 0)]
@@ -129,13 +129,13 @@ pub struct McArgs {
     #[arg(long, value_delimiter = ',')]
     pub terrain: Vec<String>,
     /// μ of the fixed controller.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
     pub mu_fixed: f64,
     /// Relative spread s of the true μ: class μ × (1 + s·N(0,1)), clamped to [0.05, 1].
     #[arg(long, default_value_t = 0.1)]
     pub spread: f64,
     /// Simulated time per episode, s.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 4.0, allow_hyphen_values = true)]
     pub duration: f64,
     /// MPC friction constraint.
     #[arg(long, value_enum, default_value_t = ConeArg::Exact)]
