@@ -39,7 +39,10 @@ fn main() -> Result<(), rsnet::Error> {
         if let Some(s) = solution {
             solve_ms.push(s.build_ms + s.solve_ms);
             if s.fallback {
-                eprintln!("t = {:.3} s: MPC failed ({:?}), using the previous plan", sim.t, s.status);
+                eprintln!(
+                    "t = {:.3} s: MPC failed ({:?}), using the previous plan",
+                    sim.t, s.status
+                );
             }
         }
         sim.step(&legs);

@@ -24,13 +24,34 @@ fn last_json(out: &str) -> serde_json::Value {
 
 #[test]
 fn run_json_reports_the_fall_on_ice_and_the_oracle_walking() {
-    let (rc, out, err) = run(&["quadruped", "run", "--terrain", "oiled_plate", "--controller", "fixed", "--duration", "2", "--json"]);
+    let (rc, out, err) = run(&[
+        "quadruped",
+        "run",
+        "--terrain",
+        "oiled_plate",
+        "--controller",
+        "fixed",
+        "--duration",
+        "2",
+        "--json",
+    ]);
     assert_eq!(rc, 0, "{err}");
     let v = last_json(&out);
     for k in [
-        "success", "fell_at_s", "min_com_height_m", "mean_forward_velocity_mps", "mu_true", "mu_used",
-        "slippage_ratio", "tracking_cost", "effort_cost", "solves", "solver_failures",
-        "solve_ms_median", "solve_ms_p99", "max_cone_violation",
+        "success",
+        "fell_at_s",
+        "min_com_height_m",
+        "mean_forward_velocity_mps",
+        "mu_true",
+        "mu_used",
+        "slippage_ratio",
+        "tracking_cost",
+        "effort_cost",
+        "solves",
+        "solver_failures",
+        "solve_ms_median",
+        "solve_ms_p99",
+        "max_cone_violation",
     ] {
         assert!(v.get(k).is_some(), "missing {k} in {v}");
     }
@@ -39,7 +60,19 @@ fn run_json_reports_the_fall_on_ice_and_the_oracle_walking() {
     assert_eq!(v["mu_true"], 0.05);
     assert_eq!(v["mu_used"], 0.5);
 
-    let (rc, out, err) = run(&["quadruped", "run", "--mu-true", "0.05", "--controller", "oracle", "--duration", "2", "--json", "--cone", "pyramid"]);
+    let (rc, out, err) = run(&[
+        "quadruped",
+        "run",
+        "--mu-true",
+        "0.05",
+        "--controller",
+        "oracle",
+        "--duration",
+        "2",
+        "--json",
+        "--cone",
+        "pyramid",
+    ]);
     assert_eq!(rc, 0, "{err}");
     let v = last_json(&out);
     assert_eq!(v["success"], true);
@@ -53,7 +86,14 @@ fn run_estimated_uses_the_network_on_a_patch_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("ep.png");
     let (rc, out, err) = run(&[
-        "quadruped", "run", "--terrain", "asphalt", "--duration", "1", "--json", "--plot",
+        "quadruped",
+        "run",
+        "--terrain",
+        "asphalt",
+        "--duration",
+        "1",
+        "--json",
+        "--plot",
         png.to_str().unwrap(),
     ]);
     assert_eq!(rc, 0, "{err}");
@@ -70,23 +110,44 @@ fn run_estimated_uses_the_network_on_a_patch_and_plots() {
 fn monte_carlo_json_has_the_table_and_shows_the_fixed_controller_failing_on_ice() {
     let dir = tempfile::tempdir().unwrap();
     let (rc, out, err) = run(&[
-        "quadruped-mc", "--episodes", "6", "--terrain", "asphalt,oiled_plate", "--duration", "1.5",
-        "--seed", "3", "--json", "--plot", dir.path().to_str().unwrap(),
+        "quadruped-mc",
+        "--episodes",
+        "6",
+        "--terrain",
+        "asphalt,oiled_plate",
+        "--duration",
+        "1.5",
+        "--seed",
+        "3",
+        "--json",
+        "--plot",
+        dir.path().to_str().unwrap(),
     ]);
     assert_eq!(rc, 0, "{err}");
     let v = last_json(&out);
     assert_eq!(v["episodes"], 6);
     for c in ["fixed", "estimated", "oracle"] {
-        for k in ["success_rate", "slippage_ratio", "tracking_cost", "effort_cost"] {
+        for k in [
+            "success_rate",
+            "slippage_ratio",
+            "tracking_cost",
+            "effort_cost",
+        ] {
             assert!(v[c][k].is_number(), "{c}.{k} in {v}");
         }
     }
     assert_eq!(v["oracle"]["tracking_cost"], 1.0);
     let classes = v["classes"].as_array().unwrap();
-    let ice = classes.iter().find(|c| c["class"] == "oiled_plate").expect("oiled_plate drawn");
+    let ice = classes
+        .iter()
+        .find(|c| c["class"] == "oiled_plate")
+        .expect("oiled_plate drawn");
     assert_eq!(ice["fixed"], 0.0);
     assert_eq!(ice["oracle"], 1.0);
-    assert!(ice["estimated"].is_null(), "no patch of oiled_plate in the test subset");
+    assert!(
+        ice["estimated"].is_null(),
+        "no patch of oiled_plate in the test subset"
+    );
     assert!(dir.path().join("com_height_low_friction.png").is_file());
     assert!(dir.path().join("success_by_class.png").is_file());
 }
@@ -107,18 +168,65 @@ fn bench_mpc_prints_json_last() {
 #[test]
 fn bad_inputs_are_clear_errors() {
     let cases: [(&[&str], &str); 7] = [
-        (&["quadruped", "run", "--mu-true", "-1", "--controller", "oracle"], "--mu-true"),
-        (&["quadruped", "run", "--terrain", "lava", "--controller", "fixed"], "--terrain \"lava\""),
-        (&["quadruped", "run", "--controller", "fixed"], "--terrain CLASS or --mu-true"),
-        (&["quadruped", "run", "--terrain", "ice"], "no patch of class \"ice\""),
-        (&["quadruped", "run", "--mu-true", "0.5", "--controller", "oracle", "--duration", "0"], "--duration"),
-        (&["quadruped-mc", "--data", "/nonexistent", "--episodes", "2"], "index.csv"),
-        (&["quadruped-mc", "--terrain", "lava", "--episodes", "2"], "built-in table"),
+        (
+            &[
+                "quadruped",
+                "run",
+                "--mu-true",
+                "-1",
+                "--controller",
+                "oracle",
+            ],
+            "--mu-true",
+        ),
+        (
+            &[
+                "quadruped",
+                "run",
+                "--terrain",
+                "lava",
+                "--controller",
+                "fixed",
+            ],
+            "--terrain \"lava\"",
+        ),
+        (
+            &["quadruped", "run", "--controller", "fixed"],
+            "--terrain CLASS or --mu-true",
+        ),
+        (
+            &["quadruped", "run", "--terrain", "ice"],
+            "no patch of class \"ice\"",
+        ),
+        (
+            &[
+                "quadruped",
+                "run",
+                "--mu-true",
+                "0.5",
+                "--controller",
+                "oracle",
+                "--duration",
+                "0",
+            ],
+            "--duration",
+        ),
+        (
+            &["quadruped-mc", "--data", "/nonexistent", "--episodes", "2"],
+            "index.csv",
+        ),
+        (
+            &["quadruped-mc", "--terrain", "lava", "--episodes", "2"],
+            "built-in table",
+        ),
     ];
     for (args, want) in cases {
         let (rc, _, err) = run(args);
         assert_eq!(rc, 1, "{args:?}: {err}");
-        assert!(err.contains("rsnet: error:") && err.contains(want), "{args:?}: {err}");
+        assert!(
+            err.contains("rsnet: error:") && err.contains(want),
+            "{args:?}: {err}"
+        );
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }

@@ -7,12 +7,22 @@ use rsnet::quadruped::mpc::{
     discretise, Cone, ExampleProblem, Mpc, MpcConfig, MpcProblem, Reference, SolveStatus,
 };
 
-fn check_forces(sol: &[[Vector3<f64>; 4]], contacts: &[[bool; 4]], mu: f64, cone: Cone, f_max: f64) {
+fn check_forces(
+    sol: &[[Vector3<f64>; 4]],
+    contacts: &[[bool; 4]],
+    mu: f64,
+    cone: Cone,
+    f_max: f64,
+) {
     for (k, step) in sol.iter().enumerate() {
         for leg in 0..4 {
             let f = step[leg];
             if !contacts[k][leg] {
-                assert_eq!(f, Vector3::zeros(), "swing foot {leg} at step {k} has a force");
+                assert_eq!(
+                    f,
+                    Vector3::zeros(),
+                    "swing foot {leg} at step {k} has a force"
+                );
                 continue;
             }
             // Solver tolerance: 1e-8 relative in units of body weight.
@@ -50,7 +60,10 @@ fn solves_lie_in_the_cone_at_mu_one_and_low_mu() {
             // The stance pair carries about the weight (it is asked to keep its height).
             let fz: f64 = sol.forces[0].iter().map(|f| f.z).sum();
             let w = robot.mass * GRAVITY;
-            assert!(fz > 0.6 * w && fz < 1.6 * w, "{cone:?} mu {mu}: sum fz {fz} vs weight {w}");
+            assert!(
+                fz > 0.6 * w && fz < 1.6 * w,
+                "{cone:?} mu {mu}: sum fz {fz} vs weight {w}"
+            );
         }
     }
 }
@@ -66,18 +79,34 @@ fn low_friction_binds_the_cone_and_high_friction_does_not() {
         omega: Vector3::zeros(),
         vel: Vector3::zeros(),
     };
-    let feet = robot.stance_feet_body().map(|f| Vector3::new(f.x, f.y, 0.0));
+    let feet = robot
+        .stance_feet_body()
+        .map(|f| Vector3::new(f.x, f.y, 0.0));
     let contacts = [[true; 4]; 10];
     let mut ratios = Vec::new();
     for mu in [0.05, 1.0] {
         let mut mpc = Mpc::new(robot.clone(), MpcConfig::paper());
-        let sol = mpc.solve(&MpcProblem { state, feet, contacts: &contacts, mu, reference: Reference::paper() });
+        let sol = mpc.solve(&MpcProblem {
+            state,
+            feet,
+            contacts: &contacts,
+            mu,
+            reference: Reference::paper(),
+        });
         assert_eq!(sol.status, SolveStatus::Solved);
         let f = sol.forces[0][0];
         ratios.push(f.xy().norm() / f.z);
     }
-    assert!((ratios[0] - 0.05).abs() < 1e-4, "mu 0.05: ratio {}", ratios[0]);
-    assert!(ratios[1] < 0.9 && ratios[1] > 0.05, "mu 1: ratio {}", ratios[1]);
+    assert!(
+        (ratios[0] - 0.05).abs() < 1e-4,
+        "mu 0.05: ratio {}",
+        ratios[0]
+    );
+    assert!(
+        ratios[1] < 0.9 && ratios[1] > 0.05,
+        "mu 1: ratio {}",
+        ratios[1]
+    );
 }
 
 #[test]
@@ -89,20 +118,42 @@ fn standing_low_pushes_up_more_than_the_weight() {
         omega: Vector3::zeros(),
         vel: Vector3::zeros(),
     };
-    let feet = robot.stance_feet_body().map(|f| Vector3::new(f.x, f.y, 0.0));
+    let feet = robot
+        .stance_feet_body()
+        .map(|f| Vector3::new(f.x, f.y, 0.0));
     let contacts = [[true; 4]; 10];
-    let still = Reference { height: 0.32, vel_x: 0.0, vel_y: 0.0, yaw_rate: 0.0 };
+    let still = Reference {
+        height: 0.32,
+        vel_x: 0.0,
+        vel_y: 0.0,
+        yaw_rate: 0.0,
+    };
     let mut mpc = Mpc::new(robot.clone(), MpcConfig::paper());
-    let low = mpc.solve(&MpcProblem { state, feet, contacts: &contacts, mu: 0.6, reference: still });
+    let low = mpc.solve(&MpcProblem {
+        state,
+        feet,
+        contacts: &contacts,
+        mu: 0.6,
+        reference: still,
+    });
     state.pos.z = 0.34;
-    let high = mpc.solve(&MpcProblem { state, feet, contacts: &contacts, mu: 0.6, reference: still });
+    let high = mpc.solve(&MpcProblem {
+        state,
+        feet,
+        contacts: &contacts,
+        mu: 0.6,
+        reference: still,
+    });
     let w = robot.mass * GRAVITY;
     let sum = |s: &rsnet::quadruped::mpc::MpcSolution| s.forces[0].iter().map(|f| f.z).sum::<f64>();
     assert!(sum(&low) > w, "2 cm low: {} <= weight {w}", sum(&low));
     assert!(sum(&high) < w, "2 cm high: {} >= weight {w}", sum(&high));
     // Symmetric stance and task: four equal normal forces, no tangential force.
     for f in &low.forces[0] {
-        assert!((f.z - low.forces[0][0].z).abs() < 1e-3 * w && f.xy().norm() < 1e-3 * w, "{f:?}");
+        assert!(
+            (f.z - low.forces[0][0].z).abs() < 1e-3 * w && f.xy().norm() < 1e-3 * w,
+            "{f:?}"
+        );
     }
 }
 
@@ -124,7 +175,10 @@ fn discretisation_matches_the_closed_form_of_a_constant_force() {
         for leg in 0..4 {
             let c = 3 * leg + i;
             assert!((bd[(9 + i, c)] - dt / m).abs() < 1e-12, "v row {i}");
-            assert!((bd[(3 + i, c)] - 0.5 * dt * dt / m).abs() < 1e-12, "p row {i}");
+            assert!(
+                (bd[(3 + i, c)] - 0.5 * dt * dt / m).abs() < 1e-12,
+                "p row {i}"
+            );
         }
     }
     // Gravity through the 13th state.
@@ -153,12 +207,19 @@ fn failed_solves_fall_back_to_the_previous_plan_without_panicking() {
     let good = mpc.solve(&ex.problem(0.5));
     let fb = mpc.solve(&ex.problem(f64::NAN));
     for leg in 0..4 {
-        let want = if ex.contacts[0][leg] { good.forces[1][leg] } else { Vector3::zeros() };
+        let want = if ex.contacts[0][leg] {
+            good.forces[1][leg]
+        } else {
+            Vector3::zeros()
+        };
         assert_eq!(fb.forces[0][leg], want, "leg {leg}");
     }
     // No stance foot anywhere, a non-finite state: reported, not panicking.
     let air = [[false; 4]; 10];
-    let sol = mpc.solve(&MpcProblem { contacts: &air, ..ex.problem(0.5) });
+    let sol = mpc.solve(&MpcProblem {
+        contacts: &air,
+        ..ex.problem(0.5)
+    });
     assert!(matches!(sol.status, SolveStatus::Failed(_)));
     let mut nan = ex.problem(0.5);
     nan.state.vel.x = f64::INFINITY;

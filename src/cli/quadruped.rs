@@ -183,7 +183,9 @@ fn check_mu(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 && v <= 2.0 {
         Ok(())
     } else {
-        Err(Error::Input(format!("--{name} must be in (0, 2] (got {v})")))
+        Err(Error::Input(format!(
+            "--{name} must be in (0, 2] (got {v})"
+        )))
     }
 }
 
@@ -191,7 +193,9 @@ fn check_duration(v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 && v <= 600.0 {
         Ok(())
     } else {
-        Err(Error::Input(format!("--duration must be in (0, 600] s (got {v})")))
+        Err(Error::Input(format!(
+            "--duration must be in (0, 600] s (got {v})"
+        )))
     }
 }
 
@@ -216,7 +220,8 @@ fn run_one(a: RunArgs) -> Result<()> {
         (None, Some(m)) => m,
         (None, None) => {
             return Err(Error::Input(
-                "give --terrain CLASS or --mu-true M (the ground's true friction coefficient)".into(),
+                "give --terrain CLASS or --mu-true M (the ground's true friction coefficient)"
+                    .into(),
             ))
         }
     };
@@ -247,7 +252,10 @@ fn run_one(a: RunArgs) -> Result<()> {
         let mut m = f64::INFINITY;
         for i in 0..out.len() {
             let f = out.friction(i).ok_or_else(|| {
-                Error::Input(format!("weights {}: no friction head", engine.weights().origin))
+                Error::Input(format!(
+                    "weights {}: no friction head",
+                    engine.weights().origin
+                ))
             })?;
             m = m.min(f as f64);
         }
@@ -271,22 +279,44 @@ fn run_one(a: RunArgs) -> Result<()> {
         let title = format!(
             "Trot on {} (true μ {mu_true:.3}), {name}: {}",
             a.terrain.as_deref().unwrap_or("ground"),
-            if r.success { "walks".to_string() } else { format!("falls at {:.2} s", r.fell_at_s.unwrap_or(0.0)) }
+            if r.success {
+                "walks".to_string()
+            } else {
+                format!("falls at {:.2} s", r.fell_at_s.unwrap_or(0.0))
+            }
         );
         let tr = r.trace.as_ref().expect("trace recorded");
-        plot::traces_png(p, &title, &[(name.as_str(), tr)], Some(mu_true), (0.32, 0.5))?;
+        let colour = match a.controller {
+            ControllerArg::Fixed => 0,
+            ControllerArg::Estimated => 1,
+            ControllerArg::Oracle => 2,
+        };
+        plot::traces_png(
+            p,
+            &title,
+            &[(name.as_str(), colour, tr)],
+            Some(mu_true),
+            (0.32, 0.5),
+        )?;
         eprintln!("rsnet: wrote {}", p.display());
     }
     if a.json {
         let mut v = serde_json::to_value(&r).map_err(|e| Error::Other(e.to_string()))?;
         let o = v.as_object_mut().expect("struct serialises to an object");
-        o.insert("controller".into(), format!("{:?}", a.controller).to_lowercase().into());
+        o.insert(
+            "controller".into(),
+            format!("{:?}", a.controller).to_lowercase().into(),
+        );
         o.insert("cone".into(), Cone::from(a.cone).name().into());
         o.insert("terrain".into(), a.terrain.clone().into());
         o.insert("mu_hat".into(), mu_hat.into());
         o.insert(
             "images".into(),
-            images.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().into(),
+            images
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .into(),
         );
         println!("{v}");
     } else {
@@ -296,7 +326,11 @@ fn run_one(a: RunArgs) -> Result<()> {
 }
 
 fn known_classes() -> String {
-    montecarlo::BUILTIN_MU.iter().map(|c| c.0).collect::<Vec<_>>().join(", ")
+    montecarlo::BUILTIN_MU
+        .iter()
+        .map(|c| c.0)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn print_one(r: &EpisodeResult) {
@@ -329,10 +363,16 @@ pub fn run_mc(a: McArgs) -> Result<()> {
     check_mu("mu-fixed", a.mu_fixed)?;
     check_duration(a.duration)?;
     if a.episodes == 0 || a.episodes > 1_000_000 {
-        return Err(Error::Input(format!("--episodes must be in 1..=1000000 (got {})", a.episodes)));
+        return Err(Error::Input(format!(
+            "--episodes must be in 1..=1000000 (got {})",
+            a.episodes
+        )));
     }
     if !(a.spread.is_finite() && (0.0..=1.0).contains(&a.spread)) {
-        return Err(Error::Input(format!("--spread must be in [0, 1] (got {})", a.spread)));
+        return Err(Error::Input(format!(
+            "--spread must be in [0, 1] (got {})",
+            a.spread
+        )));
     }
     let ds = Dataset::open(&a.data)?;
     let mut classes = montecarlo::classes_from_dataset(&ds, &["val", "heldout"]);
@@ -350,7 +390,11 @@ pub fn run_mc(a: McArgs) -> Result<()> {
                 None => match montecarlo::builtin_mu(t) {
                     Some(mu) => {
                         eprintln!("rsnet: class {t}: no patches in {}, μ {mu} from the built-in table; only the fixed and oracle controllers walk it", a.data.display());
-                        chosen.push(TerrainClass { name: t.clone(), mu, patches: vec![] })
+                        chosen.push(TerrainClass {
+                            name: t.clone(),
+                            mu,
+                            patches: vec![],
+                        })
                     }
                     None => {
                         return Err(Error::Input(format!(
@@ -368,7 +412,10 @@ pub fn run_mc(a: McArgs) -> Result<()> {
     let mut weights_origin = None;
     if specs.iter().any(|s| s.patch.is_some()) {
         let mut engine = cpu_engine(&a.weights)?;
-        weights_origin = Some((engine.weights().origin.clone(), engine.weights().meta.trained));
+        weights_origin = Some((
+            engine.weights().origin.clone(),
+            engine.weights().meta.trained,
+        ));
         eprintln!("rsnet: estimating μ̂ for the episodes' patches on the CPU");
         montecarlo::estimate_mu(&mut engine, &mut specs, 16)?;
     }
@@ -433,7 +480,13 @@ fn print_table(r: &montecarlo::Report, mu_fixed: f64, wall: f64, jobs: usize) {
         "{} episodes × controllers ({jobs} simulations) in {wall:.1} s",
         r.episodes
     );
-    println!("{:<28} {:>10} {:>10} {:>10}", "metric", format!("fixed {mu_fixed}"), "estimated", "oracle");
+    println!(
+        "{:<28} {:>10} {:>10} {:>10}",
+        "metric",
+        format!("fixed {mu_fixed}"),
+        "estimated",
+        "oracle"
+    );
     let row = |name: &str, f: &dyn Fn(&montecarlo::ControllerSummary) -> String| {
         println!(
             "{:<28} {:>10} {:>10} {:>10}",
@@ -443,21 +496,39 @@ fn print_table(r: &montecarlo::Report, mu_fixed: f64, wall: f64, jobs: usize) {
             f(&r.oracle)
         );
     };
-    row("success rate (%)", &|s| format!("{:.1}", 100.0 * s.success_rate));
-    row("slippage ratio |f_t|/f_n", &|s| format!("{:.3}", s.slippage_ratio));
-    row("tracking cost (÷ oracle)", &|s| format!("{:.2}±{:.2}", s.tracking_cost, s.tracking_cost_std));
-    row("effort cost (÷ oracle)", &|s| format!("{:.2}±{:.2}", s.effort_cost, s.effort_cost_std));
+    row("success rate (%)", &|s| {
+        format!("{:.1}", 100.0 * s.success_rate)
+    });
+    row("slippage ratio |f_t|/f_n", &|s| {
+        format!("{:.3}", s.slippage_ratio)
+    });
+    row("feet sliding (% of contacts)", &|s| {
+        format!("{:.1}", 100.0 * s.slip_fraction)
+    });
+    row("tracking cost (÷ oracle)", &|s| {
+        format!("{:.2}±{:.2}", s.tracking_cost, s.tracking_cost_std)
+    });
+    row("effort cost (÷ oracle)", &|s| {
+        format!("{:.2}±{:.2}", s.effort_cost, s.effort_cost_std)
+    });
     row("MPC solve failures", &|s| format!("{}", s.solver_failures));
-    println!("{:<14} {:>6} {:>5} {:>8} {:>8} {:>9} {:>8}", "class", "μ", "n", "μ̂ mean", "fixed %", "estim. %", "oracle %");
+    println!(
+        "{:<14} {:>6} {:>5} {:>8} {:>8} {:>9} {:>8}",
+        "class", "μ", "n", "μ̂ mean", "fixed %", "estim. %", "oracle %"
+    );
     for c in &r.classes {
         println!(
             "{:<14} {:>6.2} {:>5} {:>8} {:>8.1} {:>9} {:>8.1}",
             c.class,
             c.mu_class,
             c.episodes,
-            c.mu_hat_mean.map(|m| format!("{m:.3}")).unwrap_or_else(|| "n/a".into()),
+            c.mu_hat_mean
+                .map(|m| format!("{m:.3}"))
+                .unwrap_or_else(|| "n/a".into()),
             100.0 * c.fixed,
-            c.estimated.map(|e| format!("{:.1}", 100.0 * e)).unwrap_or_else(|| "n/a".into()),
+            c.estimated
+                .map(|e| format!("{:.1}", 100.0 * e))
+                .unwrap_or_else(|| "n/a".into()),
             100.0 * c.oracle
         );
     }
@@ -465,33 +536,45 @@ fn print_table(r: &montecarlo::Report, mu_fixed: f64, wall: f64, jobs: usize) {
 
 /// Re-runs one episode of `o` with traces for each controller and plots them.
 fn plot_outcome(path: &Path, title: &str, o: &montecarlo::Outcome, cfg: &McConfig) -> Result<()> {
-    let mut runs: Vec<(String, EpisodeResult)> = Vec::new();
-    let mut add = |name: String, mu_used: f64| {
+    let mut runs: Vec<(String, usize, EpisodeResult)> = Vec::new();
+    let mut add = |name: String, colour: usize, mu_used: f64| {
         let mut e = EpisodeConfig::paper(o.spec.mu_true, mu_used);
         e.cone = cfg.cone;
         e.friction = cfg.friction;
         e.duration_s = cfg.duration_s;
         e.seed = o.spec.seed;
         e.record_trace = true;
-        runs.push((name, run_episode(&e)));
+        runs.push((name, colour, run_episode(&e)));
     };
-    add(format!("fixed μ = {}", cfg.mu_fixed), cfg.mu_fixed);
+    add(format!("fixed μ = {}", cfg.mu_fixed), 0, cfg.mu_fixed);
     if let Some(h) = o.spec.mu_hat {
-        add(format!("estimated μ̂ = {h:.3}"), h);
+        add(format!("estimated (network) μ = {h:.3}"), 1, h);
     }
-    add(format!("oracle μ = {:.3}", o.spec.mu_true), o.spec.mu_true);
-    let series: Vec<(&str, &crate::quadruped::episode::Trace)> = runs
+    add(
+        format!("oracle μ = {:.3}", o.spec.mu_true),
+        2,
+        o.spec.mu_true,
+    );
+    let series: Vec<(&str, usize, &crate::quadruped::episode::Trace)> = runs
         .iter()
-        .map(|(n, r)| (n.as_str(), r.trace.as_ref().expect("trace recorded")))
+        .map(|(n, c, r)| (n.as_str(), *c, r.trace.as_ref().expect("trace recorded")))
         .collect();
     plot::traces_png(path, title, &series, Some(o.spec.mu_true), (0.32, 0.5))?;
     eprintln!("rsnet: wrote {}", path.display());
     Ok(())
 }
 
-fn mc_plots(dir: &Path, outcomes: &[montecarlo::Outcome], report: &montecarlo::Report, cfg: &McConfig) -> Result<()> {
+fn mc_plots(
+    dir: &Path,
+    outcomes: &[montecarlo::Outcome],
+    report: &montecarlo::Report,
+    cfg: &McConfig,
+) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    if let Some(low) = outcomes.iter().min_by(|a, b| a.spec.mu_class.total_cmp(&b.spec.mu_class)) {
+    if let Some(low) = outcomes
+        .iter()
+        .min_by(|a, b| a.spec.mu_class.total_cmp(&b.spec.mu_class))
+    {
         let title = format!(
             "CoM on {} (class μ {:.2}, true μ {:.3}), episode {}",
             low.spec.class, low.spec.mu_class, low.spec.mu_true, low.spec.index
@@ -501,7 +584,10 @@ fn mc_plots(dir: &Path, outcomes: &[montecarlo::Outcome], report: &montecarlo::R
     let p = dir.join("success_by_class.png");
     plot::class_success_png(&p, report, cfg.mu_fixed)?;
     eprintln!("rsnet: wrote {}", p.display());
-    if let Some(f) = outcomes.iter().find(|o| o.estimated.as_ref().is_some_and(|e| !e.success)) {
+    if let Some(f) = outcomes
+        .iter()
+        .find(|o| o.estimated.as_ref().is_some_and(|e| !e.success))
+    {
         let title = format!(
             "A failed estimated episode: {} {}, true μ {:.3}, μ̂ {:.3}",
             f.spec.class,
@@ -533,7 +619,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         let t0 = std::time::Instant::now();
         let qp = mpc.build(&problem).map_err(Error::Other)?;
         let t1 = std::time::Instant::now();
-        let r = qp.solve(cfg.fast_solver).map_err(|e| Error::Other(format!("bench problem: {e}")))?;
+        let r = qp
+            .solve(cfg.fast_solver)
+            .map_err(|e| Error::Other(format!("bench problem: {e}")))?;
         let t2 = std::time::Instant::now();
         std::hint::black_box(r);
         variables = qp.variables();
@@ -546,7 +634,11 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "rsnet bench mpc: {} cone, μ {}, {variables} force variables, {} settings, {} solves",
         Cone::from(a.cone).name(),
         a.mu,
-        if a.default_settings { "Clarabel default" } else { "fast (no equilibration, no iterative refinement)" },
+        if a.default_settings {
+            "Clarabel default"
+        } else {
+            "fast (no equilibration, no iterative refinement)"
+        },
         a.iters
     );
     #[derive(serde::Serialize)]
@@ -572,6 +664,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         p99_ms: quantile(&solve, 0.99),
         build_ms: quantile(&build, 0.5),
     };
-    println!("{}", serde_json::to_string(&out).map_err(|e| Error::Other(e.to_string()))?);
+    println!(
+        "{}",
+        serde_json::to_string(&out).map_err(|e| Error::Other(e.to_string()))?
+    );
     Ok(())
 }

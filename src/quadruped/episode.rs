@@ -135,7 +135,8 @@ pub fn run_episode(cfg: &EpisodeConfig) -> EpisodeResult {
     let reference = ctl_cfg.reference;
     let mut sim = Sim::standing(robot.clone(), params, robot.stand_height);
     // A seeded small perturbation, so episodes differ: body velocity and spin.
-    let n = |i: u32| normal_f32(hash4(cfg.seed, 0x51a7, i, 0), hash4(cfg.seed, 0x51a7, i, 1)) as f64;
+    let n =
+        |i: u32| normal_f32(hash4(cfg.seed, 0x51a7, i, 0), hash4(cfg.seed, 0x51a7, i, 1)) as f64;
     sim.body.vel = Vector3::new(0.05 * n(0), 0.05 * n(1), 0.0);
     sim.body.ang_mom = robot.inertia * Vector3::new(0.1 * n(2), 0.1 * n(3), 0.1 * n(4));
     let mut ctl = Controller::new(robot, ctl_cfg);
@@ -194,7 +195,9 @@ pub fn run_episode(cfg: &EpisodeConfig) -> EpisodeResult {
             GRAVITY,
         ];
         let x = s.to_x(GRAVITY);
-        track_sum += (0..13).map(|i| weights[i] * (x[i] - xr[i]).powi(2)).sum::<f64>();
+        track_sum += (0..13)
+            .map(|i| weights[i] * (x[i] - xr[i]).powi(2))
+            .sum::<f64>();
         effort_sum += effort;
         vx_sum += s.vel.x;
         min_z = min_z.min(s.pos.z);
@@ -215,7 +218,8 @@ pub fn run_episode(cfg: &EpisodeConfig) -> EpisodeResult {
                 tr.t.push(sim.t);
                 tr.com_z.push(s.pos.z);
                 tr.vel_x.push(s.vel.x);
-                tr.slip_ratio.push(if rn > 0 { rs / rn as f64 } else { f64::NAN });
+                tr.slip_ratio
+                    .push(if rn > 0 { rs / rn as f64 } else { f64::NAN });
             }
         }
         if fell_at.is_none() && s.pos.z < FALL_HEIGHT {
@@ -234,8 +238,16 @@ pub fn run_episode(cfg: &EpisodeConfig) -> EpisodeResult {
         mean_forward_velocity_mps: vx_sum / nd,
         mu_true: cfg.mu_true,
         mu_used: cfg.mu_used,
-        slippage_ratio: if slip_n > 0 { slip_sum / slip_n as f64 } else { 0.0 },
-        slip_fraction: if slip_n > 0 { slid_n as f64 / slip_n as f64 } else { 0.0 },
+        slippage_ratio: if slip_n > 0 {
+            slip_sum / slip_n as f64
+        } else {
+            0.0
+        },
+        slip_fraction: if slip_n > 0 {
+            slid_n as f64 / slip_n as f64
+        } else {
+            0.0
+        },
         tracking_cost: track_sum / nd,
         effort_cost: effort_sum / nd,
         solves: solve_ms.len(),

@@ -36,7 +36,11 @@ pub const BUILTIN_MU: &[(&str, f64, &str)] = &[
     ("mulch", 0.55, "assumption (data/README.md)"),
     ("carpet", 0.30, "EF-Net lookup carpet 0.3"),
     ("ice", 0.10, "EF-Net lookup ice 0.1"),
-    ("oiled_plate", 0.05, "assumption: lubricated metal, low end of 0.05-0.1"),
+    (
+        "oiled_plate",
+        0.05,
+        "assumption: lubricated metal, low end of 0.05-0.1",
+    ),
 ];
 
 /// The built-in μ of `class`, if the table has it.
@@ -97,17 +101,24 @@ pub struct EpisodeSpec {
 }
 
 /// Samples `n` episodes over `classes` with seed `seed` and relative μ spread `spread`.
-pub fn sample_episodes(classes: &[TerrainClass], n: usize, seed: u32, spread: f64) -> Vec<EpisodeSpec> {
+pub fn sample_episodes(
+    classes: &[TerrainClass],
+    n: usize,
+    seed: u32,
+    spread: f64,
+) -> Vec<EpisodeSpec> {
     if classes.is_empty() {
         return Vec::new();
     }
     (0..n)
         .map(|i| {
             let h = |k: u32| hash4(seed, 0x3c7a, i as u32, k);
-            let c = &classes[(unit_f32(h(0)) as f64 * classes.len() as f64) as usize % classes.len()];
+            let c =
+                &classes[(unit_f32(h(0)) as f64 * classes.len() as f64) as usize % classes.len()];
             let patch = (!c.patches.is_empty()).then(|| {
-                c.patches[(unit_f32(h(1)) as f64 * c.patches.len() as f64) as usize % c.patches.len()]
-                    .clone()
+                c.patches
+                    [(unit_f32(h(1)) as f64 * c.patches.len() as f64) as usize % c.patches.len()]
+                .clone()
             });
             let z = normal_f32(h(2), h(3)) as f64;
             let mu_true = (c.mu * (1.0 + spread * z)).clamp(MU_RANGE.0, MU_RANGE.1);
@@ -132,7 +143,10 @@ pub fn estimate_mu(engine: &mut Engine, specs: &mut [EpisodeSpec], batch: usize)
     files.dedup();
     let mut mu = std::collections::HashMap::new();
     for chunk in files.chunks(batch.max(1)) {
-        let imgs = chunk.iter().map(|f| load_image(f)).collect::<Result<Vec<_>>>()?;
+        let imgs = chunk
+            .iter()
+            .map(|f| load_image(f))
+            .collect::<Result<Vec<_>>>()?;
         let out = engine.run_images(&imgs)?;
         for (j, f) in chunk.iter().enumerate() {
             let m = out.friction(j).ok_or_else(|| {
@@ -256,7 +270,10 @@ fn mean_std(v: &[f64]) -> MeanStd {
     let n = v.len() as f64;
     let mean = v.iter().sum::<f64>() / n;
     let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    MeanStd { mean, std: var.sqrt() }
+    MeanStd {
+        mean,
+        std: var.sqrt(),
+    }
 }
 
 /// One controller's row of the table.
@@ -268,6 +285,8 @@ pub struct ControllerSummary {
     pub success_rate: f64,
     /// Mean of the episodes' slippage ratios.
     pub slippage_ratio: f64,
+    /// Mean of the episodes' fractions of foot-contact steps in which a foot slid.
+    pub slip_fraction: f64,
     /// Tracking cost normalised by the oracle's on the same episode, mean.
     pub tracking_cost: f64,
     /// … and its standard deviation.
@@ -283,13 +302,20 @@ pub struct ControllerSummary {
 fn summarise_one(pairs: &[(&EpisodeResult, &EpisodeResult)]) -> ControllerSummary {
     let n = pairs.len().max(1) as f64;
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 1.0 };
-    let track: Vec<f64> = pairs.iter().map(|(r, o)| ratio(r.tracking_cost, o.tracking_cost)).collect();
-    let effort: Vec<f64> = pairs.iter().map(|(r, o)| ratio(r.effort_cost, o.effort_cost)).collect();
+    let track: Vec<f64> = pairs
+        .iter()
+        .map(|(r, o)| ratio(r.tracking_cost, o.tracking_cost))
+        .collect();
+    let effort: Vec<f64> = pairs
+        .iter()
+        .map(|(r, o)| ratio(r.effort_cost, o.effort_cost))
+        .collect();
     let (t, e) = (mean_std(&track), mean_std(&effort));
     ControllerSummary {
         episodes: pairs.len(),
         success_rate: pairs.iter().filter(|(r, _)| r.success).count() as f64 / n,
         slippage_ratio: pairs.iter().map(|(r, _)| r.slippage_ratio).sum::<f64>() / n,
+        slip_fraction: pairs.iter().map(|(r, _)| r.slip_fraction).sum::<f64>() / n,
         tracking_cost: t.mean,
         tracking_cost_std: t.std,
         effort_cost: e.mean,
@@ -346,18 +372,22 @@ pub fn summarise(outcomes: &[Outcome]) -> Report {
             names.push(o.spec.class.clone());
         }
     }
-    let rate = |v: &[&EpisodeResult]| v.iter().filter(|r| r.success).count() as f64 / v.len().max(1) as f64;
+    let rate = |v: &[&EpisodeResult]| {
+        v.iter().filter(|r| r.success).count() as f64 / v.len().max(1) as f64
+    };
     let classes = names
         .into_iter()
         .map(|name| {
             let of: Vec<&Outcome> = outcomes.iter().filter(|o| o.spec.class == name).collect();
-            let ests: Vec<&EpisodeResult> = of.iter().filter_map(|o| o.estimated.as_ref()).collect();
+            let ests: Vec<&EpisodeResult> =
+                of.iter().filter_map(|o| o.estimated.as_ref()).collect();
             let hats: Vec<f64> = of.iter().filter_map(|o| o.spec.mu_hat).collect();
             ClassSummary {
                 class: name,
                 mu_class: of[0].spec.mu_class,
                 episodes: of.len(),
-                mu_hat_mean: (!hats.is_empty()).then(|| hats.iter().sum::<f64>() / hats.len() as f64),
+                mu_hat_mean: (!hats.is_empty())
+                    .then(|| hats.iter().sum::<f64>() / hats.len() as f64),
                 fixed: rate(&of.iter().map(|o| &o.fixed).collect::<Vec<_>>()),
                 estimated: (!ests.is_empty()).then(|| rate(&ests)),
                 oracle: rate(&of.iter().map(|o| &o.oracle).collect::<Vec<_>>()),

@@ -10,9 +10,7 @@
 
 use super::model::{BodyState, Robot, GRAVITY, PAPER_FORCE_WEIGHT};
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, Vector3};
 use std::time::Instant;
 
@@ -178,8 +176,8 @@ impl Qp {
         }
         let mut forces = vec![[Vector3::zeros(); 4]; self.horizon];
         for (bi, &(k, leg)) in self.blocks.iter().enumerate() {
-            forces[k][leg] = Vector3::new(sol.x[3 * bi], sol.x[3 * bi + 1], sol.x[3 * bi + 2])
-                * self.scale;
+            forces[k][leg] =
+                Vector3::new(sol.x[3 * bi], sol.x[3 * bi + 1], sol.x[3 * bi + 2]) * self.scale;
         }
         Ok((forces, sol.iterations))
     }
@@ -265,7 +263,10 @@ impl Mpc {
     pub fn build(&self, p: &MpcProblem) -> Result<Qp, String> {
         let (h, dt) = (self.cfg.horizon, self.cfg.dt);
         if !(p.mu.is_finite() && p.mu > 0.0) {
-            return Err(format!("friction coefficient {} is not a positive number", p.mu));
+            return Err(format!(
+                "friction coefficient {} is not a positive number",
+                p.mu
+            ));
         }
         if p.contacts.is_empty() {
             return Err("empty contact schedule".into());
@@ -344,7 +345,8 @@ impl Mpc {
         }
         colptr.push(rowval.len());
         let pm = CscMatrix::new(nv, nv, colptr, rowval, nzval);
-        let (a, b, cones) = constraints(blocks.len(), p.mu, self.robot.f_max / scale, self.cfg.cone);
+        let (a, b, cones) =
+            constraints(blocks.len(), p.mu, self.robot.f_max / scale, self.cfg.cone);
         Ok(Qp {
             p: pm,
             q,
@@ -502,11 +504,19 @@ impl ExampleProblem {
             omega: Vector3::new(0.05, -0.1, 0.0),
             vel: Vector3::new(0.4, 0.02, -0.01),
         };
-        let feet = robot.stance_feet_body().map(|f| Vector3::new(f.x, f.y, 0.0) + Vector3::new(state.pos.x, state.pos.y, 0.0));
+        let feet = robot
+            .stance_feet_body()
+            .map(|f| Vector3::new(f.x, f.y, 0.0) + Vector3::new(state.pos.x, state.pos.y, 0.0));
         let a = [true, false, false, true];
         let b = [false, true, true, false];
-        let contacts = (0..horizon).map(|k| if (k / 2) % 2 == 0 { a } else { b }).collect();
-        ExampleProblem { state, feet, contacts }
+        let contacts = (0..horizon)
+            .map(|k| if (k / 2) % 2 == 0 { a } else { b })
+            .collect();
+        ExampleProblem {
+            state,
+            feet,
+            contacts,
+        }
     }
 
     /// The MPC problem with friction `mu` and the paper's task.

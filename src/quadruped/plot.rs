@@ -19,12 +19,13 @@ const COLOURS: [RGBColor; 4] = [
     RGBColor(148, 103, 189),
 ];
 
-/// Three stacked panels (CoM height, forward velocity, slip ratio) for each named trace;
+/// Three stacked panels (CoM height, forward velocity, slip ratio) for each named trace
+/// (name, colour index: 0 fixed, 1 estimated, 2 oracle, so the controllers keep their colours);
 /// `mu_true` draws the ground's μ on the slip panel. Written atomically as PNG.
 pub fn traces_png(
     path: &Path,
     title: &str,
-    series: &[(&str, &Trace)],
+    series: &[(&str, usize, &Trace)],
     mu_true: Option<f64>,
     reference: (f64, f64),
 ) -> Result<()> {
@@ -34,7 +35,7 @@ pub fn traces_png(
     let e = perr(path);
     let t_max = series
         .iter()
-        .filter_map(|(_, t)| t.t.last().copied())
+        .filter_map(|(_, _, t)| t.t.last().copied())
         .fold(1.0, f64::max);
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -47,13 +48,34 @@ pub fn traces_png(
         // The slip panel is scaled to what happened (and the true μ line).
         let slip_max = series
             .iter()
-            .flat_map(|(_, t)| t.slip_ratio.iter().copied())
+            .flat_map(|(_, _, t)| t.slip_ratio.iter().copied())
             .filter(|v| v.is_finite())
             .fold(mu_true.unwrap_or(0.0), f64::max);
         let spec: [(&str, Get, f64, f64, Option<f64>, &str); 3] = [
-            ("CoM height (m)", |t| &t.com_z, 0.0, 0.4, Some(reference.0), "reference height"),
-            ("forward velocity (m/s)", |t| &t.vel_x, -0.5, 1.0, Some(reference.1), "reference velocity"),
-            ("slip ratio |f_t|/f_n", |t| &t.slip_ratio, 0.0, (slip_max * 1.3).max(0.1), mu_true, "true μ"),
+            (
+                "CoM height (m)",
+                |t| &t.com_z,
+                0.0,
+                0.4,
+                Some(reference.0),
+                "reference height",
+            ),
+            (
+                "forward velocity (m/s)",
+                |t| &t.vel_x,
+                -0.5,
+                1.0,
+                Some(reference.1),
+                "reference velocity",
+            ),
+            (
+                "slip ratio |f_t|/f_n",
+                |t| &t.slip_ratio,
+                0.0,
+                (slip_max * 1.3).max(0.1),
+                mu_true,
+                "true μ",
+            ),
         ];
         for (pi, (panel, (ylab, get, y0, y1, line, line_name))) in
             panels.iter().zip(spec).enumerate()
@@ -70,24 +92,28 @@ pub fn traces_png(
                 .y_desc(ylab)
                 .draw()
                 .map_err(|x| e(x.to_string()))?;
-            for (i, (name, tr)) in series.iter().enumerate() {
-                let c = COLOURS[i % COLOURS.len()];
-                let pts: Vec<(f64, f64)> = tr
-                    .t
-                    .iter()
-                    .zip(get(tr))
-                    .filter(|(_, v)| v.is_finite())
-                    .map(|(&t, &v)| (t, v.clamp(y0, y1)))
-                    .collect();
+            for (name, ci, tr) in series.iter() {
+                let c = COLOURS[ci % COLOURS.len()];
+                let pts: Vec<(f64, f64)> =
+                    tr.t.iter()
+                        .zip(get(tr))
+                        .filter(|(_, v)| v.is_finite())
+                        .map(|(&t, &v)| (t, v.clamp(y0, y1)))
+                        .collect();
                 chart
                     .draw_series(LineSeries::new(pts, c.stroke_width(2)))
                     .map_err(|x| e(x.to_string()))?
                     .label(*name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
             }
             if let Some(v) = line {
                 chart
-                    .draw_series(LineSeries::new(vec![(0.0, v), (t_max, v)], BLACK.stroke_width(1)))
+                    .draw_series(LineSeries::new(
+                        vec![(0.0, v), (t_max, v)],
+                        BLACK.stroke_width(1),
+                    ))
                     .map_err(|x| e(x.to_string()))?
                     .label(format!("{line_name} {v:.2}"))
                     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
@@ -101,7 +127,9 @@ pub fn traces_png(
                     ))
                     .map_err(|x| e(x.to_string()))?
                     .label("fall threshold 0.25 m")
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(120, 120, 120)));
+                    .legend(|(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(120, 120, 120))
+                    });
             }
             chart
                 .configure_series_labels()
@@ -128,38 +156,55 @@ pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                format!("Success rate per terrain class ({} episodes)", report.episodes),
+                format!(
+                    "Success rate per terrain class ({} episodes)",
+                    report.episodes
+                ),
                 ("sans-serif", 20),
             )
             .margin(12)
             .x_label_area_size(50)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n as f64, 0.0..110.0)
+            .build_cartesian_2d(0.0..n as f64, 0.0..145.0)
             .map_err(|x| e(x.to_string()))?;
-        let names: Vec<String> = report
+        let names: Vec<(String, String)> = report
             .classes
             .iter()
-            .map(|c| format!("{} (μ {:.2})", c.class, c.mu_class))
+            .map(|c| (c.class.clone(), format!("μ {:.2}", c.mu_class)))
             .collect();
         chart
             .configure_mesh()
             .disable_x_mesh()
-            .x_labels(n)
-            .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                if (x - i as f64 - 0.5).abs() < 0.01 {
-                    names.get(i).cloned().unwrap_or_default()
+            .x_labels(0)
+            .x_desc("terrain class (class μ)")
+            .y_desc("success rate (%)")
+            .y_label_formatter(&|v| {
+                if *v <= 100.0 {
+                    format!("{v:.0}")
                 } else {
                     String::new()
                 }
             })
-            .x_desc("terrain class (class μ)")
-            .y_desc("success rate (%)")
             .draw()
             .map_err(|x| e(x.to_string()))?;
-        let groups: [(String, Box<dyn Fn(&super::montecarlo::ClassSummary) -> Option<f64>>); 3] = [
+        // Class names above their groups (the axis has no ticks of its own for them).
+        chart
+            .draw_series(names.iter().enumerate().flat_map(|(i, (name, mu))| {
+                [
+                    Text::new(name.clone(), (i as f64 + 0.08, 118.0), ("sans-serif", 13)),
+                    Text::new(mu.clone(), (i as f64 + 0.08, 111.0), ("sans-serif", 13)),
+                ]
+            }))
+            .map_err(|x| e(x.to_string()))?;
+        let groups: [(
+            String,
+            Box<dyn Fn(&super::montecarlo::ClassSummary) -> Option<f64>>,
+        ); 3] = [
             (format!("fixed μ = {mu_fixed}"), Box::new(|c| Some(c.fixed))),
-            ("estimated μ̂ (network)".to_string(), Box::new(|c| c.estimated)),
+            (
+                "estimated (network μ)".to_string(),
+                Box::new(|c| c.estimated),
+            ),
             ("oracle (true μ)".to_string(), Box::new(|c| Some(c.oracle))),
         ];
         for (gi, (name, get)) in groups.iter().enumerate() {
@@ -174,6 +219,21 @@ pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<
                     Some(Rectangle::new([(x0, 0.0), (x0 + 0.25, v)], col.filled()))
                 })
                 .collect();
+            // The value over each bar (a 0 % bar is otherwise invisible; n/a: no patch).
+            let values: Vec<_> = report
+                .classes
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    let x0 = i as f64 + 0.1 + 0.27 * gi as f64;
+                    let (txt, v) = match get(c) {
+                        Some(v) => (format!("{:.0}", v * 100.0), v * 100.0),
+                        None => ("n/a".to_string(), 0.0),
+                    };
+                    Text::new(txt, (x0 + 0.05, v + 4.0), ("sans-serif", 12))
+                })
+                .collect();
+            chart.draw_series(values).map_err(|x| e(x.to_string()))?;
             chart
                 .draw_series(bars)
                 .map_err(|x| e(x.to_string()))?
@@ -182,7 +242,7 @@ pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::UpperMiddle)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()

@@ -162,7 +162,10 @@ impl Sim {
             ground_force: Vector3::new(0.0, 0.0, w),
             slipped: false,
         });
-        let inertia_inv = robot.inertia.try_inverse().unwrap_or_else(Matrix3::identity);
+        let inertia_inv = robot
+            .inertia
+            .try_inverse()
+            .unwrap_or_else(Matrix3::identity);
         Sim {
             robot,
             params,
@@ -271,9 +274,7 @@ impl Sim {
         let over = len - self.robot.leg_reach;
         let mut f = match cmd {
             // A stretched leg is singular: it cannot push along the ground any more.
-            LegCommand::Stance { force } if over <= 0.0 => {
-                force + foot.vel * self.params.kd_stance
-            }
+            LegCommand::Stance { force } if over <= 0.0 => force + foot.vel * self.params.kd_stance,
             LegCommand::Stance { .. } | LegCommand::Limp => Vector3::zeros(),
             LegCommand::Swing { pos, vel } => {
                 let on_foot = self.params.kp_swing.component_mul(&(pos - foot.pos))
