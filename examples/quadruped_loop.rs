@@ -46,7 +46,7 @@ fn main() -> Result<(), rsnet::Error> {
             }
         }
         sim.step(&legs);
-        if (sim.t * 1000.0).round() as usize % 500 == 0 {
+        if ((sim.t * 1000.0).round() as usize).is_multiple_of(500) {
             let s = sim.body_state();
             println!(
                 "t = {:.1} s  CoM height {:.3} m  forward velocity {:.2} m/s",

@@ -136,7 +136,8 @@ pub fn sample_episodes(
 }
 
 /// Runs the network once over the distinct patches of `specs` (in batches of `batch`) and
-/// sets each episode's μ̂. An error when the weights have no friction head.
+/// sets each episode's μ̂, clamped to [`MU_RANGE`]. An error when the weights have no
+/// friction head.
 pub fn estimate_mu(engine: &mut Engine, specs: &mut [EpisodeSpec], batch: usize) -> Result<()> {
     let mut files: Vec<PathBuf> = specs.iter().filter_map(|s| s.patch.clone()).collect();
     files.sort();
@@ -155,7 +156,9 @@ pub fn estimate_mu(engine: &mut Engine, specs: &mut [EpisodeSpec], batch: usize)
                     engine.weights().origin
                 ))
             })?;
-            mu.insert(f.clone(), m as f64);
+            // The friction head is a regression: keep μ̂ in the paper's range (a μ ≤ 0
+            // would make every MPC solve fail).
+            mu.insert(f.clone(), (m as f64).clamp(MU_RANGE.0, MU_RANGE.1));
         }
     }
     for s in specs.iter_mut() {

@@ -14,6 +14,9 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, Vector3};
 use std::time::Instant;
 
+/// One force per foot (leg order), world frame, N.
+pub type FootForces = [Vector3<f64>; 4];
+
 /// The friction constraint's shape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Cone {
@@ -155,7 +158,7 @@ impl Qp {
     }
 
     /// Solves with Clarabel. Returns the forces per step and the iteration count, or why not.
-    pub fn solve(&self, fast: bool) -> Result<(Vec<[Vector3<f64>; 4]>, u32), String> {
+    pub fn solve(&self, fast: bool) -> Result<(Vec<FootForces>, u32), String> {
         let settings = DefaultSettings {
             verbose: false,
             equilibrate_enable: !fast,

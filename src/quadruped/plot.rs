@@ -51,7 +51,9 @@ pub fn traces_png(
             .flat_map(|(_, _, t)| t.slip_ratio.iter().copied())
             .filter(|v| v.is_finite())
             .fold(mu_true.unwrap_or(0.0), f64::max);
-        let spec: [(&str, Get, f64, f64, Option<f64>, &str); 3] = [
+        // (y label, values, y range, a horizontal line and its name).
+        type Panel<'a> = (&'a str, Get, f64, f64, Option<f64>, &'a str);
+        let spec: [Panel; 3] = [
             (
                 "CoM height (m)",
                 |t| &t.com_z,
@@ -196,10 +198,8 @@ pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<
                 ]
             }))
             .map_err(|x| e(x.to_string()))?;
-        let groups: [(
-            String,
-            Box<dyn Fn(&super::montecarlo::ClassSummary) -> Option<f64>>,
-        ); 3] = [
+        type Rate = Box<dyn Fn(&super::montecarlo::ClassSummary) -> Option<f64>>;
+        let groups: [(String, Rate); 3] = [
             (format!("fixed μ = {mu_fixed}"), Box::new(|c| Some(c.fixed))),
             (
                 "estimated (network μ)".to_string(),
