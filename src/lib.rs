@@ -9,7 +9,7 @@
 //! and its [`Outputs`]) · [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (the GPU
 //! runtime shared by network and planner, and the WGSL network backend) · [`engine`] (the
 //! API robot code calls) · [`perception`] (segments → terrain maps → ground grid) ·
-//! [`planner`] (cost maps and MPPI) · `cli` (the command-line tool).
+//! [`planner`] (cost maps and MPPI) · [`quadruped`] (friction-cone MPC, simulator, Monte Carlo) · `cli` (the command-line tool).
 //!
 //! Robot code needs only the re-exports below: [`Engine`] and its [`BatchOutputs`], the
 //! weights, and [`new_planner`] with [`Planner`], [`Plan`], [`PlannerConfig`], [`CostMap`],
@@ -36,6 +36,7 @@ pub mod planner;
 #[cfg(feature = "cli")]
 pub mod plot;
 pub mod preprocess;
+pub mod quadruped;
 pub mod rng;
 pub mod weights;
 

@@ -11,6 +11,8 @@ pub enum BenchCommand {
     Planner(crate::cli::plan::BenchArgs),
     /// One camera frame through perception (segment, crops + network, fusion, projection).
     Map(crate::cli::map::BenchArgs),
+    /// One quadruped MPC solve (condensed QP build and Clarabel solve, timed separately).
+    Mpc(crate::cli::quadruped::BenchArgs),
 }
 
 /// Runs the chosen benchmark.
@@ -19,5 +21,6 @@ pub fn run(cmd: BenchCommand) -> crate::Result<()> {
         BenchCommand::Network(a) => crate::cli::bench_network::run(a),
         BenchCommand::Planner(a) => crate::cli::plan::bench(a),
         BenchCommand::Map(a) => crate::cli::map::bench(a),
+        BenchCommand::Mpc(a) => crate::cli::quadruped::bench(a),
     }
 }
