@@ -62,8 +62,9 @@ fn trinary_scale_and_labels_modes() {
         (LETHAL, 0, UNKNOWN)
     );
     let m = CostMap::load(write(dir.path(), "s.yaml", &format!("{base}mode: scale\n"))).unwrap();
-    // p = 127/255 = 0.498 → 1 + (0.498 - 0.196)/(0.65 - 0.196)·251 = 168.
-    assert_eq!(m.get(2, 1), 168);
+    // map_server: p = 127/255 = 0.498 → rint((0.498 − 0.196)/(0.65 − 0.196)·100) = 67;
+    // costmap_2d's static layer: ⌊67/100 · 254⌋ = 170.
+    assert_eq!(m.get(2, 1), 170);
     png(dir.path(), "lab.png", 2, 1, |x, _| x as u8);
     let y = "image: lab.png\nresolution: 0.1\norigin: [0, 0, 0]\nmode: labels\nterrain_costs: [10, 200]\n";
     let m = CostMap::load(write(dir.path(), "l.yaml", y)).unwrap();

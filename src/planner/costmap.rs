@@ -4,22 +4,24 @@
 //!
 //! File format (YAML keys; `image`, `resolution`, `origin` are required):
 //! ```yaml
-//! image: map.png          # relative to the YAML file
+//! image: map.pgm          # relative to the YAML file
 //! resolution: 0.05        # metres per cell
 //! origin: [-5.0, -5.0, 0.0]  # pose of the lower-left cell's corner (yaw must be 0)
-//! mode: raw               # raw | trinary | scale | labels
+//! mode: trinary           # trinary | scale | raw (map_server's) | labels | costmap_2d (rsnet's)
 //! negate: 0
-//! occupied_thresh: 0.65   # trinary/scale: p > this is lethal
+//! occupied_thresh: 0.65   # trinary/scale: p > this is occupied
 //! free_thresh: 0.196      # trinary/scale: p < this is free
 //! terrain_costs: [0, 40, 200]  # labels: cost of each class id (pixel value)
 //! width: 200              # optional (rsnet writes them): checked against the image
 //! height: 100
 //! ```
-//! As in `map_server`, the image's top row is the map's highest y. `raw` stores the
-//! cost byte itself (what [`CostMap::save`] writes); `trinary`/`scale` read an occupancy
-//! image with p = (255 − pixel)/255 (or pixel/255 when `negate: 1`); `labels` reads class
-//! ids and maps them through `terrain_costs` ([`TerrainCostTable`]).
+//! As in `map_server`, the image's top row is the map's highest y. `trinary`, `scale` and
+//! `raw` are read exactly as map_server reads them into an OccupancyGrid, then turned into
+//! costs as costmap_2d's static layer does (see [`super::map_image`]). `costmap_2d` is rsnet's
+//! lossless format: the 8-bit grey pixel is the cost byte (what [`CostMap::save`] writes);
+//! `labels` reads class ids and maps them through `terrain_costs` ([`TerrainCostTable`]).
 
+pub use super::map_image::MapFormat;
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -237,10 +239,13 @@ impl CostMap {
             )));
         }
         let mode = doc.get_scalar("mode").unwrap_or("trinary").to_string();
-        let negate = doc
-            .get_scalar("negate")
-            .map_or(Ok(0.0), |_| doc.number("negate"));
-        let negate = negate.map_err(err)? != 0.0;
+        // map_server reads `negate` as an int, or failing that a bool.
+        let negate = match doc.get_scalar("negate") {
+            None => false,
+            Some(s) if s.eq_ignore_ascii_case("true") => true,
+            Some(s) if s.eq_ignore_ascii_case("false") => false,
+            Some(_) => doc.number("negate").map_err(err)? != 0.0,
+        };
         let img_path: PathBuf = {
             let p = Path::new(image);
             if p.is_absolute() {
@@ -249,14 +254,8 @@ impl CostMap {
                 yaml_path.parent().unwrap_or(Path::new(".")).join(p)
             }
         };
-        let bytes = std::fs::read(&img_path).map_err(|e| Error::io(&img_path, e))?;
-        let img = image::load_from_memory(&bytes)
-            .map_err(|e| Error::Image {
-                path: img_path.clone(),
-                msg: e.to_string(),
-            })?
-            .into_luma8();
-        let (w, h) = (img.width() as usize, img.height() as usize);
+        let img = super::map_image::read_map_image(&img_path)?;
+        let (w, h) = (img.width, img.height);
         for (key, have) in [("width", w), ("height", h)] {
             if doc.get_scalar(key).is_some() {
                 let want = doc.number(key).map_err(err)?;
@@ -285,80 +284,68 @@ impl CostMap {
             }
             Ok((occ, free))
         };
-        let convert: Box<dyn Fn(u8) -> Result<u8>> = match mode.as_str() {
-            "raw" => Box::new(Ok),
-            "labels" => {
-                let costs = doc.numbers("terrain_costs").map_err(err)?;
-                let mut table = Vec::with_capacity(costs.len());
-                for c in costs {
-                    if !(0.0..=255.0).contains(&c) || c.fract() != 0.0 {
-                        return Err(err(format!("terrain_costs entry {c} is not a u8")));
-                    }
-                    table.push(c as u8);
+        use super::map_image::{occupancy, occupancy_to_cost, MapMode, Thresholds};
+        // Image row 0 is the top of the map (highest y), as in map_server.
+        let mut put = |cells: &mut dyn FnMut(usize) -> Result<u8>| -> Result<()> {
+            for iy in 0..h {
+                for ix in 0..w {
+                    map.set(ix, iy, cells((h - 1 - iy) * w + ix)?);
                 }
-                let table = TerrainCostTable { costs: table };
-                Box::new(move |p| table.cost(p).map_err(|e| err(e.to_string())))
             }
-            "trinary" | "scale" => {
-                let (occ, free) = thresholds()?;
-                let scale = mode == "scale";
-                Box::new(move |px| {
-                    let p = if negate {
-                        px as f64 / 255.0
-                    } else {
-                        (255 - px) as f64 / 255.0
-                    };
-                    Ok(if p > occ {
-                        LETHAL
-                    } else if p < free {
-                        FREE
-                    } else if scale {
-                        (1.0 + (p - free) / (occ - free) * 251.0).round().min(252.0) as u8
-                    } else {
-                        UNKNOWN
-                    })
-                })
-            }
-            other => {
-                return Err(err(format!(
-                    "mode must be raw, trinary, scale or labels (got {other:?})"
-                )))
-            }
+            Ok(())
         };
-        for iy in 0..h {
-            // Image row 0 is the top of the map (highest y), as in map_server.
-            let row = h - 1 - iy;
-            for ix in 0..w {
-                let c = convert(img.get_pixel(ix as u32, row as u32).0[0])?;
-                map.set(ix, iy, c);
+        let map_mode = match mode.as_str() {
+            "trinary" => Some(MapMode::Trinary),
+            "scale" => Some(MapMode::Scale),
+            "raw" => Some(MapMode::Raw),
+            _ => None,
+        };
+        match (map_mode, mode.as_str()) {
+            (Some(m), _) => {
+                let th = match m {
+                    MapMode::Raw if doc.get_scalar("occupied_thresh").is_none() => None,
+                    _ => {
+                        thresholds().map(|(occupied, free)| Some(Thresholds { occupied, free }))?
+                    }
+                };
+                let occ = occupancy(&img, m, negate, th).map_err(|e| err(e.to_string()))?;
+                put(&mut |i| Ok(occupancy_to_cost(occ[i])))?;
+            }
+            (None, "labels" | "costmap_2d") => {
+                let grey = super::map_image::grey_u8(&img)
+                    .map_err(|m| err(format!("image {}: {m}", img_path.display())))?;
+                if mode == "labels" {
+                    let costs = doc.numbers("terrain_costs").map_err(err)?;
+                    let mut table = Vec::with_capacity(costs.len());
+                    for c in costs {
+                        if !(0.0..=255.0).contains(&c) || c.fract() != 0.0 {
+                            return Err(err(format!("terrain_costs entry {c} is not a u8")));
+                        }
+                        table.push(c as u8);
+                    }
+                    let table = TerrainCostTable { costs: table };
+                    put(&mut |i| table.cost(grey[i]).map_err(|e| err(e.to_string())))?;
+                } else {
+                    put(&mut |i| Ok(grey[i]))?;
+                }
+            }
+            (None, other) => {
+                return Err(err(format!(
+                    "mode must be trinary, scale, raw, labels or costmap_2d (got {other:?})"
+                )))
             }
         }
         Ok(map)
     }
 
-    /// Saves as `yaml_path` plus a PNG beside it (same stem), `mode: raw`, both atomically.
+    /// Saves in rsnet's lossless format ([`MapFormat::Costmap2dPng`]), both files atomically.
     pub fn save(&self, yaml_path: impl AsRef<Path>) -> Result<()> {
-        let yaml_path = yaml_path.as_ref();
-        let stem = yaml_path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "map".into());
-        let png_name = format!("{stem}.png");
-        let png_path = yaml_path.parent().unwrap_or(Path::new("")).join(&png_name);
-        let mut img = image::GrayImage::new(self.width as u32, self.height as u32);
-        for iy in 0..self.height {
-            for ix in 0..self.width {
-                let row = self.height - 1 - iy;
-                img.put_pixel(ix as u32, row as u32, image::Luma([self.get(ix, iy)]));
-            }
-        }
-        crate::io::write_png_atomic(&png_path, &img.into())?;
-        let yaml = format!(
-            "image: {png_name}\nresolution: {}\norigin: [{}, {}, 0.0]\nmode: raw\nnegate: 0\n\
-             occupied_thresh: 0.65\nfree_thresh: 0.196\nwidth: {}\nheight: {}\n",
-            self.resolution, self.origin[0], self.origin[1], self.width, self.height
-        );
-        crate::cli::write_atomic(yaml_path, yaml.as_bytes())
+        self.save_as(yaml_path, MapFormat::Costmap2dPng)
+    }
+
+    /// Saves as `yaml_path` plus an image beside it (same stem) in `format`, atomically.
+    pub fn save_as(&self, yaml_path: impl AsRef<Path>, format: MapFormat) -> Result<()> {
+        super::map_image::save_map(self, yaml_path.as_ref(), format)
     }
 }
 

@@ -29,11 +29,12 @@ pub mod dynamics;
 pub mod gpu;
 pub mod gridworld;
 pub mod lanes;
+pub mod map_image;
 pub mod noise;
 pub mod plot;
 
 pub use config::{PlannerConfig, Variant};
-pub use costmap::{CostMap, TerrainCostTable};
+pub use costmap::{CostMap, MapFormat, TerrainCostTable};
 pub use cpu::CpuPlanner;
 pub use dynamics::{Control, State};
 pub use gpu::GpuPlanner;
