@@ -23,6 +23,7 @@ pub mod planner;
 pub mod plot;
 pub mod preprocess;
 pub mod rng;
+pub mod ros;
 pub mod weights;
 
 pub use error::{Error, Result};

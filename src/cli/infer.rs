@@ -18,13 +18,54 @@ pub struct Args {
     /// Write a PNG plot of each spectrum into this directory.
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
+    #[command(flatten)]
+    bag: super::ros::BagArgs,
     /// PNG or JPEG patches (any size; each is resized to the network input).
-    #[arg(required = true, value_name = "IMAGE")]
+    #[arg(
+        required_unless_present = "bag",
+        conflicts_with = "bag",
+        value_name = "IMAGE"
+    )]
     images: Vec<PathBuf>,
+}
+
+/// The JSON of result `i` of a batch (every field but what names the input).
+pub(crate) fn result_json(
+    out: &crate::engine::BatchOutputs,
+    i: usize,
+    labels: &Option<Vec<String>>,
+    trained: bool,
+    ood: &Option<crate::ood::OodStats>,
+) -> Result<serde_json::Value> {
+    let mut obj = json!({
+        "backend": out.backend.name(),
+        "trained": trained,
+        "spectrum": out.spectrum(i),
+    });
+    if let (Some(probs), Some(labels)) = (out.terrain_probs(i), labels) {
+        let k = out.terrain_class(i).expect("non-empty head");
+        let map: serde_json::Map<String, serde_json::Value> = labels
+            .iter()
+            .zip(probs)
+            .map(|(l, p)| (l.clone(), json!(p)))
+            .collect();
+        obj["terrain"] = json!({"label": labels[k], "probabilities": map});
+    }
+    if let Some(mu) = out.friction(i) {
+        obj["friction"] = json!(mu);
+    }
+    if let Some(st) = ood {
+        let score = st.score(out.xf_stats(i))?;
+        obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
+    }
+    Ok(obj)
 }
 
 /// Runs `rsnet infer`.
 pub fn run(a: Args) -> Result<()> {
+    if a.bag.bag.is_some() {
+        return super::ros::infer_bag(&a.engine, a.batch, a.plot.as_deref(), &a.bag);
+    }
     let weights = a.engine.weights.load()?;
     let mut engine = open_engine(weights, a.engine.backend)?;
     if let Some(d) = &a.plot {
@@ -58,28 +99,8 @@ pub fn run(a: Args) -> Result<()> {
         let out = engine.run_images(&imgs)?;
         let mut lock = stdout.lock();
         for (i, p) in paths.iter().enumerate() {
-            let mut obj = json!({
-                "image": p.display().to_string(),
-                "backend": out.backend.name(),
-                "trained": trained,
-                "spectrum": out.spectrum(i),
-            });
-            if let (Some(probs), Some(labels)) = (out.terrain_probs(i), &labels) {
-                let k = out.terrain_class(i).expect("non-empty head");
-                let map: serde_json::Map<String, serde_json::Value> = labels
-                    .iter()
-                    .zip(probs)
-                    .map(|(l, p)| (l.clone(), json!(p)))
-                    .collect();
-                obj["terrain"] = json!({"label": labels[k], "probabilities": map});
-            }
-            if let Some(mu) = out.friction(i) {
-                obj["friction"] = json!(mu);
-            }
-            if let Some(st) = &ood {
-                let score = st.score(out.xf_stats(i))?;
-                obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
-            }
+            let mut obj = result_json(&out, i, &labels, trained, &ood)?;
+            obj["image"] = json!(p.display().to_string());
             writeln!(lock, "{obj}").map_err(|e| Error::Other(format!("writing stdout: {e}")))?;
             if let Some(d) = &a.plot {
                 let stem = p

@@ -59,9 +59,18 @@ pub struct Args {
     /// Output directory (created).
     #[arg(short, long, value_name = "DIR")]
     out: PathBuf,
+    /// Cost map format: png (rsnet's lossless costmap_2d bytes) or pgm (loads in map_server).
+    #[arg(long, value_enum, default_value_t = super::ros::MapFileFormat::Png)]
+    map_format: super::ros::MapFileFormat,
+    #[command(flatten)]
+    bag: super::ros::BagMapArgs,
     /// The image (PNG or JPEG).
-    #[arg(value_name = "IMAGE")]
-    image: PathBuf,
+    #[arg(
+        value_name = "IMAGE",
+        required_unless_present = "bag",
+        conflicts_with = "bag"
+    )]
+    image: Option<PathBuf>,
 }
 
 /// `--outliers` values.
@@ -131,7 +140,27 @@ pub fn run(a: Args) -> Result<()> {
     // Check everything cheap before loading weights or running the network.
     let proj = projection(&a)?;
     let overrides = parse_costs(&a.costs)?;
-    let image = load_image(&a.image)?;
+    if a.bag.frames.bag.is_some() {
+        let options = MapOptions {
+            min_side: a.min_side,
+            batch: a.batch as usize,
+        };
+        let inputs = super::ros::MapBagInputs {
+            projection: proj,
+            overrides,
+            outliers_use_class: a.outliers == OutlierCost::Class,
+            options,
+            cell: a.cell as usize,
+            map_format: a.map_format.into(),
+            out: a.out.clone(),
+        };
+        return super::ros::map_bag(&a.engine, &a.bag, inputs);
+    }
+    let image_path = a
+        .image
+        .clone()
+        .ok_or_else(|| Error::Input("give an IMAGE or --bag".into()))?;
+    let image = load_image(&image_path)?;
     let seg = match &a.segments {
         Some(m) => {
             let s = Segmentation::load(m, a.background)?;
@@ -141,7 +170,7 @@ pub fn run(a: Args) -> Result<()> {
                     m.display(),
                     s.width(),
                     s.height(),
-                    a.image.display(),
+                    image_path.display(),
                     image.width,
                     image.height
                 )));
@@ -228,7 +257,7 @@ pub fn run(a: Args) -> Result<()> {
     let spectra: Vec<u8> = maps.spectra.iter().flat_map(|v| v.to_le_bytes()).collect();
     crate::io::write_atomic(&out.join("spectra.f32"), &spectra)?;
     let cost = ground_grid(&proj, w, h, |x, y| rules.cost(&maps, x, y))?;
-    cost.save(out.join("costmap.yaml"))?;
+    cost.save_as(out.join("costmap.yaml"), a.map_format.into())?;
     // pictures
     let png = |name: &str, px: Vec<u8>| -> Result<()> {
         crate::io::write_atomic(
@@ -266,7 +295,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let summary = json!({
-        "image": a.image.display().to_string(),
+        "image": image_path.display().to_string(),
         "width": w, "height": h,
         "backend": engine.backend().name(),
         "trained": trained,

@@ -12,6 +12,7 @@ pub mod gridworld;
 pub mod infer;
 pub mod map;
 pub mod plan;
+pub mod ros;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
 #[derive(Parser, Debug)]

@@ -1,0 +1,385 @@
+//! The bag inputs of `rsnet infer --bag` and `rsnet map --bag` (see [`crate::ros`]).
+
+use super::common::EngineArgs;
+use crate::error::{Error, Result};
+use crate::perception::ground::Projection;
+use crate::perception::{CostRules, MapOptions};
+use crate::planner::MapFormat;
+use crate::ros::bag::{Bag, BagEvent, TimeRange};
+use crate::ros::image_msg::{decode_camera_info, CameraIntrinsics};
+use crate::ros::mapping::{map_frame, with_intrinsics, write_frame_dir, FrameMapConfig};
+use crate::ros::write::BagWriter;
+use crate::ros::{run_frames, FrameEvent, FrameOptions, FrameSource};
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// `--bag`, `--topic`, `--every`, `--start`, `--end`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BagArgs {
+    /// Read frames from this ROS 2 bag (.mcap, .db3, or a bag directory holding one) instead
+    /// of image files.
+    #[arg(long, value_name = "BAG", requires = "topic")]
+    pub bag: Option<PathBuf>,
+    /// The image topic (sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage).
+    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    pub topic: Option<String>,
+    /// Use every N-th message of the topic.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub every: u64,
+    /// Skip messages logged less than S seconds after the bag's first message.
+    #[arg(long, value_name = "S", requires = "bag")]
+    pub start: Option<f64>,
+    /// Stop at messages logged S seconds after the bag's first message.
+    #[arg(long, value_name = "S", requires = "bag")]
+    pub end: Option<f64>,
+}
+
+impl BagArgs {
+    fn options(&self, batch: usize) -> FrameOptions {
+        FrameOptions {
+            every: self.every,
+            start_s: self.start,
+            end_s: self.end,
+            batch,
+            queue: 2,
+        }
+    }
+
+    fn open(&self, batch: usize) -> Result<(FrameSource, FrameOptions)> {
+        let path = self
+            .bag
+            .as_ref()
+            .ok_or_else(|| Error::Input("--bag is missing".into()))?;
+        let topic = self
+            .topic
+            .as_deref()
+            .ok_or_else(|| Error::Input("--topic is missing".into()))?;
+        let opts = self.options(batch);
+        Ok((FrameSource::new(Bag::open(path)?, topic, &opts)?, opts))
+    }
+}
+
+/// `rsnet map`'s bag arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BagMapArgs {
+    #[command(flatten)]
+    /// The frames.
+    pub frames: BagArgs,
+    /// sensor_msgs/msg/CameraInfo topic: its first message's intrinsics replace --camera's
+    /// fx, fy, cx, cy (--camera still gives the mount height and pitch).
+    #[arg(long, value_name = "TOPIC", requires = "bag", requires = "camera")]
+    pub camera_info_topic: Option<String>,
+    /// Also write the results as an MCAP bag (/rsnet/costmap, /rsnet/labels, /rsnet/segments).
+    #[arg(long, value_name = "OUT.mcap", requires = "bag")]
+    pub write_bag: Option<PathBuf>,
+}
+
+/// `--map-format` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum MapFileFormat {
+    /// rsnet's lossless format (`mode: costmap_2d`, PNG of cost bytes).
+    #[default]
+    Png,
+    /// ROS map_server's `mode: raw` PGM (OccupancyGrid values): loads in Nav2's map_server.
+    Pgm,
+}
+
+impl From<MapFileFormat> for MapFormat {
+    fn from(f: MapFileFormat) -> Self {
+        match f {
+            MapFileFormat::Png => MapFormat::Costmap2dPng,
+            MapFileFormat::Pgm => MapFormat::MapServerPgm,
+        }
+    }
+}
+
+/// Timings of a bag run, printed to stderr at the end.
+struct Timing {
+    start: Instant,
+    network: Duration,
+    waiting: Duration,
+    frames: usize,
+    bad: usize,
+}
+
+impl Timing {
+    fn new() -> Self {
+        Timing {
+            start: Instant::now(),
+            network: Duration::ZERO,
+            waiting: Duration::ZERO,
+            frames: 0,
+            bad: 0,
+        }
+    }
+    fn report(&self, what: &str) {
+        let total = self.start.elapsed().as_secs_f64();
+        eprintln!(
+            "rsnet: {} frames in {total:.2} s ({:.2} frames/s), {} messages skipped; {what} {:.2} s ({:.0}%), waiting for decoded frames {:.2} s ({:.0}%)",
+            self.frames,
+            self.frames as f64 / total.max(1e-9),
+            self.bad,
+            self.network.as_secs_f64(),
+            100.0 * self.network.as_secs_f64() / total.max(1e-9),
+            self.waiting.as_secs_f64(),
+            100.0 * self.waiting.as_secs_f64() / total.max(1e-9),
+        );
+    }
+    fn finish(&self, what: &str) -> Result<()> {
+        self.report(what);
+        if self.bad > 0 {
+            return Err(Error::Other(format!(
+                "{} messages could not be used (reported above)",
+                self.bad
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn report_bad(bar: &indicatif::ProgressBar, bag: &Path, m: &str) {
+    bar.suspend(|| eprintln!("rsnet: error: bag {}: {m}; skipped", bag.display()));
+}
+
+/// `rsnet infer --bag`: one JSON line per frame, `topic`, `stamp`, `frame_id` and `index` in
+/// place of `image`.
+pub fn infer_bag(engine: &EngineArgs, batch: u32, plot: Option<&Path>, b: &BagArgs) -> Result<()> {
+    let (src, opts) = b.open(batch as usize)?;
+    let bag_path = src.bag().path().to_path_buf();
+    let topic = src.topic().name.clone();
+    let bar = super::common::progress_bar(src.topic().count.unwrap_or(0), "", "messages");
+    let mut engine = engine.open()?;
+    if let Some(d) = plot {
+        std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+    }
+    let labels = engine.weights().meta.labels.clone();
+    let trained = engine.weights().meta.trained;
+    let ood = crate::ood::OodStats::from_meta(&engine.weights().meta)?;
+    let stdout = std::io::stdout();
+    let mut t = Timing::new();
+    let mut last = Instant::now();
+    run_frames(src, &opts, |events, read| {
+        t.waiting += last.elapsed();
+        let mut imgs = Vec::new();
+        let mut meta = Vec::new();
+        for ev in events {
+            match ev {
+                FrameEvent::Frame(f) => {
+                    meta.push((f.index, f.header));
+                    imgs.push(f.image);
+                }
+                FrameEvent::Bad(m) => {
+                    report_bad(&bar, &bag_path, &m);
+                    t.bad += 1;
+                }
+            }
+        }
+        if !imgs.is_empty() {
+            let t0 = Instant::now();
+            let out = engine.run_images(&imgs)?;
+            t.network += t0.elapsed();
+            let mut lock = stdout.lock();
+            for (i, (index, header)) in meta.iter().enumerate() {
+                let mut obj = super::infer::result_json(&out, i, &labels, trained, &ood)?;
+                obj["topic"] = json!(topic);
+                obj["stamp"] = json!(header.stamp);
+                obj["frame_id"] = json!(header.frame_id);
+                obj["index"] = json!(index);
+                writeln!(lock, "{obj}")
+                    .map_err(|e| Error::Other(format!("writing stdout: {e}")))?;
+                if let Some(d) = plot {
+                    let file = d.join(format!(
+                        "{index:06}_{}.{:09}.spectrum.png",
+                        header.stamp.sec, header.stamp.nanosec
+                    ));
+                    let title = format!(
+                        "{topic} #{index} — predicted spectrum{}",
+                        if trained { "" } else { " (untrained weights)" }
+                    );
+                    crate::plot::spectra_png(&file, &title, &[("", out.spectrum(i))])?;
+                }
+            }
+            t.frames += imgs.len();
+        }
+        bar.set_position(read);
+        last = Instant::now();
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    t.finish("network")
+}
+
+/// The first `sensor_msgs/msg/CameraInfo` on `topic`.
+fn first_camera_info(bag_path: &Path, topic: &str) -> Result<CameraIntrinsics> {
+    let bag = Bag::open(bag_path)?;
+    let info = bag.topic(topic)?;
+    if !matches!(
+        info.type_name.as_str(),
+        "sensor_msgs/msg/CameraInfo" | "sensor_msgs/CameraInfo"
+    ) {
+        return Err(Error::Other(format!(
+            "bag {}: topic {topic} is {:?}, not sensor_msgs/msg/CameraInfo",
+            bag_path.display(),
+            info.type_name
+        )));
+    }
+    let mut found = None;
+    let mut problems = Vec::new();
+    bag.read(topic, TimeRange::default(), |ev| match ev {
+        BagEvent::Message(m) => match decode_camera_info(&m.data) {
+            Ok(k) => {
+                found = Some(k);
+                false
+            }
+            Err(e) => {
+                problems.push(format!("message {}: {e}", m.index));
+                true
+            }
+        },
+        BagEvent::Skipped(e) => {
+            problems.push(e);
+            true
+        }
+    })?;
+    found.ok_or_else(|| {
+        Error::Other(format!(
+            "bag {}: topic {topic} has no usable CameraInfo ({})",
+            bag_path.display(),
+            if problems.is_empty() {
+                "no messages".into()
+            } else {
+                problems.join("; ")
+            }
+        ))
+    })
+}
+
+/// What `rsnet map` hands over for a bag run.
+pub struct MapBagInputs {
+    /// Pixels → ground (intrinsics replaced from camera_info when given).
+    pub projection: Projection,
+    /// `--costs`.
+    pub overrides: Vec<(String, u8)>,
+    /// `--outliers class`.
+    pub outliers_use_class: bool,
+    /// `--min-side`, `--batch`.
+    pub options: MapOptions,
+    /// `--cell`.
+    pub cell: usize,
+    /// `--map-format`.
+    pub map_format: MapFormat,
+    /// `-o`.
+    pub out: PathBuf,
+}
+
+/// `rsnet map --bag`: one result folder per frame (named by stamp), one JSON line each on
+/// stdout, and optionally the results as a bag.
+pub fn map_bag(engine: &EngineArgs, b: &BagMapArgs, m: MapBagInputs) -> Result<()> {
+    let (src, opts) = b.frames.open(m.options.batch)?;
+    let bag_path = src.bag().path().to_path_buf();
+    let topic = src.topic().name.clone();
+    let intrinsics = match &b.camera_info_topic {
+        Some(t) => Some(first_camera_info(&bag_path, t)?),
+        None => None,
+    };
+    let projection = match &intrinsics {
+        Some(k) => with_intrinsics(m.projection, k),
+        None => m.projection,
+    };
+    let mut engine = engine.open()?;
+    let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
+        Error::Input(format!(
+            "weights {} have no terrain head (labels): a terrain map needs one",
+            engine.weights().origin
+        ))
+    })?;
+    let mut rules = CostRules::for_labels(&labels, &m.overrides)?;
+    if m.outliers_use_class {
+        rules.outlier = None;
+    }
+    let cfg = FrameMapConfig {
+        cell: m.cell,
+        options: m.options.clone(),
+        rules,
+        projection,
+        map_format: m.map_format,
+    };
+    std::fs::create_dir_all(&m.out).map_err(|e| Error::io(&m.out, e))?;
+    let mut writer = match &b.write_bag {
+        Some(p) => Some(BagWriter::create(p)?),
+        None => None,
+    };
+    let bar = super::common::progress_bar(src.topic().count.unwrap_or(0), "", "messages");
+    let backend = engine.backend().name();
+    let mut names = std::collections::HashSet::new();
+    let mut t = Timing::new();
+    let mut last = Instant::now();
+    run_frames(src, &opts, |events, read| {
+        t.waiting += last.elapsed();
+        for ev in events {
+            let f = match ev {
+                FrameEvent::Frame(f) => f,
+                FrameEvent::Bad(msg) => {
+                    report_bad(&bar, &bag_path, &msg);
+                    t.bad += 1;
+                    continue;
+                }
+            };
+            if let Some(k) = &intrinsics {
+                if (k.width as usize, k.height as usize) != (f.image.width, f.image.height)
+                    && k.width > 0
+                {
+                    report_bad(
+                        &bar,
+                        &bag_path,
+                        &format!(
+                            "{topic} message {}: frame is {}×{} but the camera_info is for {}×{}",
+                            f.index, f.image.width, f.image.height, k.width, k.height
+                        ),
+                    );
+                    t.bad += 1;
+                    continue;
+                }
+            }
+            let t0 = Instant::now();
+            let fm = map_frame(&mut engine, &f.image, &cfg)?;
+            t.network += t0.elapsed();
+            let mut name = format!("{}.{:09}", f.header.stamp.sec, f.header.stamp.nanosec);
+            if !names.insert(name.clone()) {
+                name = format!("{name}_{}", f.index);
+                names.insert(name.clone());
+            }
+            let dir = m.out.join(&name);
+            let mut summary = fm.summary.clone();
+            summary["topic"] = json!(topic);
+            summary["stamp"] = json!(f.header.stamp);
+            summary["frame_id"] = json!(f.header.frame_id);
+            summary["index"] = json!(f.index);
+            summary["backend"] = json!(backend);
+            summary["labels"] = json!(labels);
+            summary["out"] = json!(dir.display().to_string());
+            write_frame_dir(&dir, &f.image, &fm, &summary, cfg.map_format)?;
+            if let Some(w) = writer.as_mut() {
+                w.write_frame(
+                    &f.header,
+                    f.log_time,
+                    &fm.cost,
+                    (f.image.width, f.image.height, &fm.overlay),
+                    &summary.to_string(),
+                )?;
+            }
+            bar.suspend(|| println!("{summary}"));
+            t.frames += 1;
+        }
+        bar.set_position(read);
+        last = Instant::now();
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    if let Some(w) = writer {
+        w.finish()?;
+    }
+    t.finish("segment inference and mapping")
+}

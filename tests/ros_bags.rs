@@ -1,0 +1,639 @@
+//! ROS 2 bags in: MCAP and sqlite3 bags built here with the `mcap` crate and rusqlite; every
+//! raw encoding (with row padding), compressed PNG/JPEG, several topics, `--every`/`--start`/
+//! `--end`, bad messages reported by index and skipped, a corrupt MCAP chunk skipped, hostile
+//! sizes refused; `rsnet infer --bag` prints what `rsnet infer` prints for the same frames.
+
+use rsnet::preprocess::Rgb8;
+use rsnet::ros::bag::Bag;
+use rsnet::ros::cdr::CdrWriter;
+use rsnet::ros::image_msg::{decode_image, Stamp};
+use rsnet::ros::{run_frames, FrameEvent, FrameOptions, FrameSource};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+const IMAGE: &str = "sensor_msgs/msg/Image";
+const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
+
+/// A message to put in a bag: topic, type, log time (ns), CDR bytes.
+type Msg = (String, &'static str, u64, Vec<u8>);
+
+fn header(c: &mut CdrWriter, sec: i32, nanosec: u32, frame: &str) {
+    c.i32(sec);
+    c.u32(nanosec);
+    c.string(frame);
+}
+
+/// `sensor_msgs/msg/Image` of `rgb` in `encoding`, each row padded to `pad` extra bytes.
+fn image_msg(stamp: (i32, u32), img: &Rgb8, encoding: &str, pad: usize) -> Vec<u8> {
+    let bpp = match encoding {
+        "mono8" => 1,
+        "rgb8" | "bgr8" => 3,
+        _ => 4,
+    };
+    let step = img.width * bpp + pad;
+    let mut data = Vec::with_capacity(step * img.height);
+    for y in 0..img.height {
+        for x in 0..img.width {
+            let p = &img.data[(y * img.width + x) * 3..][..3];
+            match encoding {
+                "mono8" => data.push(p[0]),
+                "rgb8" => data.extend_from_slice(p),
+                "bgr8" => data.extend_from_slice(&[p[2], p[1], p[0]]),
+                "rgba8" => data.extend_from_slice(&[p[0], p[1], p[2], 200]),
+                "bgra8" => data.extend_from_slice(&[p[2], p[1], p[0], 200]),
+                _ => data.extend_from_slice(&[p[0], p[1], p[2], 0]),
+            }
+        }
+        data.extend(std::iter::repeat_n(0xAB, pad));
+    }
+    let mut c = CdrWriter::new();
+    header(&mut c, stamp.0, stamp.1, "camera");
+    c.u32(img.height as u32);
+    c.u32(img.width as u32);
+    c.string(encoding);
+    c.u8(0);
+    c.u32(step as u32);
+    c.bytes(&data);
+    c.finish()
+}
+
+fn compressed_msg(stamp: (i32, u32), format: &str, bytes: &[u8]) -> Vec<u8> {
+    let mut c = CdrWriter::new();
+    header(&mut c, stamp.0, stamp.1, "camera");
+    c.string(format);
+    c.bytes(bytes);
+    c.finish()
+}
+
+fn encode(img: &Rgb8, fmt: image::ImageFormat) -> Vec<u8> {
+    let buf =
+        image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data.clone()).unwrap();
+    let mut out = Vec::new();
+    image::DynamicImage::ImageRgb8(buf)
+        .write_to(&mut std::io::Cursor::new(&mut out), fmt)
+        .unwrap();
+    out
+}
+
+/// A deterministic test picture.
+fn picture(w: usize, h: usize, seed: u32) -> Rgb8 {
+    let mut s = seed.wrapping_mul(2654435761).wrapping_add(1);
+    let data = (0..w * h * 3)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s >> 24) as u8
+        })
+        .collect();
+    Rgb8::new(w, h, data).unwrap()
+}
+
+fn grey_of(img: &Rgb8) -> Rgb8 {
+    // mono8 carries the red channel here; decoding copies it to R, G, B.
+    let data = img
+        .data
+        .chunks(3)
+        .flat_map(|p| [p[0], p[0], p[0]])
+        .collect();
+    Rgb8::new(img.width, img.height, data).unwrap()
+}
+
+fn write_mcap(path: &Path, msgs: &[Msg], chunk_size: Option<u64>, zstd: bool) {
+    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .chunk_size(chunk_size)
+        .compression(zstd.then_some(mcap::Compression::Zstd))
+        .create(f)
+        .unwrap();
+    let mut chans: HashMap<String, u16> = HashMap::new();
+    for (i, (topic, ty, t, data)) in msgs.iter().enumerate() {
+        let id = match chans.get(topic) {
+            Some(&id) => id,
+            None => {
+                let s = w.add_schema(ty, "ros2msg", b"").unwrap();
+                let id = w.add_channel(s, topic, "cdr", &BTreeMap::new()).unwrap();
+                chans.insert(topic.clone(), id);
+                id
+            }
+        };
+        let h = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: i as u32,
+            log_time: *t,
+            publish_time: *t,
+        };
+        w.write_to_known_channel(&h, data).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+fn write_db3(path: &Path, msgs: &[Msg]) {
+    let c = rusqlite::Connection::open(path).unwrap();
+    c.execute_batch(
+        "CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL, \
+         serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL);
+         CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, \
+         timestamp INTEGER NOT NULL, data BLOB NOT NULL);",
+    )
+    .unwrap();
+    let mut ids: HashMap<String, i64> = HashMap::new();
+    for (topic, ty, t, data) in msgs {
+        let n = ids.len() as i64 + 1;
+        let id = *ids.entry(topic.clone()).or_insert_with(|| {
+            c.execute(
+                "INSERT INTO topics VALUES (?1, ?2, ?3, 'cdr', '')",
+                (n, topic, ty),
+            )
+            .unwrap();
+            n
+        });
+        c.execute(
+            "INSERT INTO messages(topic_id, timestamp, data) VALUES (?1, ?2, ?3)",
+            (id, *t as i64, data),
+        )
+        .unwrap();
+    }
+}
+
+/// Every frame or problem on `topic`.
+fn collect(bag: &Path, topic: &str, opts: &FrameOptions) -> Vec<FrameEvent> {
+    let src = FrameSource::new(Bag::open(bag).unwrap(), topic, opts).unwrap();
+    let mut all = Vec::new();
+    run_frames(src, opts, |ev, _| {
+        all.extend(ev);
+        Ok(())
+    })
+    .unwrap();
+    all
+}
+
+fn frames(ev: &[FrameEvent]) -> Vec<&rsnet::ros::Frame> {
+    ev.iter()
+        .filter_map(|e| match e {
+            FrameEvent::Frame(f) => Some(f),
+            _ => None,
+        })
+        .collect()
+}
+
+fn bad(ev: &[FrameEvent]) -> Vec<&str> {
+    ev.iter()
+        .filter_map(|e| match e {
+            FrameEvent::Bad(m) => Some(m.as_str()),
+            _ => None,
+        })
+        .collect()
+}
+
+const T0: u64 = 1_700_000_000_000_000_000;
+
+#[test]
+fn cdr_layout_is_ros2s() {
+    // A 1×1 rgb8 Image assembled by hand from the CDR rules: fields aligned to their size
+    // from the end of the 4-byte encapsulation header, strings counting their NUL.
+    let mut m = vec![0, 1, 0, 0];
+    m.extend_from_slice(&7i32.to_le_bytes()); // stamp.sec
+    m.extend_from_slice(&9u32.to_le_bytes()); // stamp.nanosec
+    m.extend_from_slice(&4u32.to_le_bytes());
+    m.extend_from_slice(b"cam\0"); // frame_id
+    m.extend_from_slice(&1u32.to_le_bytes()); // height
+    m.extend_from_slice(&1u32.to_le_bytes()); // width
+    m.extend_from_slice(&5u32.to_le_bytes());
+    m.extend_from_slice(b"rgb8\0"); // encoding, ends at body byte 33
+    m.push(0); // is_bigendian (33)
+    m.extend_from_slice(&[0, 0]); // pad to 36
+    m.extend_from_slice(&3u32.to_le_bytes()); // step
+    m.extend_from_slice(&3u32.to_le_bytes());
+    m.extend_from_slice(&[10, 20, 30]);
+    let f = decode_image(&m).unwrap();
+    assert_eq!(f.header.stamp, Stamp { sec: 7, nanosec: 9 });
+    assert_eq!(f.header.frame_id, "cam");
+    assert_eq!(f.image.data, vec![10, 20, 30]);
+    // The test's own encoder writes the same bytes.
+    let img = Rgb8::new(1, 1, vec![10, 20, 30]).unwrap();
+    let mut c = CdrWriter::new();
+    header(&mut c, 7, 9, "cam");
+    c.u32(1);
+    c.u32(1);
+    c.string("rgb8");
+    c.u8(0);
+    c.u32(3);
+    c.bytes(&img.data);
+    assert_eq!(c.finish(), m);
+}
+
+/// Every encoding on its own topic, plus a topic of another type.
+fn encodings_bag() -> (Vec<Msg>, HashMap<String, Rgb8>) {
+    let img = picture(13, 7, 1);
+    let mut msgs = Vec::new();
+    let mut want = HashMap::new();
+    for (i, enc) in ["rgb8", "bgr8", "rgba8", "bgra8", "mono8"]
+        .iter()
+        .enumerate()
+    {
+        for pad in [0usize, 5] {
+            let topic = format!("/cam/{enc}_pad{pad}");
+            msgs.push((
+                topic.clone(),
+                IMAGE,
+                T0 + i as u64,
+                image_msg((1, i as u32), &img, enc, pad),
+            ));
+            want.insert(
+                topic,
+                if *enc == "mono8" {
+                    grey_of(&img)
+                } else {
+                    img.clone()
+                },
+            );
+        }
+    }
+    let png = encode(&img, image::ImageFormat::Png);
+    msgs.push((
+        "/cam/png".into(),
+        COMPRESSED,
+        T0 + 10,
+        compressed_msg((2, 0), "png", &png),
+    ));
+    want.insert("/cam/png".into(), img.clone());
+    let jpg = encode(&img, image::ImageFormat::Jpeg);
+    let jpg_rgb = image::load_from_memory(&jpg).unwrap().into_rgb8();
+    msgs.push((
+        "/cam/jpeg".into(),
+        COMPRESSED,
+        T0 + 11,
+        compressed_msg((3, 0), "rgb8; jpeg compressed bgr8", &jpg),
+    ));
+    want.insert(
+        "/cam/jpeg".into(),
+        Rgb8::new(13, 7, jpg_rgb.into_raw()).unwrap(),
+    );
+    let mut s = CdrWriter::new();
+    s.string("hello");
+    msgs.push((
+        "/chatter".into(),
+        "std_msgs/msg/String",
+        T0 + 12,
+        s.finish(),
+    ));
+    (msgs, want)
+}
+
+#[test]
+fn every_encoding_from_mcap_and_db3() {
+    let dir = tempfile::tempdir().unwrap();
+    let (msgs, want) = encodings_bag();
+    let mcap = dir.path().join("e.mcap");
+    write_mcap(&mcap, &msgs, Some(256), true);
+    let db3 = dir.path().join("e.db3");
+    write_db3(&db3, &msgs);
+    for bag in [&mcap, &db3] {
+        let b = Bag::open(bag).unwrap();
+        let topics = b.topics().unwrap();
+        assert_eq!(topics.len(), want.len() + 1, "{bag:?}");
+        assert!(topics.iter().all(|t| t.count == Some(1)));
+        for (topic, img) in &want {
+            let ev = collect(bag, topic, &FrameOptions::default());
+            let f = frames(&ev);
+            assert_eq!(f.len(), 1, "{bag:?} {topic}: {:?}", bad(&ev));
+            assert_eq!((f[0].image.width, f[0].image.height), (13, 7));
+            assert!(
+                f[0].image.data == img.data,
+                "{bag:?} {topic}: pixels differ"
+            );
+            assert_eq!(f[0].header.frame_id, "camera");
+        }
+        // A topic that is not an image, and one that does not exist (the error lists topics).
+        let e = FrameSource::new(
+            Bag::open(bag).unwrap(),
+            "/chatter",
+            &FrameOptions::default(),
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("std_msgs/msg/String") && e.contains("not sensor_msgs"),
+            "{e}"
+        );
+        let e = FrameSource::new(Bag::open(bag).unwrap(), "/nope", &FrameOptions::default())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("no topic \"/nope\"")
+                && e.contains("/cam/rgb8_pad5 (sensor_msgs/msg/Image)"),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn bad_messages_are_reported_by_index_and_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = picture(8, 4, 2);
+    let good = |i: u32| image_msg((5, i), &img, "rgb8", 2);
+    let mut truncated = good(1);
+    truncated.truncate(truncated.len() - 3);
+    let mut big = CdrWriter::new();
+    header(&mut big, 5, 4, "camera");
+    big.u32(40_001); // height over the side limit
+    big.u32(40_001);
+    big.string("rgb8");
+    big.u8(0);
+    big.u32(120_003);
+    big.bytes(&[0; 16]);
+    let mut hostile = CdrWriter::new();
+    header(&mut hostile, 5, 5, "camera");
+    hostile.u32(4);
+    hostile.u32(8);
+    hostile.string("rgb8");
+    hostile.u8(0);
+    hostile.u32(24);
+    hostile.u32(u32::MAX); // data claims 4 GiB
+    let bodies = vec![
+        good(0),
+        truncated,
+        image_msg((5, 2), &img, "yuv422", 0),
+        vec![0, 1],
+        big.finish(),
+        hostile.finish(),
+        good(6),
+    ];
+    let msgs: Vec<Msg> = bodies
+        .into_iter()
+        .enumerate()
+        .map(|(i, b)| ("/cam".to_string(), IMAGE, T0 + i as u64 * 1000, b))
+        .collect();
+    let mcap = dir.path().join("b.mcap");
+    write_mcap(&mcap, &msgs, None, false);
+    let db3 = dir.path().join("b.db3");
+    write_db3(&db3, &msgs);
+    for bag in [&mcap, &db3] {
+        let ev = collect(bag, "/cam", &FrameOptions::default());
+        let f = frames(&ev);
+        assert_eq!(
+            f.iter().map(|f| f.index).collect::<Vec<_>>(),
+            vec![0, 6],
+            "{bag:?}"
+        );
+        assert!(f.iter().all(|f| f.image.data == img.data));
+        let b = bad(&ev);
+        assert_eq!(b.len(), 5, "{b:?}");
+        let expect = [
+            ("message 1 ", "truncated"),
+            ("message 2 ", "unsupported encoding \"yuv422\""),
+            ("message 3 ", "truncated"),
+            ("message 4 ", "40001×40001"),
+            ("message 5 ", "truncated"),
+        ];
+        for (m, (idx, what)) in b.iter().zip(expect) {
+            assert!(m.contains(idx) && m.contains(what), "{m}");
+        }
+    }
+}
+
+#[test]
+fn a_corrupt_chunk_is_skipped_and_reading_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = picture(16, 8, 3);
+    let msgs: Vec<Msg> = (0..6)
+        .map(|i| {
+            (
+                "/cam".to_string(),
+                IMAGE,
+                T0 + i * 1000,
+                image_msg((6, i as u32), &img, "rgb8", 0),
+            )
+        })
+        .collect();
+    let path = dir.path().join("c.mcap");
+    // Chunks of about one message each.
+    write_mcap(&path, &msgs, Some(64), false);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    // The chunk holding message 2 (log time T0 + 2000 ns).
+    // Chunk 2's first record length (after the chunk header: opcode, length, start and end
+    // times, uncompressed size and CRC, an empty compression string, the records length,
+    // then the message's opcode) made absurd.
+    let c = summary
+        .chunk_indexes
+        .iter()
+        .find(|c| c.message_start_time == T0 + 2000)
+        .unwrap();
+    assert_eq!(
+        (c.message_end_time, c.compression.as_str()),
+        (T0 + 2000, "")
+    );
+    let at = (c.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + 8 + 1) as usize;
+    bytes[at + 5] = 0x7F;
+    std::fs::write(&path, &bytes).unwrap();
+    let ev = collect(&path, "/cam", &FrameOptions::default());
+    assert_eq!(
+        frames(&ev).iter().map(|f| f.index).collect::<Vec<_>>(),
+        vec![0, 1, 3, 4, 5]
+    );
+    let b = bad(&ev);
+    assert_eq!(b.len(), 1, "{b:?}");
+    assert!(
+        b[0].contains("corrupt") && b[0].contains("messages 2..3 of the topic are lost"),
+        "{}",
+        b[0]
+    );
+}
+
+#[test]
+fn every_start_and_end_select_messages() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = picture(4, 4, 4);
+    // 10 frames 0.1 s apart, interleaved with another topic.
+    let mut msgs: Vec<Msg> = Vec::new();
+    for i in 0..10u64 {
+        msgs.push((
+            "/cam".into(),
+            IMAGE,
+            T0 + i * 100_000_000,
+            image_msg((7, i as u32), &img, "rgb8", 0),
+        ));
+        msgs.push((
+            "/cam2".into(),
+            IMAGE,
+            T0 + i * 100_000_000 + 1,
+            image_msg((8, i as u32), &img, "rgb8", 0),
+        ));
+    }
+    let mcap = dir.path().join("t.mcap");
+    write_mcap(&mcap, &msgs, Some(300), true);
+    let db3 = dir.path().join("t.db3");
+    write_db3(&db3, &msgs);
+    for bag in [&mcap, &db3] {
+        let nanos = |o: &FrameOptions| -> Vec<u32> {
+            frames(&collect(bag, "/cam", o))
+                .iter()
+                .map(|f| f.header.stamp.nanosec)
+                .collect()
+        };
+        let every = FrameOptions {
+            every: 3,
+            batch: 2,
+            ..Default::default()
+        };
+        assert_eq!(nanos(&every), vec![0, 3, 6, 9], "{bag:?}");
+        let window = FrameOptions {
+            start_s: Some(0.25),
+            end_s: Some(0.75),
+            batch: 1,
+            ..Default::default()
+        };
+        assert_eq!(nanos(&window), vec![3, 4, 5, 6, 7], "{bag:?}");
+        let both = FrameOptions {
+            every: 2,
+            start_s: Some(0.25),
+            end_s: Some(0.75),
+            ..Default::default()
+        };
+        assert_eq!(nanos(&both), vec![3, 5, 7], "{bag:?}");
+    }
+}
+
+fn rsnet(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Validation patches of the committed test subset.
+fn patches(n: usize) -> Vec<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset");
+    let idx = std::fs::read_to_string(root.join("index.csv")).unwrap();
+    idx.lines()
+        .skip(1)
+        .step_by(7)
+        .take(n)
+        .map(|l| root.join(l.split(',').next().unwrap()))
+        .collect()
+}
+
+fn json_lines(o: &std::process::Output) -> Vec<serde_json::Value> {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn infer_bag_equals_infer_on_the_frames_as_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let imgs: Vec<Rgb8> = patches(3)
+        .iter()
+        .map(|p| rsnet::preprocess::load_image(p).unwrap())
+        .collect();
+    let mut pngs = Vec::new();
+    let mut msgs: Vec<Msg> = Vec::new();
+    for (i, img) in imgs.iter().enumerate() {
+        let p = dir.path().join(format!("f{i}.png"));
+        std::fs::write(&p, encode(img, image::ImageFormat::Png)).unwrap();
+        pngs.push(p);
+        let t = T0 + i as u64 * 50_000_000;
+        let stamp = (100 + i as i32, 7 * i as u32);
+        // Raw frames three ways (rgb8 padded, bgr8, rgba8) and the same frames as PNGs.
+        let enc = ["rgb8", "bgr8", "rgba8"][i];
+        msgs.push((
+            "/camera/image".into(),
+            IMAGE,
+            t,
+            image_msg(stamp, img, enc, 3 * (i % 2)),
+        ));
+        let png = encode(img, image::ImageFormat::Png);
+        msgs.push((
+            "/camera/compressed".into(),
+            COMPRESSED,
+            t + 1,
+            compressed_msg(stamp, "png", &png),
+        ));
+    }
+    msgs.push((
+        "/camera/other".into(),
+        IMAGE,
+        T0 + 1,
+        image_msg((1, 1), &imgs[0], "rgb8", 0),
+    ));
+    let mcap = dir.path().join("i.mcap");
+    write_mcap(&mcap, &msgs, None, true);
+    let db3 = dir.path().join("i.db3");
+    write_db3(&db3, &msgs);
+    let mut args = vec!["infer", "--backend", "cpu"];
+    let png_strs: Vec<String> = pngs.iter().map(|p| p.display().to_string()).collect();
+    args.extend(png_strs.iter().map(String::as_str));
+    let want = json_lines(&rsnet(&args));
+    assert_eq!(want.len(), 3);
+    for (bag, topic) in [
+        (&mcap, "/camera/image"),
+        (&db3, "/camera/image"),
+        (&mcap, "/camera/compressed"),
+        (&db3, "/camera/compressed"),
+    ] {
+        let got = json_lines(&rsnet(&[
+            "infer",
+            "--backend",
+            "cpu",
+            "--bag",
+            bag.to_str().unwrap(),
+            "--topic",
+            topic,
+        ]));
+        assert_eq!(got.len(), 3, "{bag:?}");
+        for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+            assert_eq!(g["topic"], topic);
+            assert_eq!(g["stamp"]["sec"], 100 + i as i64);
+            assert_eq!(g["stamp"]["nanosec"], 7 * i as i64);
+            assert_eq!(g["frame_id"], "camera");
+            assert_eq!(g["index"], i as i64);
+            assert!(g.get("image").is_none());
+            for key in [
+                "spectrum", "terrain", "friction", "ood", "trained", "backend",
+            ] {
+                assert_eq!(g[key], w[key], "{bag:?} frame {i}: {key}");
+            }
+        }
+    }
+    // A missing topic is a clear error listing what the bag has; a bad message fails the run
+    // at the end but the good frames are printed.
+    let o = rsnet(&["infer", "--bag", mcap.to_str().unwrap(), "--topic", "/nope"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("rsnet: error: bag") && e.contains("/camera/image (sensor_msgs/msg/Image)"),
+        "{e}"
+    );
+    let mut msgs2 = msgs.clone();
+    msgs2.insert(
+        1,
+        ("/camera/image".into(), IMAGE, T0 + 10, vec![0, 1, 0, 0, 1]),
+    );
+    let bad = dir.path().join("bad.db3");
+    write_db3(&bad, &msgs2);
+    let o = rsnet(&[
+        "infer",
+        "--backend",
+        "cpu",
+        "--bag",
+        bad.to_str().unwrap(),
+        "--topic",
+        "/camera/image",
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("/camera/image message 1 ") && e.contains("skipped"),
+        "{e}"
+    );
+    assert!(e.contains("1 messages could not be used"), "{e}");
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 3);
+}
