@@ -96,6 +96,11 @@ impl<'a> CdrReader<'a> {
         self.u32(what).map(|v| v as i32)
     }
 
+    /// An f32.
+    pub fn f32(&mut self, what: &str) -> R<f32> {
+        self.u32(what).map(f32::from_bits)
+    }
+
     /// An f64.
     pub fn f64(&mut self, what: &str) -> R<f64> {
         self.align(8, what)?;
