@@ -121,6 +121,9 @@ impl Bag {
             // SAFETY: the map is read-only; a bag being rewritten while we read it can give
             // wrong bytes, which the checked readers then report as corrupt.
             let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(&file, e))?;
+            // Chunks are read in file order: let the kernel read ahead.
+            #[cfg(unix)]
+            let _ = map.advise(memmap2::Advice::Sequential);
             let summary = mcap::Summary::read(&map)
                 .map_err(|e| bag_err(&file, format!("MCAP summary: {e}")))?;
             Storage::Mcap { map, summary }
@@ -321,6 +324,7 @@ impl Bag {
                         }
                         Ok(())
                     });
+                    release(map, c);
                     if let Err(e) = res {
                         let lost = s.read_message_indexes(map, c).ok().and_then(|ix| {
                             ix.iter().find(|(k, _)| k.id == ch.id).map(|(_, v)| {
@@ -461,4 +465,23 @@ fn emit(
         log_time,
         data,
     }))
+}
+
+/// Drops the mapped pages of chunk `c` once its messages are copied out, so the resident set
+/// stays flat over a long bag instead of growing with every page read.
+fn release(map: &memmap2::Mmap, c: &mcap::records::ChunkIndex) {
+    #[cfg(unix)]
+    {
+        // madvise wants a page-aligned start; 64 KiB is a multiple of every page size.
+        let start = (c.chunk_start_offset as usize) & !0xFFFF;
+        let end = ((c.chunk_start_offset + c.chunk_length) as usize).min(map.len());
+        if end > start {
+            // SAFETY: the map is a read-only shared file mapping and nothing borrows this range
+            // any more (the chunk's messages were copied out); dropped pages are read back
+            // from the unchanged file if touched again.
+            let _ = unsafe {
+                map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, start, end - start)
+            };
+        }
+    }
 }
