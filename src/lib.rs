@@ -6,7 +6,7 @@
 //!
 //! Layout: [`model`] (graph, shapes, parameters) · [`weights`] (file readers and writers) ·
 //! [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (wgpu device and WGSL backend) ·
-//! [`engine`] (the API robot code calls) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`cli`].
+//! [`engine`] (the API robot code calls) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`ros`] (ROS 2 bags in and out) · [`cli`].
 #![warn(missing_docs)]
 
 pub mod cli;
