@@ -379,7 +379,7 @@ fn camera_info_intrinsics_and_the_pgm_format() {
         std::fs::read(reference.join("costmap.pgm")).unwrap()
     );
     let m = CostMap::load(d.join("costmap.yaml")).unwrap();
-    assert!(m.data().iter().any(|&c| c == 255) && m.data().iter().any(|&c| c < 254));
+    assert!(m.data().contains(&255) && m.data().iter().any(|&c| c < 254));
     // A camera_info topic that is not one is a clear error.
     let o = rsnet(&[
         "map",

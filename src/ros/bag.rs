@@ -185,22 +185,20 @@ impl Bag {
                 let stream = mcap::MessageStream::new(map).map_err(|e| bag_err(&self.path, e))?;
                 for m in stream {
                     let Ok(m) = m else { break };
-                    topics
-                        .entry(m.channel.id)
-                        .or_insert_with(|| TopicInfo {
-                            name: m.channel.topic.clone(),
-                            type_name: m
-                                .channel
-                                .schema
-                                .as_ref()
-                                .map(|s| s.name.clone())
-                                .unwrap_or_default(),
-                            encoding: m.channel.message_encoding.clone(),
-                            count: Some(0),
-                        })
-                        .count
-                        .as_mut()
-                        .map(|c| *c += 1);
+                    let t = topics.entry(m.channel.id).or_insert_with(|| TopicInfo {
+                        name: m.channel.topic.clone(),
+                        type_name: m
+                            .channel
+                            .schema
+                            .as_ref()
+                            .map(|s| s.name.clone())
+                            .unwrap_or_default(),
+                        encoding: m.channel.message_encoding.clone(),
+                        count: Some(0),
+                    });
+                    if let Some(c) = t.count.as_mut() {
+                        *c += 1;
+                    }
                 }
                 topics.into_values().collect()
             }
