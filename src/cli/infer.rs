@@ -2,6 +2,7 @@
 //! human line each on a terminal, one JSON line each when piped, with `--json`, or into
 //! `--output FILE.jsonl`.
 
+use serde_json::json;
 use super::common::{open_engine, EngineArgs};
 use crate::engine::BatchOutputs;
 use crate::error::{Error, Result};
@@ -34,13 +35,54 @@ pub struct Args {
     /// atomically when the run ends).
     #[arg(long, short = 'o', value_name = "FILE.jsonl")]
     output: Option<PathBuf>,
+    #[command(flatten)]
+    bag: super::ros::BagArgs,
     /// PNG or JPEG patches (any size; each is resized to the network input).
-    #[arg(required = true, value_name = "IMAGE")]
+    #[arg(
+        required_unless_present = "bag",
+        conflicts_with = "bag",
+        value_name = "IMAGE"
+    )]
     images: Vec<PathBuf>,
+}
+
+/// The JSON of result `i` of a batch (every field but what names the input).
+pub(crate) fn result_json(
+    out: &crate::engine::BatchOutputs,
+    i: usize,
+    labels: &Option<Vec<String>>,
+    trained: bool,
+    ood: &Option<crate::ood::OodStats>,
+) -> Result<serde_json::Value> {
+    let mut obj = json!({
+        "backend": out.backend.name(),
+        "trained": trained,
+        "spectrum": out.spectrum(i),
+    });
+    if let (Some(probs), Some(labels)) = (out.terrain_probs(i), labels) {
+        let k = out.terrain_class(i).expect("non-empty head");
+        let map: serde_json::Map<String, serde_json::Value> = labels
+            .iter()
+            .zip(probs)
+            .map(|(l, p)| (l.clone(), json!(p)))
+            .collect();
+        obj["terrain"] = json!({"label": labels[k], "probabilities": map});
+    }
+    if let Some(mu) = out.friction(i) {
+        obj["friction"] = json!(mu);
+    }
+    if let Some(st) = ood {
+        let score = st.score(out.xf_stats(i))?;
+        obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
+    }
+    Ok(obj)
 }
 
 /// Runs `rsnet infer`.
 pub fn run(a: Args) -> Result<()> {
+    if a.bag.bag.is_some() {
+        return super::ros::infer_bag(&a.engine, a.batch, a.plot.as_deref(), &a.bag);
+    }
     let weights = a.engine.weights.load()?;
     let mut engine = open_engine(weights, a.engine.backend)?;
     if let Some(d) = &a.plot {

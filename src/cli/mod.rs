@@ -14,6 +14,7 @@ pub mod map;
 pub mod navigate;
 pub mod plan;
 pub mod quadruped;
+pub mod ros;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
 #[derive(Parser, Debug)]

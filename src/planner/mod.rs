@@ -33,12 +33,13 @@ pub mod dynamics;
 pub mod gpu;
 pub mod gridworld;
 pub(crate) mod lanes;
+pub mod map_image;
 pub mod noise;
 #[cfg(feature = "cli")]
 pub mod plot;
 
 pub use config::{PlannerConfig, Variant};
-pub use costmap::{CostMap, TerrainCostTable};
+pub use costmap::{CostMap, MapFormat, TerrainCostTable};
 pub use cpu::CpuPlanner;
 pub use dynamics::{Control, State};
 pub use gpu::GpuPlanner;
