@@ -5,7 +5,7 @@ use super::common::{parse_floats, EngineArgs};
 use crate::error::{Error, Result};
 use crate::perception::ground::{ground_grid, PinholeCamera, Projection};
 use crate::perception::segments::Segmentation;
-use crate::perception::{self, render, CostRules, MapOptions};
+use crate::perception::{self, layers, render, CostRules, MapOptions};
 use crate::preprocess::load_image;
 use serde_json::json;
 use std::path::PathBuf;
@@ -150,31 +150,9 @@ pub fn run(a: Args) -> Result<()> {
         }
         None => Segmentation::grid(image.width, image.height, a.cell as usize)?,
     };
-    if seg.count() == 0 {
-        return Err(Error::Input(
-            "the mask has no segments (all background)".into(),
-        ));
-    }
-    if seg.count() >= u16::MAX as usize {
-        return Err(Error::Input(format!(
-            "{} segments: at most {} (segment_ids.png is 16-bit); use a larger --cell",
-            seg.count(),
-            u16::MAX - 1
-        )));
-    }
+    layers::check_segmentation(&seg)?;
     let mut engine = a.engine.open()?;
-    let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
-        Error::Input(format!(
-            "weights {} have no terrain head (labels): a terrain map needs one",
-            engine.weights().origin
-        ))
-    })?;
-    if labels.len() > 254 {
-        return Err(Error::Input(format!(
-            "{} terrain classes: label_ids.png holds at most 254 (255 = none)",
-            labels.len()
-        )));
-    }
+    let labels = layers::terrain_labels(engine.weights())?;
     let mut rules = CostRules::for_labels(&labels, &overrides)?;
     if a.outliers == OutlierCost::Class {
         rules.outlier = None;
@@ -197,31 +175,11 @@ pub fn run(a: Args) -> Result<()> {
     let (w, h) = (image.width, image.height);
     let out = &a.out;
     // machine-readable maps
-    let seg_ids: Vec<u16> = maps
-        .segmentation
-        .ids()
-        .iter()
-        .map(|&i| {
-            if i == perception::segments::NONE {
-                u16::MAX
-            } else {
-                i as u16
-            }
-        })
-        .collect();
+    let seg_ids = layers::segment_ids(&maps);
     let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids)
         .expect("one id per pixel");
     crate::io::write_png_atomic(&out.join("segment_ids.png"), &seg_ids.into())?;
-    let mut label_ids = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            label_ids.push(
-                maps.at(x, y)
-                    .and_then(|s| s.label)
-                    .map_or(255u8, |l| l as u8),
-            );
-        }
-    }
+    let label_ids = layers::label_ids(&maps);
     let label_ids =
         image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
     crate::io::write_png_atomic(&out.join("label_ids.png"), &label_ids.into())?;

@@ -7,6 +7,7 @@
 //! `rsnet map` is the command-line face of this module.
 
 pub mod ground;
+pub mod layers;
 pub mod render;
 pub mod segments;
 

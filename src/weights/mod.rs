@@ -72,12 +72,19 @@ fn sniff(bytes: &[u8]) -> Container {
 /// an [`Error::Weights`] naming the file (and the tensor, where there is one).
 pub fn load(path: &Path, labels: Option<Vec<String>>) -> Result<Weights> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    load_bytes(&bytes, path, labels)
+}
+
+/// As [`load`], on the bytes of a file already in memory (a copy compiled into a program, as
+/// the Python package carries the bundled default); `path` names them in messages and in
+/// [`Weights::origin`].
+pub fn load_bytes(bytes: &[u8], path: &Path, labels: Option<Vec<String>>) -> Result<Weights> {
     if bytes.is_empty() {
         return Err(Error::weights(path, "file is empty"));
     }
-    let (map, mut meta_kv, file_labels) = match sniff(&bytes) {
+    let (map, mut meta_kv, file_labels) = match sniff(bytes) {
         Container::TorchZip => {
-            let (map, extras) = pth::read(&bytes).map_err(|m| Error::weights(path, m))?;
+            let (map, extras) = pth::read(bytes).map_err(|m| Error::weights(path, m))?;
             (map, HashMap::new(), extras.labels)
         }
         Container::LegacyTorch => {
@@ -88,7 +95,7 @@ pub fn load(path: &Path, labels: Option<Vec<String>>) -> Result<Weights> {
             ))
         }
         Container::Safetensors => {
-            let (map, kv) = safetensors::read(&bytes).map_err(|m| {
+            let (map, kv) = safetensors::read(bytes).map_err(|m| {
                 Error::weights(path, format!("neither a torch.save zip archive nor a safetensors file: {m}"))
             })?;
             let labels = match kv.get("labels") {

@@ -1,0 +1,142 @@
+"""Type stubs of rsnet's native module (re-exported by ``rsnet``)."""
+
+from os import PathLike
+from typing import Any, Dict, List, Literal, Mapping, Optional, Sequence, Tuple, TypedDict, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Backend = Literal["auto", "cpu", "gpu"]
+StrPath = Union[str, "PathLike[str]"]
+ImageBatch = Union[
+    npt.NDArray[np.uint8],          # (H, W, 3) one image, or (N, H, W, 3) a batch
+    Sequence[npt.NDArray[np.uint8]],  # images of any sizes, each (H, W, 3)
+    npt.NDArray[np.float32],        # (N, 3, S, S), normalised (x/255 - 0.5)/0.5
+]
+
+class GpuError(RuntimeError):
+    """A GPU failure: no usable adapter for backend="gpu", a lost device, out of GPU memory."""
+
+class InferResult(TypedDict, total=False):
+    spectrum: npt.NDArray[np.float32]        # (N, 1550)
+    terrain_probs: npt.NDArray[np.float32]   # (N, K), with a terrain head
+    labels: List[str]                        # K class names, with a terrain head
+    terrain: List[str]                       # N class names, with a terrain head
+    friction: npt.NDArray[np.float32]        # (N,), with a friction head
+    ood_score: npt.NDArray[np.float32]       # (N,), with OOD statistics
+    ood_outlier: npt.NDArray[np.bool_]       # (N,), score > ood_threshold
+    ood_threshold: float                     # the training split's 99th percentile
+    backend: str                             # "cpu" or "gpu"
+    trained: bool
+
+class Engine:
+    """The RS-Net network, loaded once and run on batches of RGB patches.
+
+    weights: a weights file (engine .safetensors, reference-layout .safetensors or
+    torch.save .pth); None takes the bundled trained default. backend: "auto", "cpu" or
+    "gpu". precision: "f32" only for now (others raise ValueError).
+    """
+
+    def __init__(
+        self,
+        weights: Optional[StrPath] = None,
+        backend: Backend = "auto",
+        precision: Literal["f32"] = "f32",
+    ) -> None: ...
+    def infer(self, images: ImageBatch, batch_size: int = 16) -> InferResult:
+        """Spectra, terrain class, friction and OOD score of each patch (GIL released)."""
+    @property
+    def wavelengths_nm(self) -> npt.NDArray[np.float32]:
+        """Wavelength of each of the 1550 bands (nm)."""
+    @property
+    def labels(self) -> Optional[List[str]]: ...
+    @property
+    def trained(self) -> bool: ...
+    @property
+    def backend(self) -> Literal["cpu", "gpu"]: ...
+    @property
+    def backend_note(self) -> Optional[str]: ...
+    @property
+    def input_size(self) -> int: ...
+    @property
+    def source(self) -> str: ...
+    @property
+    def ood_threshold(self) -> Optional[float]: ...
+
+class PlanResult(TypedDict, total=False):
+    control: npt.NDArray[np.float32]          # (2,) [v m/s, w rad/s] to apply now
+    controls: npt.NDArray[np.float32]         # (T, 2)
+    trajectory: npt.NDArray[np.float32]       # (T + 1, 3) [x, y, theta] from the state
+    best_trajectory: npt.NDArray[np.float32]  # (T + 1, 3), with config best_trajectory
+    min_cost: float
+    cycle: int
+
+CostMapInput = Union[StrPath, npt.NDArray[np.uint8]]
+
+class Planner:
+    """Smooth-MPPI planning over a terrain cost map (CPU, or WGSL on a GPU).
+
+    costmap: a map YAML path, or a uint8 (height, width) array of costmap_2d values whose
+    row 0 is the origin row (lowest y), with resolution (m per cell) and origin (x, y).
+    config: planner settings replacing the defaults (see ``help(rsnet.Planner)``).
+    """
+
+    def __init__(
+        self,
+        costmap: CostMapInput,
+        resolution: Optional[float] = None,
+        origin: Optional[Tuple[float, float]] = None,
+        config: Optional[Mapping[str, Any]] = None,
+        backend: Backend = "auto",
+    ) -> None: ...
+    def plan(
+        self, state: Sequence[float], goal: Sequence[float]
+    ) -> PlanResult:
+        """One cycle from state (x, y, theta) towards goal (x, y) (GIL released)."""
+    def set_costmap(
+        self,
+        costmap: CostMapInput,
+        resolution: Optional[float] = None,
+        origin: Optional[Tuple[float, float]] = None,
+    ) -> None: ...
+    def reset(self) -> None: ...
+    @property
+    def backend(self) -> str: ...
+    @property
+    def config(self) -> Dict[str, Any]: ...
+
+class MapResult(TypedDict):
+    segment_ids: npt.NDArray[np.uint16]   # (H, W), 65535 = no segment
+    label_ids: npt.NDArray[np.uint8]      # (H, W), 255 = unclassified
+    friction: npt.NDArray[np.float32]     # (H, W), NaN = unclassified
+    ood: npt.NDArray[np.float32]          # (H, W), NaN = unclassified
+    outlier: npt.NDArray[np.bool_]        # (H, W)
+    cost: npt.NDArray[np.uint8]           # ground grid, row 0 = origin row
+    cost_resolution: float
+    cost_origin: Tuple[float, float]
+    labels: Optional[List[str]]
+    class_costs: List[int]
+    segments: List[Dict[str, Any]]        # as the CLI's segments.json
+    spectra: npt.NDArray[np.float32]      # (M, 1550)
+    ood_threshold: Optional[float]
+    backend: str
+    trained: bool
+
+def map_image(
+    image: Union[StrPath, npt.NDArray[np.uint8]],
+    camera: Optional[Sequence[float]] = None,
+    *,
+    ground: Tuple[float, float, float] = (8.0, 4.0, 0.05),
+    resolution: float = 0.05,
+    segments: Union[StrPath, npt.NDArray[np.integer], None] = None,
+    background: Optional[int] = None,
+    cell: int = 64,
+    min_side: int = 16,
+    costs: Optional[Mapping[str, int]] = None,
+    outliers: Literal["unknown", "class"] = "unknown",
+    batch: int = 16,
+    engine: Optional[Engine] = None,
+) -> MapResult:
+    """The ``rsnet map`` step on one image: terrain layers and a ground cost grid."""
