@@ -20,6 +20,7 @@ node needs the ``rsnet`` package (``pip install ./bindings/python``, or a wheel 
 import argparse
 import os
 import sys
+import time
 
 import numpy as np
 import pyarrow as pa
@@ -97,11 +98,25 @@ def main(argv=None):
     else:
         ray.init(address=a.address)
     try:
+        # Workers hold their CPUs for the whole run; reading needs some too, or Ray waits forever.
+        cpus = ray.cluster_resources().get("CPU", 0)
+        if a.concurrency * a.num_cpus >= cpus:
+            sys.exit(
+                f"ray_batch: {a.concurrency} workers x {a.num_cpus} CPUs leave none of the "
+                f"cluster's {cpus:g} CPUs to read images; lower --num-cpus or --concurrency"
+            )
         ds = build(inputs, a.weights, a.backend, a.batch_size, a.concurrency, a.num_cpus, a.num_gpus)
+        t0 = time.perf_counter()
         ds.write_parquet(a.output)
+        seconds = time.perf_counter() - t0
+        rows = ray.data.read_parquet(a.output).count()
     finally:
         ray.shutdown()
-    print(f"ray_batch: wrote {a.output}", file=sys.stderr)
+    print(
+        f"ray_batch: wrote {rows} rows to {a.output} in {seconds:.1f} s "
+        f"({rows / seconds:.1f} images/s, {a.concurrency} workers, engine start-up included)",
+        file=sys.stderr,
+    )
 
 
 if __name__ == "__main__":

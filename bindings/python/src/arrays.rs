@@ -3,8 +3,7 @@
 
 use crate::errors::value_error;
 use numpy::{
-    dtype, Element, PyArrayDescrMethods, PyReadonlyArrayDyn, PyUntypedArray,
-    PyUntypedArrayMethods,
+    dtype, Element, PyArrayDescrMethods, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use rsnet::preprocess::Rgb8;
@@ -27,7 +26,10 @@ pub fn is_dtype<T: Element>(obj: &Bound<'_, PyAny>) -> bool {
 }
 
 /// The values of an ndarray of `T` in C order (any strides), with its shape.
-pub fn values<T: Element + Copy>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Vec<T>, Vec<usize>)> {
+pub fn values<T: Element + Copy>(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+) -> PyResult<(Vec<T>, Vec<usize>)> {
     let a: PyReadonlyArrayDyn<'_, T> = obj.extract().map_err(|_| {
         value_error(format!(
             "{what} must be a numpy array of {}, got {}",

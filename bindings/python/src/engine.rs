@@ -26,7 +26,10 @@ fn default_weights() -> rsnet::Result<Weights> {
     }
     weights::load_bytes(
         BUNDLED_WEIGHTS,
-        Path::new(&format!("{} (bundled with the rsnet package)", weights::DEFAULT_FILE)),
+        Path::new(&format!(
+            "{} (bundled with the rsnet package)",
+            weights::DEFAULT_FILE
+        )),
         None,
     )
 }
@@ -222,7 +225,12 @@ impl PyEngine {
                 meta.source
             );
             let msg = std::ffi::CString::new(msg).unwrap_or_default();
-            PyErr::warn(py, &py.get_type::<pyo3::exceptions::PyRuntimeWarning>(), &msg, 1)?;
+            PyErr::warn(
+                py,
+                &py.get_type::<pyo3::exceptions::PyRuntimeWarning>(),
+                &msg,
+                1,
+            )?;
         }
         Ok(PyEngine {
             ood: OodStats::from_meta(meta).map_err(to_py)?,
@@ -236,14 +244,18 @@ impl PyEngine {
             engine: Mutex::new(engine),
         })
     }
-
 }
 
 #[pymethods]
 impl PyEngine {
     #[new]
     #[pyo3(signature = (weights=None, backend="auto", precision="f32"))]
-    fn new(py: Python<'_>, weights: Option<PathBuf>, backend: &str, precision: &str) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        weights: Option<PathBuf>,
+        backend: &str,
+        precision: &str,
+    ) -> PyResult<Self> {
         let choice = parse_backend(backend)?;
         if precision != "f32" {
             return Err(value_error(format!(
@@ -297,7 +309,10 @@ impl PyEngine {
             d.set_item("friction", PyArray1::from_vec(py, f))?;
         }
         if let (Some(scores), Some(st)) = (r.ood, &self.ood) {
-            let outlier: Vec<bool> = scores.iter().map(|&s| f64::from(s) > st.train_p99).collect();
+            let outlier: Vec<bool> = scores
+                .iter()
+                .map(|&s| f64::from(s) > st.train_p99)
+                .collect();
             d.set_item("ood_score", PyArray1::from_vec(py, scores))?;
             d.set_item("ood_outlier", PyArray1::from_vec(py, outlier))?;
             d.set_item("ood_threshold", st.train_p99)?;

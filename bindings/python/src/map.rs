@@ -170,7 +170,9 @@ pub fn map_image<'py>(
     let mut overrides = Vec::new();
     for (name, c) in costs.unwrap_or_default() {
         let c = u8::try_from(c).map_err(|_| {
-            value_error(format!("costs[{name:?}] must be an integer 0..=255, got {c}"))
+            value_error(format!(
+                "costs[{name:?}] must be an integer 0..=255, got {c}"
+            ))
         })?;
         overrides.push((name, c));
     }
@@ -217,23 +219,40 @@ pub fn map_image<'py>(
         ))
     })?;
     let d = PyDict::new(py);
-    d.set_item("segment_ids", grid(h, w, layers::segment_ids(&maps)).into_pyarray(py))?;
-    d.set_item("label_ids", grid(h, w, layers::label_ids(&maps)).into_pyarray(py))?;
-    d.set_item("friction", grid(h, w, layers::friction(&maps)).into_pyarray(py))?;
+    d.set_item(
+        "segment_ids",
+        grid(h, w, layers::segment_ids(&maps)).into_pyarray(py),
+    )?;
+    d.set_item(
+        "label_ids",
+        grid(h, w, layers::label_ids(&maps)).into_pyarray(py),
+    )?;
+    d.set_item(
+        "friction",
+        grid(h, w, layers::friction(&maps)).into_pyarray(py),
+    )?;
     d.set_item("ood", grid(h, w, layers::ood(&maps)).into_pyarray(py))?;
-    d.set_item("outlier", grid(h, w, layers::outlier(&maps)).into_pyarray(py))?;
+    d.set_item(
+        "outlier",
+        grid(h, w, layers::outlier(&maps)).into_pyarray(py),
+    )?;
     let cells = Array2::from_shape_vec((cost.height(), cost.width()), cost.data().to_vec())
         .expect("one cost per cell");
     d.set_item("cost", cells.into_pyarray(py))?;
     d.set_item("cost_resolution", cost.resolution())?;
     d.set_item("cost_origin", (cost.origin()[0], cost.origin()[1]))?;
     d.set_item("labels", maps.labels.clone())?;
-    d.set_item("class_costs", rules.class_costs.clone())?;
+    // as ints, not bytes
+    let class_costs: Vec<u32> = rules.class_costs.iter().map(|&c| u32::from(c)).collect();
+    d.set_item("class_costs", class_costs)?;
     let seg_json = serde_json::to_string(&maps.segments).expect("plain data");
-    d.set_item("segments", py.import("json")?.call_method1("loads", (seg_json,))?)?;
+    d.set_item(
+        "segments",
+        py.import("json")?.call_method1("loads", (seg_json,))?,
+    )?;
     let b = rsnet::model::config::BANDS;
-    let spectra = Array2::from_shape_vec((maps.spectra.len() / b, b), maps.spectra)
-        .expect("BANDS per row");
+    let spectra =
+        Array2::from_shape_vec((maps.spectra.len() / b, b), maps.spectra).expect("BANDS per row");
     d.set_item("spectra", spectra.into_pyarray(py))?;
     d.set_item("ood_threshold", p99)?;
     d.set_item("backend", backend)?;

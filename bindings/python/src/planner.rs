@@ -60,7 +60,10 @@ fn config(py: Python<'_>, config: Option<&Bound<'_, PyDict>>) -> PyResult<Planne
         .extract()?;
     let given: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&json)
         .map_err(|e| value_error(format!("config must be a dict of numbers and strings: {e}")))?;
-    let variant = match given.get("variant").map(|v| v.as_str().map(str::to_lowercase)) {
+    let variant = match given
+        .get("variant")
+        .map(|v| v.as_str().map(str::to_lowercase))
+    {
         None => "smooth".to_string(),
         Some(Some(v)) if v == "smooth" || v == "vanilla" => v,
         Some(v) => {
@@ -82,18 +85,29 @@ fn config(py: Python<'_>, config: Option<&Bound<'_, PyDict>>) -> PyResult<Planne
             known.sort();
             return Err(value_error(format!(
                 "config has no field {k:?} (fields: {})",
-                known.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+                known
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )));
         }
         let v = if k == "variant" {
-            serde_json::Value::String(if variant == "vanilla" { "Vanilla" } else { "Smooth" }.into())
+            serde_json::Value::String(
+                if variant == "vanilla" {
+                    "Vanilla"
+                } else {
+                    "Smooth"
+                }
+                .into(),
+            )
         } else {
             v
         };
         fields.insert(k, v);
     }
-    let cfg: PlannerConfig = serde_json::from_value(merged)
-        .map_err(|e| value_error(format!("config: {e}")))?;
+    let cfg: PlannerConfig =
+        serde_json::from_value(merged).map_err(|e| value_error(format!("config: {e}")))?;
     cfg.validate().map_err(to_py)?;
     Ok(cfg)
 }
@@ -104,7 +118,10 @@ fn floats(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<f32>> {
         .extract()
         .map_err(|_| value_error(format!("{what} must be {n} numbers, got {}", kind(obj))))?;
     if v.len() != n {
-        return Err(value_error(format!("{what} must be {n} numbers, got {}", v.len())));
+        return Err(value_error(format!(
+            "{what} must be {n} numbers, got {}",
+            v.len()
+        )));
     }
     Ok(v)
 }
@@ -200,7 +217,10 @@ impl PyPlanner {
             .expect("3 per pose")
         };
         let d = PyDict::new(py);
-        d.set_item("control", PyArray1::from_vec(py, vec![plan.control.v, plan.control.w]))?;
+        d.set_item(
+            "control",
+            PyArray1::from_vec(py, vec![plan.control.v, plan.control.w]),
+        )?;
         let controls = Array2::from_shape_vec(
             (plan.controls.len(), 2),
             plan.controls.iter().flat_map(|c| [c.v, c.w]).collect(),

@@ -64,8 +64,9 @@ def assert_equals_cli(out, d):
         if s["square"] is None:
             assert np.all(np.isnan(out["friction"][where]))
         else:
-            np.testing.assert_allclose(out["friction"][where], s["friction"], rtol=0, atol=0)
-            np.testing.assert_allclose(out["ood"][where], s["ood"], rtol=0, atol=0)
+            # the JSON holds the f32 values' shortest decimal form: back to f32 they are exact
+            assert np.all(out["friction"][where] == np.float32(s["friction"]))
+            assert np.all(out["ood"][where] == np.float32(s["ood"]))
             assert np.all(out["outlier"][where] == s["outlier"])
 
 

@@ -53,7 +53,7 @@ def assert_plan_equal(py, cli):
 @pytest.mark.parametrize("variant", ["smooth", "vanilla"])
 def test_planner_equals_the_cli_for_a_seed(map_yaml, variant):
     cli = cli_plan(map_yaml, 6, ["--vanilla"] if variant == "vanilla" else [])
-    assert cli["variant"].lower().startswith(variant)
+    assert cli["variant"] == {"smooth": "smppi", "vanilla": "mppi"}[variant]
     cfg = dict(samples=256, horizon=40, seed=5, shift=False, best_trajectory=True, variant=variant)
     for costmap, kw in [(map_yaml, {}), (terrain(), dict(resolution=0.05, origin=(-1.0, -0.5)))]:
         p = rsnet.Planner(costmap, config=cfg, backend="cpu", **kw)
@@ -75,13 +75,14 @@ def test_reset_restarts_and_set_costmap_changes_the_plan(map_yaml):
     again = p.plan([-0.8, 0.9, 0.3], [2.7, 1.2])
     np.testing.assert_array_equal(again["controls"], first["controls"])
     assert again["cycle"] == 0
-    # an all-lethal map ahead costs every rollout w_lethal per step
+    # a lethal wall from x = 0 on: the first plan crossed it, the new one stops short
+    assert first["trajectory"][:, 0].max() > 0.05
     wall = terrain()
     wall[:, 20:] = 254
     p.reset()
     p.set_costmap(wall, resolution=0.05, origin=(-1.0, -0.5))
     blocked = p.plan([-0.8, 0.9, 0.3], [2.7, 1.2])
-    assert blocked["min_cost"] > first["min_cost"] + 100
+    assert blocked["trajectory"][:, 0].max() < 0.0
     assert p.config["samples"] == 128 and p.config["variant"] == "Smooth"
 
 
