@@ -222,3 +222,30 @@ def test_gpu_matches_cpu(cpu_engine, subset_images):
     scale = np.abs(b["spectrum"]).max()
     np.testing.assert_allclose(a["spectrum"], b["spectrum"], rtol=0, atol=1e-3 * scale)
     assert a["terrain"] == b["terrain"]
+
+
+def test_no_usable_adapter_is_a_gpu_error():
+    """With wgpu limited to a backend this machine lacks, backend="gpu" raises rsnet.GpuError."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, rsnet\n"
+        "for make in (lambda: rsnet.Engine(backend='gpu'),\n"
+        "             lambda: rsnet.Planner(np.zeros((4, 4), np.uint8), 0.1, (0, 0), backend='gpu')):\n"
+        "    try:\n"
+        "        make()\n"
+        "        print('no error')\n"
+        "    except rsnet.GpuError as e:\n"
+        "        print('GpuError:', e)\n"
+        "assert issubclass(rsnet.GpuError, RuntimeError)\n"
+        "print('auto:', rsnet.Engine(backend='auto').backend)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=dict(os.environ, WGPU_BACKEND="metal" if sys.platform != "darwin" else "dx12"))
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith("GpuError: GPU:"), p.stdout
+    assert lines[1].startswith("GpuError: GPU:"), p.stdout
+    assert lines[2] == "auto: cpu"
