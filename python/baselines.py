@@ -1,6 +1,10 @@
 """Paper Table I baselines: SRCNN and U-Net regression with their final layers replaced by a
-fully connected head to the 1550 bands, trained like RS-Net's spectral stage (MSE, Adam,
-same seeded train split).
+fully connected head to the 1550 bands, trained on the same terms as RS-Net (python/train.py):
+the same seeded train split, the same scale-augmented views (the patch and --views − 1
+random-scale crops per training patch, drawn with the same seeds; one view per patch each
+epoch), the same spectral loss (MSE + λ·band-slope term, --smooth), Adam with cosine decay,
+the same epoch budget (55 = RS-Net's 30 + 10 + 15) and the same stopping rule (none: the
+last epoch's weights are kept, as for RS-Net).
 
 To keep the committed checkpoints small (< 1 MB each, f16) both pool their last feature map
 (adaptive average pooling: SRCNN to 32×3×3, U-Net to 16×4×4) before the FC head, and both
@@ -19,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from train import load_index, load_images, select
+from train import init_mean_output, load_index, load_images, load_rgb, preprocess_array, random_view, select, spectral_loss
 
 N_BANDS = 1550
 SIZE = 64
@@ -89,11 +93,13 @@ def main():
     ap.add_argument("--data", default="data/generated")
     ap.add_argument("--out", default="weights/baselines")
     ap.add_argument("--arch", choices=["srcnn", "unet", "all"], default="all")
-    ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--epochs", type=int, default=55, help="RS-Net's budget: 30 + 10 + 15 epochs")
+    ap.add_argument("--views", type=int, default=2, help="views per training patch, as python/train.py")
+    ap.add_argument("--smooth", type=float, default=100.0, help="λ of the band-slope term, as python/train.py")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     from safetensors.torch import save_file
@@ -103,22 +109,30 @@ def main():
     tr, va = select(rows, ("train",)), select(rows, ("val",))
     x = load_images(a.data, rows, SIZE)
     y = torch.from_numpy(spec)
+    # training views exactly as python/train.py draws them (view 0: the patch itself)
+    rgb = load_rgb(a.data, rows)
+    views = torch.stack([x[i] if k == 0 else preprocess_array(random_view(vr, rgb[i]), SIZE)
+                         for i in tr for vr in [np.random.default_rng([a.seed, i])] for k in range(a.views)])
+    views = views.view(len(tr), a.views, 3, SIZE, SIZE)
     os.makedirs(a.out, exist_ok=True)
     for arch in (["srcnn", "unet"] if a.arch == "all" else [a.arch]):
         torch.manual_seed(a.seed)
         gen = torch.Generator().manual_seed(a.seed)
         m = ARCHS[arch]()
+        init_mean_output(m.fc, y[tr].mean(0))  # as RS-Net's fc2: no band starts (and stays) closed
         opt = torch.optim.Adam(m.parameters(), lr=a.lr)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, a.epochs)
         t0 = time.time()
         bar = tqdm(range(a.epochs), desc=arch, unit="epoch")
         for ep in bar:
             m.train()
-            perm = torch.tensor(tr)[torch.randperm(len(tr), generator=gen)]
+            perm = torch.randperm(len(tr), generator=gen)
+            pick = torch.randint(0, a.views, (len(tr),), generator=gen)
             tot = 0.0
             for i in range(0, len(perm), a.batch):
-                b = perm[i:i + a.batch]
-                loss = F.mse_loss(m(x[b]), y[b])
+                pj = perm[i:i + a.batch]
+                b = torch.tensor(tr)[pj]
+                loss = spectral_loss(m(views[pj, pick[pj]]), y[b], a.smooth)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -133,8 +147,9 @@ def main():
         sd = {k: v.detach().half().contiguous() for k, v in m.state_dict().items() if v.is_floating_point()}
         save_file(sd, os.path.join(a.out, arch + ".safetensors"), metadata={
             "arch": arch, "input_size": str(SIZE), "bands": str(N_BANDS), "dtype": "f16",
-            "training": json.dumps({"epochs": a.epochs, "batch": a.batch, "lr": a.lr, "seed": a.seed, "loss": "mse",
-                                    "optimizer": "Adam + cosine decay"}),
+            "training": json.dumps({"epochs": a.epochs, "batch": a.batch, "lr": a.lr, "seed": a.seed,
+                                    "loss": "mse + %g * band-slope mse" % a.smooth, "views": a.views,
+                                    "optimizer": "Adam + cosine decay", "stopping": "last epoch"}),
             "metrics": json.dumps(info)})
         print(arch, json.dumps(info))
 

@@ -3,9 +3,12 @@
 validation split.
 
 Prints: spectral MSE mean ± std (per-patch MSE over 1550 bands, then mean and std over the
-validation patches) for RS-Net, U-Net and SRCNN; RS-Net's terrain confusion matrix and
-per-class accuracy; friction MAE; the OOD score's AUROC (validation vs held-out classes).
-Writes into --out: confusion.png, heldout_spectra.png, metrics.json.
+validation patches) for RS-Net, U-Net and SRCNN; the roughness of RS-Net's spectra (mean
+|s[b+1] − s[b]|, against the targets') and its dead bands (0 for every patch); RS-Net's
+terrain confusion matrix and per-class accuracy; friction MAE; the OOD score's AUROC
+(validation vs held-out classes). --rescale F scores RS-Net on the patches seen at F×
+magnification (train.rescale_crop, = rsnet eval --rescale F); the baselines stay unscaled.
+Writes into --out: confusion.png, heldout_spectra.png, val_spectra.png, metrics.json.
 With --json the last line printed is
     {"rsnet": {"mse_mean":..,"mse_std":.., ...}, "unet": {...}, "srcnn": {...}}
 
@@ -21,7 +24,7 @@ import torch
 
 import baselines
 from rsnet_ref import RSNet
-from train import auroc, load_images, load_index, ood_score, select, xf_stats
+from train import auroc, load_images, load_index, load_rgb, ood_score, preprocess_array, rescale_crop, select, xf_stats
 
 
 def load_rsnet(path):
@@ -78,22 +81,33 @@ def confusion_png(path, cm, labels, title):
     plt.close(fig)
 
 
-def heldout_png(path, wl, groups):
+def spectra_png(path, wl, groups, kind, ncols=3):
+    """Per class, a few target spectra (solid) and RS-Net's predictions (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.4), dpi=110, squeeze=False)
-    for ax, (name, truth, pred) in zip(axes[0], groups):
+    nrows = (len(groups) + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows + 0.5), dpi=110, squeeze=False)
+    for ax in axes.flat[len(groups):]:
+        ax.axis("off")
+    for ax, (name, truth, pred) in zip(axes.flat, groups):
         for k in range(len(truth)):
             ax.plot(wl, truth[k], color="C%d" % k, lw=1.2)
             ax.plot(wl, pred[k], color="C%d" % k, lw=1.2, ls="--")
-        ax.set_title("%s (held out): truth —, predicted --" % name, fontsize=9)
+        ax.set_title("%s (%s)" % (name, kind), fontsize=10)
         ax.set_xlabel("wavelength (nm)")
+        ax.set_ylabel("reflectance (0-1)")
         ax.set_ylim(0, 1)
-    axes[0][0].set_ylabel("normalised reflectance")
-    fig.tight_layout()
+        ax.grid(alpha=0.3)
+    handles = [Line2D([], [], color="k", lw=1.2), Line2D([], [], color="k", lw=1.2, ls="--")]
+    fig.legend(handles, ["target (measured reflectance)", "RS-Net prediction"], loc="upper center", ncol=2,
+               fontsize=9, frameon=False)
+    fig.suptitle("RS-Net spectra vs targets, %s classes (3 patches each, one colour per patch)" % kind,
+                 fontsize=11, y=0.995)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     fig.savefig(path)
     plt.close(fig)
 
@@ -106,7 +120,9 @@ def main():
     ap.add_argument("--out", default="out/eval")
     ap.add_argument("--split", default="val", help="split(s) to score, comma-separated (default val)")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rescale", type=float, default=1.0, metavar="F",
+                    help="score RS-Net on the patches seen at F x magnification (as rsnet eval --rescale)")
+    ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     os.makedirs(a.out, exist_ok=True)
@@ -117,12 +133,20 @@ def main():
     log = lambda *s: print(*s, file=sys.stderr if a.json else sys.stdout)  # noqa: E731
 
     model, wmeta, labels = load_rsnet(a.weights)
-    x224 = load_images(a.data, [rows[i] for i in va + ho], 224)
+    if a.rescale == 1.0:
+        x224 = load_images(a.data, [rows[i] for i in va + ho], 224)
+    else:
+        x224 = torch.stack([preprocess_array(rescale_crop(img, a.rescale))
+                            for img in load_rgb(a.data, [rows[i] for i in va + ho])])
     s_all, p_all, mu_all, f_all = run_rsnet(model, x224)
     nv = len(va)
     y = spec[va]
     mse = ((s_all[:nv] - y) ** 2).mean(1)
-    res = {"rsnet": {"mse_mean": float(mse.mean()), "mse_std": float(mse.std(ddof=1)) if nv > 1 else 0.0, "n": nv}}
+    rough = np.abs(np.diff(s_all[:nv], axis=1)).mean(1)
+    res = {"rsnet": {"mse_mean": float(mse.mean()), "mse_std": float(mse.std(ddof=1)) if nv > 1 else 0.0, "n": nv,
+                     "rescale": a.rescale, "roughness_mean": float(rough.mean()),
+                     "target_roughness_mean": float(np.abs(np.diff(y, axis=1)).mean(1).mean()),
+                     "dead_bands": [int(b) for b in np.nonzero((s_all[:nv] <= 0).all(0))[0]]}}
 
     x64 = load_images(a.data, [rows[i] for i in va], baselines.SIZE)
     for arch in ("unet", "srcnn"):
@@ -134,12 +158,24 @@ def main():
         e = ((baselines.predict(bm, x64).numpy() - y) ** 2).mean(1)
         res[arch] = {"mse_mean": float(e.mean()), "mse_std": float(e.std(ddof=1)) if nv > 1 else 0.0, "n": nv}
 
-    log("Table I - spectral MSE on the %s split (%d patches), mean ± std over patches" % (a.split, nv))
+    log("Table I - spectral MSE on the %s split (%d patches), mean ± std over patches%s" % (
+        a.split, nv, "" if a.rescale == 1.0 else "; RS-Net on patches rescaled %gx, baselines unscaled" % a.rescale))
     for k, name in (("srcnn", "SRCNN"), ("unet", "U-Net regression"), ("rsnet", "RS-Net")):
         if k in res:
             log("  %-18s %.5f ± %.5f" % (name, res[k]["mse_mean"], res[k]["mse_std"]))
 
     r = res["rsnet"]
+    log("RS-Net roughness mean|s[b+1]-s[b]| %.3g (targets %.3g, %.1fx); bands 0 for every patch: %d" % (
+        r["roughness_mean"], r["target_roughness_mean"], r["roughness_mean"] / r["target_roughness_mean"],
+        len(r["dead_bands"])))
+    wl = np.linspace(meta["wavelength_nm"][0], meta["wavelength_nm"][1], spec.shape[1])
+    groups = []
+    for c in labels or []:
+        m = [j for j, i in enumerate(va) if rows[i]["class"] == c][:3]
+        if m:
+            groups.append((c, spec[[va[j] for j in m]], s_all[:nv][m]))
+    if groups:
+        spectra_png(os.path.join(a.out, "val_spectra.png"), wl, groups, "validation")
     if p_all is not None and labels:
         cidx = {c: i for i, c in enumerate(labels)}
         t = np.array([cidx.get(rows[i]["class"], -1) for i in va])
@@ -182,7 +218,6 @@ def main():
         log("OOD score AUROC (%s vs held-out classes): %.3f  per class %s" % (
             a.split, r["ood_auroc"], {k: round(v, 3) for k, v in r["ood_auroc_per_class"].items()}))
     if ho:
-        wl = np.linspace(meta["wavelength_nm"][0], meta["wavelength_nm"][1], spec.shape[1])
         groups = []
         for c in meta["heldout_classes"]:
             m = [j for j, i in enumerate(ho) if rows[i]["class"] == c][:3]
@@ -190,7 +225,7 @@ def main():
                 groups.append((c, spec[[ho[j] for j in m]], s_all[nv:][m]))
         ho_mse = ((s_all[nv:] - spec[ho]) ** 2).mean(1)
         r["heldout_mse_mean"] = float(ho_mse.mean())
-        heldout_png(os.path.join(a.out, "heldout_spectra.png"), wl, groups)
+        spectra_png(os.path.join(a.out, "heldout_spectra.png"), wl, groups, "held-out")
         log("Held-out classes spectral MSE %.5f (heldout_spectra.png)" % r["heldout_mse_mean"])
     with open(os.path.join(a.out, "metrics.json"), "w") as f:
         json.dump(res, f, indent=1)

@@ -44,12 +44,15 @@ CLASSES = {
     "sand": [("bare", "sand")],
     "soil": [("bare", "soil"), ("bare", "dirt")],
     "tile": [("built", "tile")],
+    # low-friction stand-in: measured metal-roof and painted-surface spectra seen as smooth
+    # plates under an oil or water film (texture: textures.slick_plate + an additive sheen)
+    "slick_plate": [("built", "metal"), ("built", "paint")],
     # held out (paper §IV: concrete, gravel and mulch are among its held-out classes)
     "concrete": [("built", "concrete_tile"), ("built", "sidewalk")],
     "gravel": [("built", "gravel"), ("bare", "gravel")],
     "mulch": [("npv", "bark"), ("npv", "litter")],
 }
-TRAIN_CLASSES = ["asphalt", "grass", "sand", "soil", "tile"]
+TRAIN_CLASSES = ["asphalt", "grass", "sand", "soil", "tile", "slick_plate"]
 HELDOUT_CLASSES = ["concrete", "gravel", "mulch"]
 
 # Friction coefficient per class, with its source (SPEC §2).
@@ -62,6 +65,9 @@ MU = {
     "sand": (0.60, "assumption: no sand value in SPEC's tables; loose granular ground; below paved and gravel"),
     "soil": (0.65, "assumption: no soil value in SPEC's tables; between grass (0.53) and gravel (0.80)"),
     "mulch": (0.55, "assumption: no mulch/bark value in SPEC's tables; close to grass (0.53)"),
+    "slick_plate": (0.10, "assumption: a foot on an oiled or wet smooth metal/painted plate; set to the EF-Net "
+                          "table's ice 0.1, the one low-friction entry in the tables used (the paper samples mu "
+                          "down to 0.05); not a measurement"),
 }
 
 ILLUMINANTS = ["D50", "D55", "D65", "D75", "A", "FL2", "FL7", "FL11", "bb2800", "bb4000", "bb5500", "bb7500"]
@@ -122,8 +128,10 @@ def render(rng, refl_vis, cams, ills, texture, size):
     wb_err = np.exp(rng.normal(0, 0.06, 3))  # imperfect auto white balance
     exposure = float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
     lin = rgb * wb_err * exposure * 1.6  # 1.6: a mid-grey (18 %) lands near sRGB 0.45
-    tex, tname = texture(rng)
+    tex, tname, sheen = texture(rng)
     img = tex[:, :, None] * lin[None, None, :]
+    if sheen is not None:  # specular reflection of the film: the illuminant's colour (white after WB)
+        img = img + sheen[:, :, None] * (wb_err * exposure * 1.6)[None, None, :]
     # shot noise (full well ~ 2000 e- at 1.0) + read noise
     full_well = rng.uniform(800, 4000)
     img = img + rng.normal(0, 1, img.shape) * np.sqrt(np.clip(img, 0, None) / full_well) + rng.normal(0, 0.003, img.shape)

@@ -13,6 +13,10 @@ orientation and contrast so that no two samples are alike:
     soil      procedural: multi-scale clumpy noise with clods
     concrete  procedural: smooth mottling, fine grain, pores, sometimes a crack
     mulch     procedural: overlapping elongated chips of varied brightness
+    slick_plate  procedural: a smooth plate (faint brushed grain, wiping streaks of an oil or
+              water film) plus a broad specular sheen; the sheen is *additive* and has the
+              illuminant's colour (dichromatic reflection: a film's surface reflection does not
+              pass through the material), so it is returned separately from the luminance field
 
 Every function returns a float32 [size, size] field with mean 1 (a multiplicative luminance
 modulation); `make_dataset.py` scales its contrast. The procedural ones are drawn at twice
@@ -24,7 +28,7 @@ from PIL import Image
 from scipy import ndimage
 
 PHOTO = {"grass": "grass", "gravel": "gravel", "tile": "brick"}
-PROCEDURAL = ("asphalt", "sand", "soil", "concrete", "mulch")
+PROCEDURAL = ("asphalt", "sand", "soil", "concrete", "mulch", "slick_plate")
 
 
 def load_photos():
@@ -114,15 +118,45 @@ def mulch(rng, n):
     return f
 
 
-GENERATORS = {"asphalt": asphalt, "sand": sand, "soil": soil, "concrete": concrete, "mulch": mulch}
+def _oriented_noise(rng, n, along, across, th):
+    """Unit-std noise stretched `along` px in direction th (brushed grain, streaks)."""
+    f = ndimage.gaussian_filter(rng.normal(0, 1, (n, n)), (across, along), mode="wrap")
+    f = ndimage.rotate(f, np.degrees(th), reshape=False, mode="wrap", order=1)
+    return f / (f.std() + 1e-12)
+
+
+def slick_plate(rng, n):
+    """Luminance of a smooth oiled or wet plate: nearly uniform, faint brushed grain and a few
+    broad wiping streaks of the film along one direction."""
+    th = rng.uniform(0, np.pi)
+    f = 1.0 + 0.03 * _oriented_noise(rng, n, rng.uniform(6, 14), 0.6, th)
+    f += rng.uniform(0.04, 0.12) * _oriented_noise(rng, n, rng.uniform(30, 60), rng.uniform(3, 8), th + rng.normal(0, 0.2))
+    return f
+
+
+def plate_sheen(rng, size):
+    """Additive specular sheen of the film [size, size] in units of the white reference: a broad
+    highlight (the reflection of a bright sky or lamp), centre anywhere near the patch, streaked
+    along the wiping direction like the film itself."""
+    yy, xx = np.mgrid[0:size, 0:size] / float(size)
+    cy, cx = rng.uniform(-0.3, 1.3, 2)
+    w = rng.uniform(0.25, 0.8)
+    g = np.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (2 * w * w))
+    streak = 1.0 + 0.4 * _oriented_noise(rng, size, rng.uniform(15, 30), rng.uniform(1.5, 4), rng.uniform(0, np.pi))
+    return (rng.uniform(0.05, 0.45) * g * np.clip(streak, 0, None)).astype(np.float32)
+
+
+GENERATORS = {"asphalt": asphalt, "sand": sand, "soil": soil, "concrete": concrete, "mulch": mulch,
+              "slick_plate": slick_plate}
 
 # Contrast (depth of the modulation) per kind; photographs are re-scaled like before.
 DEPTH = {"photo": (0.15, 0.5), "asphalt": (0.5, 0.9), "sand": (0.6, 1.0), "soil": (0.5, 0.9),
-         "concrete": (0.6, 1.0), "mulch": (0.6, 1.0)}
+         "concrete": (0.6, 1.0), "mulch": (0.6, 1.0), "slick_plate": (0.6, 1.0)}
 
 
 def material_texture(rng, cls, photos, size):
-    """(mean-1 luminance field [size, size], texture name) for one sample of class `cls`."""
+    """(mean-1 luminance field [size, size], texture name, additive specular field or None)
+    for one sample of class `cls`."""
     if cls in PHOTO:
         c, name, depth = photo_crop(rng, photos[PHOTO[cls]], size), PHOTO[cls], DEPTH["photo"]
     else:
@@ -130,14 +164,15 @@ def material_texture(rng, cls, photos, size):
         c = GENERATORS[cls](rng, n)
         c = c.reshape(size, 2, size, 2).mean((1, 3))
         name, depth = "procedural-" + cls, DEPTH[cls]
-    return _modulation(rng, c, depth), name
+    field = _modulation(rng, c, depth)
+    return field, name, (plate_sheen(rng, size) if cls == "slick_plate" else None)
 
 
 def random_texture(rng, photos, size):
     """The class-independent draw (one of the three photographs for every class)."""
     names = ["grass", "gravel", "brick"]
     name = names[rng.integers(len(names))]
-    return _modulation(rng, photo_crop(rng, photos[name], size), DEPTH["photo"]), name
+    return _modulation(rng, photo_crop(rng, photos[name], size), DEPTH["photo"]), name, None
 
 
 def _modulation(rng, c, depth):

@@ -1,18 +1,42 @@
 """Train RS-Net on the stand-in dataset (SPEC.md §1 training, paper §III-B).
 
-Stage 1, spectral pretraining: MSE between predicted and target spectra (lr 1e-3).
+Stage 1, spectral pretraining: L_spec (lr 1e-3), reduce/fc only.
 Stage 2, heads: the task heads alone on the pretrained spectra (L_task, lr 1e-3).
 Stage 3, joint training: L = α·L_task + (1-α)·L_spec, α = 0.7, with
-L_task = cross-entropy (terrain head) + L1 (friction head), at lr 1e-4: at 1e-3 the task
-term (≈1) swamps the spectral MSE (≈0.005) and the spectra degrade 8× within 10 epochs.
+L_task = cross-entropy (terrain head) + L1 (friction head), at lr 1e-4 (at 1e-3 the task
+term (≈1) swamps the spectral term (≈0.005) and the spectra degrade 8× within 10 epochs),
+with dense block 2 of the backbone trained too (--unfreeze block2, the default).
 Adam with cosine decay in every stage; batch 32.
 
---freeze-backbone (default on a CPU): the DenseNet stem/block1/transition1/block2 is a
-seeded random initialisation (torchvision's init, torch.manual_seed(seed)) whose BatchNorm
-running statistics are estimated once on training images; it is run once per patch and its
-x_f (160×28×28 at 224²) is cached, then reduce/fc/heads train on the cache for many epochs.
-No ImageNet weights can be had offline. --end-to-end trains every layer from the images
-(meant for a GPU: --device cuda).
+L_spec = MSE(s, y) + λ·mean((Δs − Δy)²), Δ the difference between neighbouring bands
+(--smooth λ): matching the target's band-to-band slope, not just its values. fc2 maps every
+band independently, and Adam's per-weight step sizes give each band its own noise, which the
+MSE barely sees (a 0.005 jitter costs 2.5e-5 of MSE) but makes every curve jagged; measured
+reflectance is smooth at 0.4 nm spacing, so its slope is the right target for the slope.
+It does not pull towards a flat curve (a plain penalty on |Δs| would).
+
+Dead bands: the output ReLU of fc2 (the architecture's) closes a band for good when its
+pre-activation goes negative for every input — no gradient reaches it again. With PyTorch's
+default init, measured on 262 training views of this dataset, 3.7 % of fc2's units (≈ 57
+bands) start closed for every view and 20 % for more than 90 % of them (fc1's outputs are
+all positive, so a unit whose weights sum negative is negative for nearly every input);
+training reopened some, and 44 stayed at 0 in the earlier bundle. fc2 is therefore initialised to output the mean training
+spectrum (bias = mean target, weights 0): every band starts open at a positive value, and
+the targets (reflectance ≥ 0.02) keep it there.
+
+Scale augmentation: every training patch is seen as --views views: itself and random
+crops at scales 0.5–2× (log-uniform; a crop of side S/f of the patch, mirror-extended past
+its edges when f < 1, jittered and flipped), resized to the input like any patch
+(`rescale_crop`, the same crop `rsnet eval --rescale F` takes, centred). Each epoch takes one
+view per patch.
+
+Backbone: the DenseNet stem/block1/transition1 stays a frozen seeded random initialisation
+(torchvision's init, torch.manual_seed(seed); no ImageNet weights can be had offline) whose
+BatchNorm running statistics are estimated once on training images; its x_8 (128×28×28) is
+cached per view. Dense block 2 (the 12 layers that make x_f with x_8) starts from the same
+random init, is frozen in stages 1-2 and trained in stage 3 (--unfreeze block2); its
+BatchNorms keep their calibrated statistics (eval mode), so training and inference compute
+the same function. --unfreeze none keeps it frozen (x_f cached, minutes faster).
 
 Exports the reference state-dict layout (SPEC §1) as safetensors with metadata labels,
 trained, source and "ood" (OOD statistics of the x_f texture statistics, see ood_stats), then:
@@ -54,31 +78,116 @@ def load_images(d, rows, size=224):
     return torch.stack([preprocess(Image.open(os.path.join(d, r["file"])), size) for r in rows])
 
 
+def load_rgb(d, rows):
+    """The patches as uint8 [H,W,3] arrays."""
+    return [np.asarray(Image.open(os.path.join(d, r["file"])).convert("RGB")) for r in rows]
+
+
 def select(rows, splits):
     return [i for i, r in enumerate(rows) if r["split"] in splits]
 
 
+# ------------------------------------------------------------------ scale views --
+SCALE_RANGE = (0.5, 2.0)
+
+
+def mirror_index(i, n):
+    """Index i of a signal of length n mirrored past both ends (edge sample repeated), any i."""
+    i = np.mod(i, 2 * n)
+    return np.where(i < n, i, 2 * n - 1 - i)
+
+
+def rescale_crop(img, f, top=None, left=None):
+    """The patch `img` [H,W,3] as seen at f× magnification: the crop of side
+    floor(H/f + 0.5) × floor(W/f + 0.5) at (top, left) (default: centred, floor division) of
+    the patch mirror-extended past its edges, as uint8. The engine then resizes it to the
+    input like any patch. Same arithmetic as rsnet::dataset::rescale_crop."""
+    h, w = img.shape[:2]
+    ch, cw = max(1, int(np.floor(h / f + 0.5))), max(1, int(np.floor(w / f + 0.5)))
+    top = (h - ch) // 2 if top is None else top
+    left = (w - cw) // 2 if left is None else left
+    return img[mirror_index(top + np.arange(ch), h)][:, mirror_index(left + np.arange(cw), w)]
+
+
+def random_view(rng, img):
+    """A training view: scale log-uniform in SCALE_RANGE, centre jittered by up to ±1/4 of the
+    patch, flipped half the time."""
+    h, w = img.shape[:2]
+    f = float(np.exp(rng.uniform(np.log(SCALE_RANGE[0]), np.log(SCALE_RANGE[1]))))
+    ch, cw = max(1, int(np.floor(h / f + 0.5))), max(1, int(np.floor(w / f + 0.5)))
+    top = (h - ch) // 2 + int(rng.integers(-(h // 4), h // 4 + 1))
+    left = (w - cw) // 2 + int(rng.integers(-(w // 4), w // 4 + 1))
+    v = rescale_crop(img, f, top, left)
+    return v[:, ::-1] if rng.random() < 0.5 else v
+
+
+def preprocess_array(a, size=224):
+    return preprocess(Image.fromarray(np.ascontiguousarray(a), "RGB"), size)
+
+
 # ------------------------------------------------------------------------- model --
-def backbone_features(model, x):
-    """x_f = concat(x_8, denseblock2.denselayer12 output) (SPEC §1), [B,160,28,28]."""
+def frozen_features(model, x, first):
+    """The frozen part of the backbone: conv0 .. transition1 (x_8), then dense layers
+    1 .. first-1 of block 2 -> their concatenated output [B, 128 + 32·(first-1), 28, 28]."""
     b = model.backbone
-    x = b.pool0(b.relu0(b.norm0(b.conv0(x))))
-    x8 = b.transition1(b.denseblock1(x))
-    feats, new = [x8], None
-    for i in range(1, 13):
-        new = getattr(b.denseblock2, "denselayer%d" % i)(feats)
+    x8 = b.transition1(b.denseblock1(b.pool0(b.relu0(b.norm0(b.conv0(x))))))
+    feats = [x8]
+    for i in range(1, first):
+        feats.append(getattr(b.denseblock2, "denselayer%d" % i)(feats))
+    return torch.cat(feats, 1)
+
+
+def block2_tail(model, h, first):
+    """x_f = concat(x_8, denseblock2.denselayer12 output) (SPEC §1), [B,160,28,28], from the
+    frozen part's output `h` (dense layers first .. 12 run here)."""
+    feats, new = [h], h[:, -32:]
+    for i in range(first, 13):
+        new = getattr(model.backbone.denseblock2, "denselayer%d" % i)(feats)
         feats.append(new)
-    return torch.cat([x8, new], 1)
+    return torch.cat([h[:, :128], new], 1)
+
+
+def backbone_features(model, x):
+    return block2_tail(model, frozen_features(model, x, 13), 13)
 
 
 def top_forward(model, xf):
-    y = F.relu(model.reduce2(F.relu(model.reduce1(xf))))
-    s = F.relu(model.fc2(F.relu(model.fc1(torch.flatten(y, 1)))))
-    return s
+    return top_from_r1(model, F.relu(model.reduce1(xf)))
+
+
+def top_from_r1(model, r1):
+    """reduce2 .. fc2 from reduce1's (ReLU'd) output."""
+    y = F.relu(model.reduce2(r1))
+    return F.relu(model.fc2(F.relu(model.fc1(torch.flatten(y, 1)))))
 
 
 def heads_forward(model, s):
     return model.head_terrain(s), model.head_friction(s).squeeze(-1)
+
+
+def init_mean_output(layer, mean_spectrum):
+    """A ReLU-output linear layer starts by outputting the mean training spectrum (every band
+    open, positive): bias = the mean, weights 0. Zero weights also mean that no gradient
+    reaches the layers below until this one has learnt something: with random (even scaled
+    down) weights, the quickest way to lower the loss around the mean is to silence the
+    input (every fc1 unit pushed below 0 by Adam's full-size steps), which killed the whole
+    network in a first try (validation MSE stuck at the variance)."""
+    with torch.no_grad():
+        layer.bias.copy_(mean_spectrum)
+        layer.weight.zero_()
+
+
+def spectral_loss(s, y, smooth):
+    """MSE + smooth · mean((Δs − Δy)²) over neighbouring bands (see the module doc)."""
+    loss = F.mse_loss(s, y)
+    if smooth > 0:
+        loss = loss + smooth * F.mse_loss(s[:, 1:] - s[:, :-1], y[:, 1:] - y[:, :-1])
+    return loss
+
+
+def roughness(s):
+    """Mean |s[b+1] − s[b]| per row."""
+    return (s[:, 1:] - s[:, :-1]).abs().mean(1)
 
 
 def calibrate_bn(model, images, batch=32):
@@ -98,14 +207,43 @@ def calibrate_bn(model, images, batch=32):
             m.momentum = 0.1
 
 
-def cached_features(model, images, batch=16, desc="backbone"):
+_WORKER = {}
+
+
+def _worker_init(state, labels, first, threads):
+    torch.set_num_threads(threads)
+    m = RSNet(224, terrain_labels=labels, friction=True)
+    m.load_state_dict(state)
+    _WORKER.update(model=m.eval(), first=first)
+
+
+def _worker_batch(views):
+    with torch.no_grad():
+        x = torch.stack([preprocess_array(v) for v in views])
+        return frozen_features(_WORKER["model"], x, _WORKER["first"]).half()
+
+
+def cached_frozen(model, views, first, batch=16, workers=1):
+    """The frozen part's output (f16) for every view (uint8 arrays), preprocessed in batches
+    of `batch` to bound memory, in `workers` single-threaded processes (the same batches
+    whatever their number, so the same values)."""
     from tqdm import tqdm
 
-    out = []
+    chunks = [views[i:i + batch] for i in range(0, len(views), batch)]
+    bar = dict(desc="frozen backbone, every view", unit="batch", total=len(chunks))
+    if workers <= 1:
+        _worker_init(model.state_dict(), model.labels, first, torch.get_num_threads())
+        return torch.cat([_worker_batch(c) for c in tqdm(chunks, **bar)])
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, _worker_init, (model.state_dict(), model.labels, first, 1)) as pool:
+        return torch.cat(list(tqdm(pool.imap(_worker_batch, chunks), **bar)))
+
+
+def xf_of(model, h, first, batch=64):
     with torch.no_grad():
-        for i in tqdm(range(0, len(images), batch), desc=desc, unit="batch"):
-            out.append(backbone_features(model, images[i:i + batch]))
-    return torch.cat(out)
+        return torch.cat([block2_tail(model, h[i:i + batch].float(), first).half() for i in range(0, len(h), batch)])
 
 
 # --------------------------------------------------------------------------- OOD --
@@ -207,21 +345,25 @@ def main():
     ap.add_argument("--data", default="data/generated")
     ap.add_argument("--out", default="out/rsnet-trained.safetensors")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--pretrain-epochs", type=int, default=30)
-    ap.add_argument("--head-epochs", type=int, default=10, help="heads alone on the pretrained spectra, before joint")
-    ap.add_argument("--joint-epochs", type=int, default=15)
+    ap.add_argument("--pretrain-epochs", type=int, default=20)
+    ap.add_argument("--head-epochs", type=int, default=5, help="heads alone on the pretrained spectra, before joint")
+    ap.add_argument("--joint-epochs", type=int, default=10)
     ap.add_argument("--joint-lr", type=float, default=1e-4,
                     help="joint stage: at 1e-3 the CE term (~1) swamps the spectral MSE (~0.005) and the spectra degrade")
-    ap.add_argument("--cache", default="out/xf-cache.pt", help="x_f cache file (reused when it matches; '' = none)")
+    ap.add_argument("--smooth", type=float, default=100.0, help="λ of the band-slope term of L_spec (0 = plain MSE)")
+    ap.add_argument("--views", type=int, default=2, help="views per training patch: itself + random-scale crops")
+    ap.add_argument("--train-layers", type=int, default=0, choices=range(0, 13), metavar="N",
+                    help="the last N dense layers of block 2 are trained in the joint stage (0: backbone frozen)")
+    ap.add_argument("--reduce1", choices=("train", "frozen"), default="frozen",
+                    help="frozen: reduce1 keeps its seeded init and its output is cached (training ~4x cheaper)")
+    ap.add_argument("--cache", default="out/backbone-cache.pt", help="frozen-backbone cache file (reused when it matches; '' = none)")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--end-to-end", action="store_true", help="train the backbone too (no cache; for a GPU)")
-    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="processes caching the frozen backbone's output")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="1 by default: on a contended CPU two threads ran 4x slower than one (spin-waits)")
     ap.add_argument("--bundle", default=None, metavar="FILE",
                     help="then run `cargo run --release -- convert OUT -o FILE --f16` (e.g. weights/rsnet-default.safetensors)")
-    ap.add_argument("--f16-stats", action="store_true", default=True,
-                    help="compute OOD statistics with f16-rounded weights (as bundled)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -234,85 +376,132 @@ def main():
     cidx = {c: i for i, c in enumerate(labels)}
     tr, va = select(rows, ("train",)), select(rows, ("val",))
     print("train %d, val %d, classes %s" % (len(tr), len(va), labels))
-    imgs = load_images(a.data, rows)
+    rgb = load_rgb(a.data, rows)
     y_spec = torch.from_numpy(spec)
     y_cls = torch.tensor([cidx.get(r["class"], -1) for r in rows])
     y_mu = torch.tensor([float(r["mu"]) for r in rows])
 
+    # views: per training row `--views` (0 = the patch itself), per validation row the patch
+    # (rescaled validation figures: python/evaluate.py --rescale, rsnet eval --rescale)
+    view_row, view_of, views = [], {}, []
+    for i in tr:
+        vr = np.random.default_rng([a.seed, i])
+        for k in range(a.views):
+            view_of[(i, k)] = len(views)
+            views.append(rgb[i] if k == 0 else random_view(vr, rgb[i]))
+            view_row.append(i)
+    for i in va:
+        view_of[(i, "val")] = len(views)
+        views.append(rgb[i])
+        view_row.append(i)
+    view_row = torch.tensor(view_row)
+
     model = RSNet(224, terrain_labels=labels, friction=True)  # torchvision init under manual_seed
-    dev = torch.device(a.device)
     gen = torch.Generator().manual_seed(a.seed)
-    calib = imgs[torch.tensor(tr)[torch.randperm(len(tr), generator=gen)[:256]]]
-    calibrate_bn(model, calib)
-    if a.f16_stats:
-        round_f16_(model)  # the bundled file is f16: train the top on what the engine will compute
-    model.to(dev)
-    if not a.end_to_end:
-        for p in model.backbone.parameters():
+    calib_rows = [tr[j] for j in torch.randperm(len(tr), generator=gen)[:256].tolist()]
+    first = 13 - a.train_layers  # first trained dense layer of block 2 (13: none)
+    cache_first = min(first, 12)  # the cache holds dense layer 12's input at least: shared by N = 0 and 1
+
+    import hashlib
+
+    img_hash = hashlib.sha256(b"".join(open(os.path.join(a.data, rows[i]["file"]), "rb").read()
+                                       for i in range(0, len(rows), 97))).hexdigest()
+    key = {"n": len(rows), "seed": a.seed, "files": rows[0]["file"] + rows[-1]["file"], "spec": float(spec.sum()),
+           "images": img_hash, "textures": meta.get("texture_mode"), "views": a.views, "first": cache_first,
+           "view_sum": int(sum(int(v.sum()) for v in views[::53])), "torch": str(torch.__version__), "f16": True}
+    hf = None
+    if a.cache and os.path.exists(a.cache):
+        c = torch.load(a.cache, weights_only=False)  # our own cache file
+        if c.get("key") == key:
+            hf = c["h"]
+            model.backbone.load_state_dict(c["backbone"])  # calibrated and rounded, as below
+            print("calibrated backbone and its frozen part's output from cache %s" % a.cache)
+    if hf is None:
+        calibrate_bn(model, torch.stack([preprocess_array(rgb[i]) for i in calib_rows]))
+        round_f16_(model.backbone)
+        model.backbone.eval()
+        hf = cached_frozen(model, views, cache_first, workers=a.workers)
+        if a.cache:
+            os.makedirs(os.path.dirname(a.cache) or ".", exist_ok=True)
+            torch.save({"key": key, "h": hf, "backbone": model.backbone.state_dict()}, a.cache)
+    del views
+    print("frozen backbone output %s ready after %.0f s" % (tuple(hf.shape), time.time() - t0))
+    round_f16_(model)  # the bundled file is f16: train on what the engine will compute
+    init_mean_output(model.fc2, y_spec[tr].mean(0))
+    for p in model.backbone.parameters():
+        p.requires_grad_(False)
+    model.backbone.eval()  # BatchNorms keep their calibrated statistics throughout
+    xf = xf_of(model, hf, cache_first)  # x_f with the trained layers still frozen: stages 1-2
+    print("x_f ready after %.0f s" % (time.time() - t0))
+    state = {"tail_trained": False}
+    r1 = None
+    if a.reduce1 == "frozen":  # its (ReLU'd) output once per view: training is then GEMMs only
+        for p in model.reduce1.parameters():
             p.requires_grad_(False)
-        import hashlib
+        with torch.no_grad():
+            r1 = torch.cat([F.relu(model.reduce1(xf[j:j + 64].float())).half() for j in range(0, len(xf), 64)])
+        print("reduce1 output ready after %.0f s" % (time.time() - t0))
 
-        img_hash = hashlib.sha256(b"".join(open(os.path.join(a.data, rows[i]["file"]), "rb").read()
-                                           for i in range(0, len(rows), 97))).hexdigest()
-        key = {"n": len(rows), "seed": a.seed, "files": rows[0]["file"] + rows[-1]["file"], "spec": float(spec.sum()),
-               "images": img_hash, "textures": meta.get("texture_mode"),
-               "f16": bool(a.f16_stats), "torch": str(torch.__version__)}
-        xf = None
-        if a.cache and os.path.exists(a.cache):
-            c = torch.load(a.cache, weights_only=False)  # our own cache file
-            if c.get("key") == key:
-                xf = c["xf"].float()
-                print("x_f from cache %s" % a.cache)
-        if xf is None:
-            xf = cached_features(model, imgs.to(dev)).cpu()
-            if a.cache:
-                os.makedirs(os.path.dirname(a.cache) or ".", exist_ok=True)
-                torch.save({"key": key, "xf": xf}, a.cache)
-        print("x_f %s ready after %.0f s" % (tuple(xf.shape), time.time() - t0))
+    def spectra_of(vidx):
+        if state["tail_trained"]:
+            return top_forward(model, block2_tail(model, hf[vidx].float(), cache_first))
+        if r1 is not None:
+            return top_from_r1(model, r1[vidx].float())
+        return top_forward(model, xf[vidx].float())
 
-        def spectra_of(idx):
-            return top_forward(model, xf[idx].to(dev))
-    else:
-        def spectra_of(idx):
-            return top_forward(model, backbone_features(model, imgs[idx].to(dev)))
-
-    def evaluate(idx):
+    def evaluate():
         model.eval()
         with torch.no_grad():
-            mse, acc, mae = [], [], []
-            for i in range(0, len(idx), 64):
-                b = torch.tensor(idx[i:i + 64])
-                s = spectra_of(b)
+            mse, acc, mae, rough, s_max = [], [], [], [], []
+            for j in range(0, len(va), 64):
+                rws = va[j:j + 64]
+                vidx = torch.tensor([view_of[(i, "val")] for i in rws])
+                b = torch.tensor(rws)
+                s = spectra_of(vidx)
                 lg, mu = heads_forward(model, s)
-                mse.append(((s.cpu() - y_spec[b]) ** 2).mean(1))
-                acc.append((lg.argmax(1).cpu() == y_cls[b]).float())
-                mae.append((mu.cpu() - y_mu[b]).abs())
-        return torch.cat(mse).mean().item(), torch.cat(acc).mean().item(), torch.cat(mae).mean().item()
+                mse.append(((s - y_spec[b]) ** 2).mean(1))
+                acc.append((lg.argmax(1) == y_cls[b]).float())
+                mae.append((mu - y_mu[b]).abs())
+                rough.append(roughness(s))
+                s_max.append(s.max(0).values)
+        dead = int((torch.stack(s_max).max(0).values <= 0).sum())  # bands 0 for every patch
+        return {"mse": torch.cat(mse).mean().item(), "acc": torch.cat(acc).mean().item(),
+                "mu_mae": torch.cat(mae).mean().item(), "roughness": torch.cat(rough).mean().item(), "dead_bands": dead}
 
     log = []
+    train_views = torch.tensor([[view_of[(i, k)] for k in range(a.views)] for i in tr])
 
-    def run_stage(name, epochs, joint, lr, heads_only=False):
+    def run_stage(name, epochs, joint, lr, heads_only=False, train_tail=False):
+        if epochs <= 0:
+            return
+        if train_tail and first < 13:
+            for i in range(first, 13):
+                for p in getattr(model.backbone.denseblock2, "denselayer%d" % i).parameters():
+                    p.requires_grad_(True)
+            state["tail_trained"] = True
         ps = [p for n, p in model.named_parameters() if p.requires_grad and (not heads_only or n.startswith("head_"))]
         opt = torch.optim.Adam(ps, lr=lr)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
         bar = tqdm(range(epochs), desc=name, unit="epoch")
         for ep in bar:
             model.train()
-            if not a.end_to_end:
-                model.backbone.eval()
-            perm = torch.tensor(tr)[torch.randperm(len(tr), generator=gen)]
-            tot = 0.0
-            for i in range(0, len(perm), a.batch):
-                b = perm[i:i + a.batch]
+            model.backbone.eval()
+            perm = torch.randperm(len(tr), generator=gen)
+            pick = torch.randint(0, a.views, (len(tr),), generator=gen)
+            tot, t_ep = 0.0, time.time()
+            for j in range(0, len(perm), a.batch):
+                pj = perm[j:j + a.batch]
+                vidx = train_views[pj, pick[pj]]
+                b = view_row[vidx]
                 if heads_only:
                     with torch.no_grad():
-                        s = spectra_of(b)
+                        s = spectra_of(vidx)
                 else:
-                    s = spectra_of(b)
-                l_spec = F.mse_loss(s, y_spec[b].to(dev))
+                    s = spectra_of(vidx)
+                l_spec = spectral_loss(s, y_spec[b], a.smooth)
                 if joint:
                     lg, mu = heads_forward(model, s)
-                    l_task = F.cross_entropy(lg, y_cls[b].to(dev)) + F.l1_loss(mu, y_mu[b].to(dev))
+                    l_task = F.cross_entropy(lg, y_cls[b]) + F.l1_loss(mu, y_mu[b])
                     loss = l_task if heads_only else ALPHA * l_task + (1 - ALPHA) * l_spec
                 else:
                     loss = l_spec
@@ -321,34 +510,43 @@ def main():
                 opt.step()
                 tot += loss.item() * len(b)
             sched.step()
-            vm, vacc, vmae = evaluate(va)
-            log.append({"stage": name, "epoch": ep, "train_loss": tot / len(tr), "val_mse": vm, "val_acc": vacc, "val_mu_mae": vmae})
-            bar.set_postfix(loss="%.4g" % (tot / len(tr)), val_mse="%.4g" % vm, acc="%.3f" % vacc, mae="%.3f" % vmae)
+            ev = evaluate()
+            log.append({"stage": name, "epoch": ep, "train_loss": tot / len(tr), "epoch_s": round(time.time() - t_ep, 1),
+                        **{"val_" + k: v for k, v in ev.items()}})
+            bar.set_postfix(loss="%.4g" % (tot / len(tr)), mse="%.4g" % ev["mse"], acc="%.3f" % ev["acc"],
+                            mae="%.3f" % ev["mu_mae"], rough="%.2g" % ev["roughness"], dead=ev["dead_bands"])
 
     run_stage("pretrain", a.pretrain_epochs, joint=False, lr=a.lr)
     run_stage("heads", a.head_epochs, joint=True, lr=a.lr, heads_only=True)
-    run_stage("joint", a.joint_epochs, joint=True, lr=a.joint_lr)
+    run_stage("joint", a.joint_epochs, joint=True, lr=a.joint_lr, train_tail=True)
     minutes = (time.time() - t0) / 60
 
-    # OOD statistics from the training split's x_f statistics (f16-rounded backbone, as bundled).
+    # what is bundled is f16: round, then the OOD statistics of the training split's x_f
+    # (the patch itself, view 0) and the final validation figures come from the rounded model
     model.eval()
-    if a.f16_stats:
-        round_f16_(model)  # the backbone already is; cached x_f stays exact
+    round_f16_(model)
     with torch.no_grad():
-        if a.end_to_end:
-            feats = torch.cat([xf_stats(backbone_features(model, imgs[torch.tensor(tr[i:i + 64])].to(dev))).cpu()
-                               for i in range(0, len(tr), 64)]).numpy()
-        else:
-            feats = xf_stats(xf[torch.tensor(tr)]).numpy()
+        v0 = train_views[:, 0]
+        feats = torch.cat([xf_stats(block2_tail(model, hf[v0[j:j + 64]].float(), cache_first))
+                           for j in range(0, len(v0), 64)]).numpy()
     stats = ood_stats(feats, np.array([cidx[rows[i]["class"]] for i in tr]), labels)
     print("OOD statistics: k = %d, training p99 %.2f" % (stats["k"], stats["train_p99"]))
-    vm, vacc, vmae = evaluate(va)
-    summary = {"val_mse": vm, "val_acc": vacc, "val_mu_mae": vmae, "train_minutes": round(minutes, 1)}
+    state["tail_trained"] = True  # x_f through the (rounded) dense layer(s) after the cache
+    ev = evaluate()
+    t_rough = roughness(y_spec[va]).mean().item()
+    summary = {"val_mse": ev["mse"], "val_acc": ev["acc"], "val_mu_mae": ev["mu_mae"],
+               "val_roughness": ev["roughness"], "val_target_roughness": t_rough,
+               "val_dead_bands": ev["dead_bands"], "train_minutes": round(minutes, 1)}
     print(json.dumps(summary))
     settings = {"seed": a.seed, "pretrain_epochs": a.pretrain_epochs, "head_epochs": a.head_epochs,
-                "joint_epochs": a.joint_epochs, "batch": a.batch, "lr": a.lr, "joint_lr": a.joint_lr, "optimizer": "Adam + cosine decay", "alpha": ALPHA,
-                "backbone": "trained end to end" if a.end_to_end else
-                "frozen seeded random init (torchvision init, torch.manual_seed(%d)), BN statistics from 256 training patches" % a.seed}
+                "joint_epochs": a.joint_epochs, "batch": a.batch, "lr": a.lr, "joint_lr": a.joint_lr,
+                "optimizer": "Adam + cosine decay", "alpha": ALPHA, "smooth": a.smooth, "views": a.views,
+                "scale_range": list(SCALE_RANGE), "fc2_init": "bias = mean training spectrum, weights 0",
+                "train_layers": a.train_layers, "reduce1": a.reduce1,
+                "backbone": ("frozen seeded random init (torchvision init, torch.manual_seed(%d)), BN statistics from "
+                             "256 training patches; %s") % (
+                    a.seed, "the last %d dense layer(s) of block 2 trained in the joint stage (BN statistics kept)"
+                    % a.train_layers if a.train_layers else "nothing of it trained")}
     meta_out = {
         "labels": json.dumps(labels), "trained": "true",
         "source": "python/train.py on the earthlib/colour-science stand-in dataset (seed %d; %s)" % (a.seed, settings["backbone"]),

@@ -33,6 +33,8 @@ pub const DEFAULT_CLASS_COSTS: &[(&str, u8)] = &[
     ("mulch", 100),
     ("sand", 150),
     ("ice", 220),
+    // the stand-in dataset's low-friction class (an oiled or wet plate): as slippery as ice
+    ("slick_plate", 220),
 ];
 
 /// Options of [`map_image`].
