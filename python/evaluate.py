@@ -103,11 +103,12 @@ def spectra_png(path, wl, groups, kind, ncols=3):
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
     handles = [Line2D([], [], color="k", lw=1.2), Line2D([], [], color="k", lw=1.2, ls="--")]
-    fig.legend(handles, ["target (measured reflectance)", "RS-Net prediction"], loc="upper center", ncol=2,
-               fontsize=9, frameon=False)
     fig.suptitle("RS-Net spectra vs targets, %s classes (3 patches each, one colour per patch)" % kind,
-                 fontsize=11, y=0.995)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+                 fontsize=11, y=0.99)
+    top = 1 - 0.75 / fig.get_figheight()
+    fig.legend(handles, ["target (measured reflectance)", "RS-Net prediction"], loc="upper center", ncol=2,
+               fontsize=9, frameon=False, bbox_to_anchor=(0.5, top + 0.3 / fig.get_figheight()))
+    fig.tight_layout(rect=(0, 0, 1, top))
     fig.savefig(path)
     plt.close(fig)
 

@@ -1,249 +1,134 @@
-//! Datasets on disk and task-head training without PyTorch (paper §III-A: the task head is
-//! retrained per task on the spectra of the frozen network).
+//! Task-head fine-tuning without PyTorch (paper §III-A: the task head is retrained per task
+//! on the spectra of the frozen network).
 //!
-//! A dataset is a directory with `index.csv` (header with at least `file,class,split,mu`;
-//! `file` relative to the directory or absolute; `split` is `train`, `val` or `heldout`)
-//! and `spectra.f32`, little-endian f32 `[N, 1550]` in the rows' order (`python/make_dataset.py`
-//! writes both). [`Dataset::open`] checks it; [`predict`] runs the engine over it;
-//! [`train_head`] fits a `1550 → 512 → 128 → K` GELU head with Adam and early stopping.
+//! [`finetune`] is the whole workflow on a dataset ([`crate::dataset`]): choose the rows and
+//! classes ([`select_rows`]), predict their spectra with the frozen network, train the head
+//! ([`train_head`]: a `1550 → 512 → 128 → K` GELU head, Adam, early stopping) and return
+//! weights with that head replaced (and, for a terrain head, the OOD statistics refitted for
+//! its classes). `rsnet finetune` parses, calls and prints.
 
+/// Datasets moved to [`crate::dataset`]; re-exported here for callers of the earlier paths.
+pub use crate::dataset::{predict, Dataset, Predictions, Sample};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
-use crate::model::config::BANDS;
+use crate::model::config::{BANDS, XF_STATS};
 use crate::model::params::{Head, Linear};
-use crate::preprocess::load_image;
 use crate::rng::{fnv1a32, hash4, unit_f32};
-use std::path::{Path, PathBuf};
+use crate::weights::Weights;
 
-/// One row of `index.csv`.
+/// Which head is trained.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Task {
+    /// Terrain classes (cross-entropy, softmax head).
+    Terrain,
+    /// Friction coefficient μ (L1, scalar head).
+    Friction,
+}
+
+impl Task {
+    /// "terrain" or "friction".
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Terrain => "terrain",
+            Task::Friction => "friction",
+        }
+    }
+}
+
+/// The rows and classes a head is trained on.
 #[derive(Clone, Debug)]
-pub struct Sample {
-    /// The patch image (resolved against the dataset directory).
-    pub file: PathBuf,
-    /// Class name.
-    pub class: String,
-    /// `train`, `val` or `heldout` (other values are kept as written).
-    pub split: String,
-    /// Friction coefficient, when the row has one.
-    pub mu: Option<f32>,
+pub struct RowSelection {
+    /// Class names in head order (terrain), or the classes whose rows are used (friction).
+    pub labels: Vec<String>,
+    /// Training rows.
+    pub train: Vec<usize>,
+    /// Validation rows (early stopping).
+    pub val: Vec<usize>,
+    /// Where the split came from, in words.
+    pub split_note: String,
 }
 
-/// A dataset directory: samples and their target spectra.
-#[derive(Clone, Debug)]
-pub struct Dataset {
-    /// The directory.
-    pub dir: PathBuf,
-    /// Rows of `index.csv`.
-    pub samples: Vec<Sample>,
-    spectra: Vec<f32>,
-}
-
-fn ds_err(dir: &Path, msg: impl std::fmt::Display) -> Error {
-    Error::Other(format!("dataset {}: {msg}", dir.display()))
-}
-
-/// Splits one CSV line (RFC 4180 quoting: `"a,b"`, `""` for a quote).
-fn csv_fields(line: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
-impl Dataset {
-    /// Reads and checks `dir/index.csv` and `dir/spectra.f32`.
-    pub fn open(dir: &Path) -> Result<Dataset> {
-        let index = dir.join("index.csv");
-        if !index.is_file() {
-            return Err(ds_err(
-                dir,
-                "no index.csv (expected columns file,class,split,mu; see data/README.md)",
-            ));
-        }
-        let text = std::fs::read_to_string(&index).map_err(|e| Error::io(&index, e))?;
-        let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-        let header = csv_fields(
-            lines
-                .next()
-                .ok_or_else(|| ds_err(dir, "index.csv is empty"))?,
-        );
-        let col = |name: &str| header.iter().position(|h| h.trim() == name);
-        let (fc, cc, sc) = match (col("file"), col("class"), col("split")) {
-            (Some(f), Some(c), Some(s)) => (f, c, s),
-            _ => {
-                return Err(ds_err(
-                    dir,
-                    format!("index.csv header {:?} lacks file, class or split", header),
-                ))
-            }
-        };
-        let mc = col("mu");
-        let mut samples = Vec::new();
-        for (n, line) in lines.enumerate() {
-            let f = csv_fields(line);
-            let get = |c: usize| {
-                f.get(c).map(|s| s.trim().to_string()).ok_or_else(|| {
-                    ds_err(
-                        dir,
-                        format!(
-                            "index.csv row {} has {} fields, header has {}",
-                            n + 2,
-                            f.len(),
-                            header.len()
-                        ),
-                    )
-                })
-            };
-            let mu = match mc {
-                Some(c) => {
-                    let v = get(c)?;
-                    if v.is_empty() {
-                        None
-                    } else {
-                        Some(v.parse::<f32>().map_err(|_| {
-                            ds_err(
-                                dir,
-                                format!("index.csv row {}: mu {v:?} is not a number", n + 2),
-                            )
-                        })?)
-                    }
-                }
-                None => None,
-            };
-            samples.push(Sample {
-                file: dir.join(get(fc)?),
-                class: get(cc)?,
-                split: get(sc)?,
-                mu,
-            });
-        }
-        if samples.is_empty() {
-            return Err(ds_err(dir, "index.csv has no rows"));
-        }
-        let sp = dir.join("spectra.f32");
-        let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
-        let want = samples.len() * BANDS * 4;
-        if bytes.len() != want {
-            return Err(ds_err(
-                dir,
-                format!(
-                    "spectra.f32 has {} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
-                    bytes.len(),
-                    samples.len()
-                ),
-            ));
-        }
-        let spectra: Vec<f32> = bytes
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        if let Some(i) = spectra.iter().position(|v| !v.is_finite()) {
-            return Err(ds_err(
-                dir,
-                format!("spectra.f32: value {i} (row {}) is not finite", i / BANDS),
-            ));
-        }
-        Ok(Dataset {
-            dir: dir.to_path_buf(),
-            samples,
-            spectra,
-        })
-    }
-
-    /// Number of rows.
-    pub fn len(&self) -> usize {
-        self.samples.len()
-    }
-
-    /// Whether there are no rows (never true for an opened dataset).
-    pub fn is_empty(&self) -> bool {
-        self.samples.is_empty()
-    }
-
-    /// Row `i`'s target spectrum (1550 values).
-    pub fn spectrum(&self, i: usize) -> &[f32] {
-        &self.spectra[i * BANDS..(i + 1) * BANDS]
-    }
-
-    /// Indices of the rows whose split is one of `splits`.
-    pub fn indices(&self, splits: &[&str]) -> Vec<usize> {
-        (0..self.len())
-            .filter(|&i| splits.contains(&self.samples[i].split.as_str()))
-            .collect()
-    }
-}
-
-/// Engine outputs over dataset rows, in the order asked for.
-#[derive(Clone, Debug, Default)]
-pub struct Predictions {
-    /// Spectra, `n × 1550`.
-    pub spectra: Vec<f32>,
-    /// Terrain probabilities, `n × k`, when the weights have a terrain head.
-    pub probs: Option<Vec<f32>>,
-    /// Terrain classes (k).
-    pub k: usize,
-    /// Friction, when the weights have a friction head.
-    pub friction: Option<Vec<f32>>,
-    /// x_f texture statistics (the OOD score's input), `n × XF_STATS`.
-    pub xf_stats: Vec<f32>,
-}
-
-impl Predictions {
-    /// Row `j`'s predicted spectrum.
-    pub fn spectrum(&self, j: usize) -> &[f32] {
-        &self.spectra[j * BANDS..(j + 1) * BANDS]
-    }
-    /// Row `j`'s x_f texture statistics.
-    pub fn xf_stats(&self, j: usize) -> &[f32] {
-        use crate::model::config::XF_STATS;
-        &self.xf_stats[j * XF_STATS..(j + 1) * XF_STATS]
-    }
-}
-
-/// Runs the engine over rows `idx` in batches of `batch`, ticking `bar` per patch.
-pub fn predict(
-    engine: &mut Engine,
+/// Rows for a `task` head: those of `labels` (given: rows of any split whose class is
+/// listed; default: every class of the train and val rows, sorted), with a μ for friction;
+/// the dataset's train/val split, or a seeded split at `val_frac` when the rows lack one.
+pub fn select_rows(
     ds: &Dataset,
-    idx: &[usize],
-    batch: usize,
-    bar: Option<&indicatif::ProgressBar>,
-) -> Result<Predictions> {
-    let mut p = Predictions::default();
-    for chunk in idx.chunks(batch.max(1)) {
-        let imgs = chunk
-            .iter()
-            .map(|&i| load_image(&ds.samples[i].file))
-            .collect::<Result<Vec<_>>>()?;
-        let out = engine.run_images(&imgs)?;
-        for j in 0..out.len() {
-            p.spectra.extend_from_slice(out.spectrum(j));
-            p.xf_stats.extend_from_slice(out.xf_stats(j));
-            if let Some(pr) = out.terrain_probs(j) {
-                p.k = pr.len();
-                p.probs.get_or_insert_with(Vec::new).extend_from_slice(pr);
+    task: Task,
+    labels: Option<&[String]>,
+    val_frac: f32,
+    seed: u32,
+) -> Result<RowSelection> {
+    let in_tv = |i: &usize| matches!(ds.samples[*i].split.as_str(), "train" | "val");
+    let given = labels.is_some();
+    let labels: Vec<String> = match labels {
+        Some(l) => {
+            if l.iter().any(|s| s.trim().is_empty()) {
+                return Err(Error::Input("fine-tuning labels: a label is empty".into()));
             }
-            if let Some(m) = out.friction(j) {
-                p.friction.get_or_insert_with(Vec::new).push(m);
+            for c in l {
+                if !ds.samples.iter().any(|s| &s.class == c) {
+                    return Err(Error::Input(format!(
+                        "fine-tuning labels: class {c:?} has no rows in {}",
+                        ds.dir.display()
+                    )));
+                }
             }
+            l.to_vec()
         }
-        if let Some(b) = bar {
-            b.inc(chunk.len() as u64);
+        None => {
+            let mut v: Vec<String> = (0..ds.len())
+                .filter(in_tv)
+                .map(|i| ds.samples[i].class.clone())
+                .collect();
+            v.sort();
+            v.dedup();
+            v
         }
+    };
+    let rows: Vec<usize> = (0..ds.len())
+        .filter(|i| labels.contains(&ds.samples[*i].class) && (given || in_tv(i)))
+        .filter(|i| task == Task::Terrain || ds.samples[*i].mu.is_some())
+        .collect();
+    if rows.len() < 2 {
+        return Err(Error::Input(format!(
+            "dataset {}: {} usable rows for the {} head (need at least 2)",
+            ds.dir.display(),
+            rows.len(),
+            task.name()
+        )));
     }
-    Ok(p)
+    if task == Task::Terrain && labels.len() < 2 {
+        return Err(Error::Input(
+            "a terrain head needs at least 2 classes".into(),
+        ));
+    }
+    let of_split = |s: &str| -> Vec<usize> {
+        rows.iter()
+            .copied()
+            .filter(|&i| ds.samples[i].split == s)
+            .collect()
+    };
+    let (train, val) = (of_split("train"), of_split("val"));
+    Ok(if train.is_empty() || val.is_empty() {
+        let (t, v) = random_split(rows.len(), val_frac, seed);
+        RowSelection {
+            labels,
+            train: t.iter().map(|&j| rows[j]).collect(),
+            val: v.iter().map(|&j| rows[j]).collect(),
+            split_note: format!(
+                "seeded {:.0}/{:.0} split of the selected rows",
+                100.0 * (1.0 - val_frac),
+                100.0 * val_frac
+            ),
+        }
+    } else {
+        RowSelection {
+            labels,
+            train,
+            val,
+            split_note: "the dataset's train/val split".to_string(),
+        }
+    })
 }
 
 /// What a head is trained for.
@@ -680,4 +565,126 @@ pub fn random_split(n: usize, frac: f32, seed: u32) -> (Vec<usize>, Vec<usize>) 
     val.sort_unstable();
     train.sort_unstable();
     (train, val)
+}
+
+/// What [`finetune`] does.
+#[derive(Clone, Debug)]
+pub struct FinetuneRequest {
+    /// Which head.
+    pub task: Task,
+    /// Patches per engine batch while predicting the spectra.
+    pub batch: usize,
+    /// Training settings.
+    pub config: FinetuneConfig,
+}
+
+/// What [`finetune`] returns.
+#[derive(Clone, Debug)]
+pub struct FinetuneOutcome {
+    /// The engine's weights with the head replaced (metadata: labels, source,
+    /// `finetune_<task>` = the report, refitted OOD statistics for a terrain head).
+    pub weights: Weights,
+    /// What training did.
+    pub report: FinetuneReport,
+    /// Things the caller may want to show (OOD statistics refitted or dropped).
+    pub notes: Vec<String>,
+}
+
+/// Fine-tunes one head of the engine's weights on rows `sel` of dataset `ds` (from
+/// [`select_rows`]): predicts their spectra with the frozen network (`spectra_progress` is
+/// told how many patches each batch finished), trains the head (`epoch_progress(epoch,
+/// val_loss, val_metric)` once per epoch) and returns the new weights.
+pub fn finetune(
+    engine: &mut Engine,
+    ds: &Dataset,
+    sel: &RowSelection,
+    req: &FinetuneRequest,
+    spectra_progress: Option<&dyn Fn(usize)>,
+    epoch_progress: impl FnMut(usize, f32, f32),
+) -> Result<FinetuneOutcome> {
+    let all: Vec<usize> = sel.train.iter().chain(&sel.val).copied().collect();
+    let p = predict(engine, ds, &all, req.batch, spectra_progress)?;
+    let nt = sel.train.len();
+    let targets = |idx: &[usize]| -> Targets {
+        match req.task {
+            Task::Terrain => Targets::Classes {
+                y: idx
+                    .iter()
+                    .map(|&i| {
+                        sel.labels
+                            .iter()
+                            .position(|l| *l == ds.samples[i].class)
+                            .expect("selected rows have a listed class")
+                    })
+                    .collect(),
+                k: sel.labels.len(),
+            },
+            Task::Friction => Targets::Values(
+                idx.iter()
+                    .map(|&i| ds.samples[i].mu.expect("selected rows have mu"))
+                    .collect(),
+            ),
+        }
+    };
+    let y_train = targets(&sel.train);
+    let (head, report) = train_head(
+        &p.spectra[..nt * BANDS],
+        &y_train,
+        &p.spectra[nt * BANDS..],
+        &targets(&sel.val),
+        &req.config,
+        epoch_progress,
+    )?;
+    let mut w = engine.weights().clone();
+    let mut notes = Vec::new();
+    match req.task {
+        Task::Terrain => {
+            w.params.terrain = Some(head);
+            w.meta.labels = Some(sel.labels.clone());
+            // The OOD statistics describe the classes the head knows: refit them on the
+            // training rows for the new classes (the frozen backbone's features are unchanged).
+            let Targets::Classes { y, .. } = &y_train else {
+                unreachable!("terrain targets are classes")
+            };
+            match crate::ood::OodStats::fit(
+                &p.xf_stats[..nt * XF_STATS],
+                y,
+                sel.labels.clone(),
+                0.99,
+            ) {
+                Ok(st) => {
+                    notes.push(format!(
+                        "OOD statistics refitted on the {nt} training patches (k = {}, p99 {:.2})",
+                        st.k, st.train_p99
+                    ));
+                    w.meta.extra.insert(
+                        crate::ood::META_KEY.to_string(),
+                        serde_json::to_string(&st).expect("statistics serialise"),
+                    );
+                }
+                Err(e) => {
+                    notes.push(format!(
+                        "warning: the new weights carry no OOD statistics ({e})"
+                    ));
+                    w.meta.extra.remove(crate::ood::META_KEY);
+                }
+            }
+        }
+        Task::Friction => w.params.friction = Some(head),
+    }
+    let task = req.task.name();
+    w.meta.source = format!(
+        "{}; {task} head fine-tuned by rsnet finetune on {}",
+        w.meta.source,
+        ds.dir.display()
+    );
+    w.meta.extra.insert(
+        format!("finetune_{task}"),
+        serde_json::to_string(&report).expect("report serialises"),
+    );
+    Ok(FinetuneOutcome {
+        weights: w,
+        report,
+        notes,
+    })
 }

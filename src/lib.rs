@@ -6,13 +6,15 @@
 //!
 //! Layout: [`model`] (graph, shapes, parameters) · [`weights`] (file readers and writers) ·
 //! [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (wgpu device and WGSL backend) ·
-//! [`engine`] (the API robot code calls) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`cli`].
+//! [`engine`] (the API robot code calls) · [`dataset`] / [`eval`] / [`finetune`] (datasets on disk, the paper's figures, head fine-tuning) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`cli`].
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod cpu;
+pub mod dataset;
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod finetune;
 pub mod gpu;
 pub mod io;

@@ -5,8 +5,8 @@
 //! synthetic pattern unlike any terrain scores above the training 99th percentile; malformed
 //! statistics are errors.
 
+use rsnet::dataset::{predict, Dataset};
 use rsnet::engine::{BackendChoice, Engine};
-use rsnet::finetune::{predict, Dataset};
 use rsnet::ood::{auroc, OodStats};
 use std::path::Path;
 

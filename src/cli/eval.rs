@@ -1,13 +1,14 @@
 //! `rsnet eval`: the paper's RS-Net figures over a dataset directory (`index.csv` +
-//! `spectra.f32`, see `data/README.md`): spectral MSE mean ± std, terrain confusion matrix
-//! and per-class accuracy, friction MAE, and, when the weights carry OOD statistics and the
-//! dataset has held-out rows, the OOD score's AUROC. The same figures as `python/evaluate.py`.
+//! `spectra.f32`, see `data/README.md`), computed by [`crate::eval::evaluate`]: spectral MSE
+//! mean ± std, roughness and dead bands of the predicted curves, terrain confusion matrix and
+//! per-class accuracy, friction MAE, and, when the weights carry OOD statistics and the
+//! dataset has held-out rows, the OOD score's AUROC — optionally on patches seen at another
+//! scale (`--rescale`). The same figures as `python/evaluate.py`.
 
 use super::common::{open_engine, EngineArgs};
+use crate::dataset::{check_scale, Dataset};
 use crate::error::{Error, Result};
-use crate::finetune::{predict, Dataset};
-use crate::model::config::BANDS;
-use crate::ood::{auroc, OodStats};
+use crate::eval::{evaluate, EvalOptions};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,11 @@ pub struct Args {
     /// Patches per batch.
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=4096))]
     batch: u32,
+    /// Score every patch seen at this magnification: 2 = the centred half of the patch
+    /// (closer), 0.5 = the patch mirror-extended to twice its side (farther); then resized to
+    /// the network input like any patch.
+    #[arg(long, default_value_t = 1.0, value_name = "F")]
+    rescale: f32,
     /// Directory for confusion.png (created).
     #[arg(long, value_name = "DIR", default_value = "out/eval-rs")]
     out: PathBuf,
@@ -33,181 +39,90 @@ pub struct Args {
     json: bool,
 }
 
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let s = if v.len() > 1 {
-        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (m, s)
-}
-
 /// Runs `rsnet eval`.
 pub fn run(a: Args) -> Result<()> {
+    check_scale(a.rescale).map_err(|e| Error::Input(format!("--rescale: {e}")))?;
     let ds = Dataset::open(&a.data)?;
-    let splits: Vec<&str> = a.split.iter().map(String::as_str).collect();
-    let va = ds.indices(&splits);
-    if va.is_empty() {
-        return Err(Error::Other(format!(
-            "dataset {}: no rows in split {}",
-            a.data.display(),
-            a.split.join(",")
-        )));
-    }
-    let ho: Vec<usize> = ds
-        .indices(&["heldout"])
-        .into_iter()
-        .filter(|i| !va.contains(i))
-        .collect();
     let weights = a.engine.weights.load()?;
-    let labels = weights.meta.labels.clone();
-    let ood = OodStats::from_meta(&weights.meta)?;
-    // Every scored row's class must be a class of the terrain head.
-    let truth: Option<Vec<usize>> = match &labels {
-        Some(l) => Some(
-            va.iter()
-                .map(|&i| {
-                    let c = &ds.samples[i].class;
-                    l.iter().position(|x| x == c).ok_or_else(|| {
-                        Error::Other(format!(
-                            "dataset {}: row {} has class {c:?}, which is not one of the weights' classes ({}); mark it split heldout or pass --labels",
-                            a.data.display(),
-                            i + 2,
-                            l.join(",")
-                        ))
-                    })
-                })
-                .collect::<Result<Vec<_>>>()?,
-        ),
-        None => None,
-    };
     let mut engine = open_engine(weights, a.engine.backend)?;
-    let all: Vec<usize> = va.iter().chain(&ho).copied().collect();
-    let bar = super::common::progress_bar(all.len() as u64, "eval", "patches");
-    let p = predict(&mut engine, &ds, &all, a.batch as usize, Some(&bar))?;
-    bar.finish_and_clear();
-    let nv = va.len();
-    let mse: Vec<f64> = (0..all.len())
-        .map(|j| {
-            let t = ds.spectrum(all[j]);
-            p.spectrum(j)
-                .iter()
-                .zip(t)
-                .map(|(a, b)| ((a - b) as f64).powi(2))
-                .sum::<f64>()
-                / BANDS as f64
+    let opts = EvalOptions {
+        splits: a.split.clone(),
+        batch: a.batch as usize,
+        rescale: a.rescale,
+    };
+    // scored rows, then the held-out rows among the rest (what evaluate runs)
+    let n = (0..ds.len())
+        .filter(|&i| {
+            let sp = ds.samples[i].split.as_str();
+            sp == "heldout" || a.split.iter().any(|s| s == sp)
         })
-        .collect();
-    let (m, s) = mean_std(&mse[..nv]);
-    let mut r = json!({"mse_mean": m, "mse_std": s, "n": nv, "backend": engine.backend().name(),
-                       "trained": engine.weights().meta.trained});
+        .count();
+    let bar = super::common::progress_bar(n as u64, "eval", "patches");
+    let rep = evaluate(&mut engine, &ds, &opts, Some(&|k| bar.inc(k as u64)));
+    bar.finish_and_clear();
+    let rep = rep?;
+    let split = a.split.join(",");
+    let mut r = serde_json::to_value(&rep).expect("report serialises");
+    r["backend"] = json!(engine.backend().name());
+    r["trained"] = json!(engine.weights().meta.trained);
+    let scale_note = if a.rescale == 1.0 {
+        String::new()
+    } else {
+        format!(", patches rescaled {}×", a.rescale)
+    };
     let mut text = vec![format!(
-        "spectral MSE ({} split, {nv} patches): {m:.5} ± {s:.5}",
-        a.split.join(",")
+        "spectral MSE ({split} split, {} patches{scale_note}): {:.5} ± {:.5}",
+        rep.n, rep.mse_mean, rep.mse_std
     )];
-    if let (Some(probs), Some(t), Some(l)) = (&p.probs, &truth, &labels) {
-        let k = p.k;
-        let mut cm = vec![vec![0usize; k]; k];
-        for (j, &tj) in t.iter().enumerate() {
-            let row = &probs[j * k..(j + 1) * k];
-            let arg = (0..k)
-                .max_by(|&x, &y| row[x].total_cmp(&row[y]))
-                .unwrap_or(0);
-            cm[tj][arg] += 1;
-        }
-        let right: usize = (0..k).map(|c| cm[c][c]).sum();
-        let per: serde_json::Map<String, serde_json::Value> = (0..k)
-            .map(|c| {
-                let n: usize = cm[c].iter().sum();
-                let v = if n > 0 {
-                    json!(cm[c][c] as f64 / n as f64)
-                } else {
-                    json!(null)
-                };
-                (l[c].clone(), v)
-            })
-            .collect();
-        r["accuracy"] = json!(right as f64 / nv as f64);
-        r["per_class_accuracy"] = json!(per);
-        r["confusion"] = json!(cm);
-        r["labels"] = json!(l);
+    text.push(format!(
+        "roughness mean |s[b+1] − s[b]|: {:.3e} (targets {:.3e}, {:.1}×); bands 0 for every patch: {}",
+        rep.roughness_mean,
+        rep.target_roughness_mean,
+        rep.roughness_mean / rep.target_roughness_mean.max(f64::MIN_POSITIVE),
+        rep.dead_bands.len()
+    ));
+    if let Some(t) = &rep.terrain {
+        let l = &t.labels;
         text.push("terrain (rows true, columns predicted):".into());
+        let w = l.iter().map(|x| x.len()).max().unwrap_or(8).max(8);
         text.push(format!(
-            "  {:9} {}   accuracy",
+            "  {:w$} {}   accuracy",
             "",
-            l.iter().map(|x| format!("{x:>8}")).collect::<String>()
+            l.iter().map(|x| format!(" {x:>w$}")).collect::<String>()
         ));
-        for c in 0..k {
-            let n: usize = cm[c].iter().sum();
+        for (c, row) in t.confusion.iter().enumerate() {
             text.push(format!(
-                "  {:9} {}   {}",
+                "  {:w$} {}   {}",
                 l[c],
-                cm[c].iter().map(|v| format!("{v:>8}")).collect::<String>(),
-                if n > 0 {
-                    format!("{:.3}", cm[c][c] as f64 / n as f64)
-                } else {
-                    "-".into()
+                row.iter().map(|v| format!(" {v:>w$}")).collect::<String>(),
+                match t.per_class_accuracy[&l[c]] {
+                    Some(acc) => format!("{acc:.3}"),
+                    None => "-".into(),
                 }
             ));
         }
-        text.push(format!(
-            "  overall accuracy {:.3}",
-            right as f64 / nv as f64
-        ));
+        text.push(format!("  overall accuracy {:.3}", t.accuracy));
         std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
         let png = a.out.join("confusion.png");
         confusion_png(
             &png,
-            &cm,
+            &t.confusion,
             l,
-            &format!("RS-Net terrain, {} split", a.split.join(",")),
+            &format!("RS-Net terrain, {split} split{scale_note}"),
         )?;
         r["confusion_png"] = json!(png.display().to_string());
     }
-    if let Some(f) = &p.friction {
-        let err = |range: std::ops::Range<usize>| -> Option<f64> {
-            let v: Vec<f64> = range
-                .filter_map(|j| ds.samples[all[j]].mu.map(|mu| (f[j] - mu).abs() as f64))
-                .collect();
-            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-        };
-        if let Some(e) = err(0..nv) {
-            r["friction_mae"] = json!(e);
-            text.push(format!("friction MAE: {e:.4}"));
-        }
-        if let Some(e) = err(nv..all.len()) {
-            r["friction_mae_heldout"] = json!(e);
-            text.push(format!("friction MAE (held-out classes): {e:.4}"));
-        }
+    if let Some(e) = rep.friction_mae {
+        text.push(format!("friction MAE: {e:.4}"));
     }
-    if !ho.is_empty() {
-        let (hm, _) = mean_std(&mse[nv..]);
-        r["heldout_mse_mean"] = json!(hm);
+    if let Some(e) = rep.friction_mae_heldout {
+        text.push(format!("friction MAE (held-out classes): {e:.4}"));
+    }
+    if let Some(hm) = rep.heldout_mse_mean {
         text.push(format!("held-out classes spectral MSE: {hm:.5}"));
-        if let Some(st) = &ood {
-            let sc = (0..all.len())
-                .map(|j| st.score(p.xf_stats(j)))
-                .collect::<Result<Vec<f32>>>()?;
-            let au = auroc(&sc[..nv], &sc[nv..]);
-            let mut per = serde_json::Map::new();
-            let mut classes: Vec<&str> = ho.iter().map(|&i| ds.samples[i].class.as_str()).collect();
-            classes.dedup();
-            for c in classes {
-                let pos: Vec<f32> = (nv..all.len())
-                    .filter(|&j| ds.samples[all[j]].class == c)
-                    .map(|j| sc[j])
-                    .collect();
-                per.insert(c.to_string(), json!(auroc(&sc[..nv], &pos)));
-            }
-            r["ood_auroc"] = json!(au);
-            r["ood_auroc_per_class"] = json!(per);
-            text.push(format!(
-                "OOD score AUROC ({} vs held-out): {au:.3}",
-                a.split.join(",")
-            ));
-        }
+    }
+    if let Some(au) = rep.ood_auroc {
+        text.push(format!("OOD score AUROC ({split} vs held-out): {au:.3}"));
     }
     if a.json {
         println!("{}", json!({ "rsnet": r }));

@@ -3,9 +3,9 @@
 //! weights with that head replaced.
 
 use super::BackendArg;
-use crate::error::{Error, Result};
-use crate::finetune::{predict, random_split, train_head, Dataset, FinetuneConfig, Targets};
-use crate::model::config::BANDS;
+use crate::dataset::Dataset;
+use crate::error::Result;
+use crate::finetune::{finetune, select_rows, FinetuneConfig, FinetuneRequest};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -18,12 +18,11 @@ pub enum Task {
     Friction,
 }
 
-impl Task {
-    /// "terrain" or "friction".
-    pub fn name(self) -> &'static str {
-        match self {
-            Task::Terrain => "terrain",
-            Task::Friction => "friction",
+impl From<Task> for crate::finetune::Task {
+    fn from(t: Task) -> Self {
+        match t {
+            Task::Terrain => crate::finetune::Task::Terrain,
+            Task::Friction => crate::finetune::Task::Friction,
         }
     }
 }
@@ -82,178 +81,59 @@ pub fn run(a: Args) -> Result<()> {
         labels: None,
     };
     let weights = wa.load()?;
-    // Rows and classes.
-    let in_tv = |i: &usize| matches!(ds.samples[*i].split.as_str(), "train" | "val");
-    let labels: Vec<String> = match &a.labels {
-        Some(l) => {
-            if l.iter().any(|s| s.trim().is_empty()) {
-                return Err(Error::Other("--labels: a label is empty".into()));
-            }
-            for c in l {
-                if !ds.samples.iter().any(|s| &s.class == c) {
-                    return Err(Error::Other(format!(
-                        "--labels: class {c:?} has no rows in {}",
-                        a.data.display()
-                    )));
-                }
-            }
-            l.clone()
-        }
-        None => {
-            let mut v: Vec<String> = (0..ds.len())
-                .filter(in_tv)
-                .map(|i| ds.samples[i].class.clone())
-                .collect();
-            v.sort();
-            v.dedup();
-            v
-        }
+    let req = FinetuneRequest {
+        task: a.task.into(),
+        batch: 16,
+        config: FinetuneConfig {
+            epochs: a.epochs,
+            batch: a.batch,
+            lr: a.lr,
+            patience: a.patience,
+            seed: a.seed,
+        },
     };
-    let rows: Vec<usize> = (0..ds.len())
-        .filter(|i| labels.contains(&ds.samples[*i].class) && (a.labels.is_some() || in_tv(i)))
-        .filter(|i| a.task == Task::Terrain || ds.samples[*i].mu.is_some())
-        .collect();
-    if rows.len() < 2 {
-        return Err(Error::Other(format!(
-            "dataset {}: {} usable rows for the {} head (need at least 2)",
-            a.data.display(),
-            rows.len(),
-            a.task.name()
-        )));
-    }
-    if a.task == Task::Terrain && labels.len() < 2 {
-        return Err(Error::Other(
-            "a terrain head needs at least 2 classes".into(),
-        ));
-    }
-    let tr: Vec<usize> = rows
-        .iter()
-        .copied()
-        .filter(|&i| ds.samples[i].split == "train")
-        .collect();
-    let va: Vec<usize> = rows
-        .iter()
-        .copied()
-        .filter(|&i| ds.samples[i].split == "val")
-        .collect();
-    let (tr, va, split_note) = if tr.is_empty() || va.is_empty() {
-        let (t, v) = random_split(rows.len(), a.val_frac, a.seed);
-        (
-            t.iter().map(|&j| rows[j]).collect::<Vec<_>>(),
-            v.iter().map(|&j| rows[j]).collect::<Vec<_>>(),
-            format!(
-                "seeded {:.0}/{:.0} split of the selected rows",
-                100.0 * (1.0 - a.val_frac),
-                100.0 * a.val_frac
-            ),
-        )
-    } else {
-        (tr, va, "the dataset's train/val split".to_string())
-    };
+    let task = req.task.name();
+    let sel = select_rows(&ds, req.task, a.labels.as_deref(), a.val_frac, a.seed)?;
     eprintln!(
-        "rsnet: finetune {} head on {} train / {} val patches ({split_note}); classes {}",
-        a.task.name(),
-        tr.len(),
-        va.len(),
-        labels.join(",")
+        "rsnet: finetune {task} head on {} train / {} val patches ({}); classes {}",
+        sel.train.len(),
+        sel.val.len(),
+        sel.split_note,
+        sel.labels.join(",")
     );
-    // Spectra from the frozen network.
     let mut engine = super::common::open_engine(weights, a.backend)?;
-    let all: Vec<usize> = tr.iter().chain(&va).copied().collect();
-    let bar = super::common::progress_bar(all.len() as u64, "spectra", "patches");
-    let p = predict(&mut engine, &ds, &all, 16, Some(&bar))?;
-    bar.finish_and_clear();
-    let nt = tr.len();
-    let targets = |idx: &[usize]| -> Targets {
-        match a.task {
-            Task::Terrain => Targets::Classes {
-                y: idx
-                    .iter()
-                    .map(|&i| {
-                        labels
-                            .iter()
-                            .position(|l| *l == ds.samples[i].class)
-                            .expect("selected rows have a listed class")
-                    })
-                    .collect(),
-                k: labels.len(),
-            },
-            Task::Friction => Targets::Values(
-                idx.iter()
-                    .map(|&i| ds.samples[i].mu.expect("selected rows have mu"))
-                    .collect(),
-            ),
-        }
-    };
-    let cfg = FinetuneConfig {
-        epochs: a.epochs,
-        batch: a.batch,
-        lr: a.lr,
-        patience: a.patience,
-        seed: a.seed,
-    };
-    let bar = indicatif::ProgressBar::new(a.epochs as u64);
-    bar.set_style(
+    let spectra_bar = super::common::progress_bar(
+        (sel.train.len() + sel.val.len()) as u64,
+        "spectra",
+        "patches",
+    );
+    let train_bar = indicatif::ProgressBar::new(a.epochs as u64);
+    train_bar.set_style(
         indicatif::ProgressStyle::with_template("train {bar:40} epoch {pos}/{len} {msg}")
             .expect("template"),
     );
-    let (head, report) = train_head(
-        &p.spectra[..nt * BANDS],
-        &targets(&tr),
-        &p.spectra[nt * BANDS..],
-        &targets(&va),
-        &cfg,
+    let out = finetune(
+        &mut engine,
+        &ds,
+        &sel,
+        &req,
+        Some(&|n| spectra_bar.inc(n as u64)),
         |_, vl, vm| {
-            bar.set_message(format!("val loss {vl:.4} metric {vm:.4}"));
-            bar.inc(1);
+            spectra_bar.finish_and_clear();
+            train_bar.set_message(format!("val loss {vl:.4} metric {vm:.4}"));
+            train_bar.inc(1);
         },
     )?;
-    bar.finish_and_clear();
-    let mut w = engine.weights().clone();
-    match a.task {
-        Task::Terrain => {
-            w.params.terrain = Some(head);
-            w.meta.labels = Some(labels.clone());
-            // The OOD statistics describe the classes the head knows: refit them on the
-            // training rows for the new classes (the frozen backbone's features are unchanged).
-            let Targets::Classes { y, .. } = targets(&tr) else {
-                unreachable!("terrain targets are classes")
-            };
-            let feats = &p.xf_stats[..nt * crate::model::config::XF_STATS];
-            match crate::ood::OodStats::fit(feats, &y, labels.clone(), 0.99) {
-                Ok(st) => {
-                    eprintln!(
-                        "rsnet: OOD statistics refitted on the {nt} training patches (k = {}, p99 {:.2})",
-                        st.k, st.train_p99
-                    );
-                    w.meta.extra.insert(
-                        crate::ood::META_KEY.to_string(),
-                        serde_json::to_string(&st).expect("statistics serialise"),
-                    );
-                }
-                Err(e) => {
-                    eprintln!("rsnet: warning: the new weights carry no OOD statistics ({e})");
-                    w.meta.extra.remove(crate::ood::META_KEY);
-                }
-            }
-        }
-        Task::Friction => w.params.friction = Some(head),
+    train_bar.finish_and_clear();
+    for n in &out.notes {
+        eprintln!("rsnet: {n}");
     }
-    let task = a.task.name();
-    w.meta.source = format!(
-        "{}; {task} head fine-tuned by rsnet finetune on {}",
-        w.meta.source,
-        a.data.display()
-    );
-    w.meta.extra.insert(
-        format!("finetune_{task}"),
-        serde_json::to_string(&report).expect("report serialises"),
-    );
-    crate::weights::save(&a.output, &w, a.f16)?;
+    crate::weights::save(&a.output, &out.weights, a.f16)?;
     println!(
         "{}",
         json!({"output": a.output.display().to_string(), "task": task,
-               "labels": if a.task == Task::Terrain { json!(labels) } else { json!(null) }, "report": report})
+               "labels": if a.task == Task::Terrain { json!(sel.labels) } else { json!(null) },
+               "report": out.report})
     );
     Ok(())
 }
