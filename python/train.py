@@ -5,7 +5,7 @@ Stage 2, heads: the task heads alone on the pretrained spectra (L_task, lr 1e-3)
 Stage 3, joint training: L = α·L_task + (1-α)·L_spec, α = 0.7, with
 L_task = cross-entropy (terrain head) + L1 (friction head), at lr 1e-4 (at 1e-3 the task
 term (≈1) swamps the spectral term (≈0.005) and the spectra degrade 8× within 10 epochs),
-with dense block 2 of the backbone trained too (--unfreeze block2, the default).
+optionally with the last dense layers of the backbone's block 2 (--train-layers N).
 Adam with cosine decay in every stage; batch 32.
 
 L_spec = MSE(s, y) + λ·mean((Δs − Δy)²), Δ the difference between neighbouring bands
@@ -30,13 +30,15 @@ its edges when f < 1, jittered and flipped), resized to the input like any patch
 (`rescale_crop`, the same crop `rsnet eval --rescale F` takes, centred). Each epoch takes one
 view per patch.
 
-Backbone: the DenseNet stem/block1/transition1 stays a frozen seeded random initialisation
-(torchvision's init, torch.manual_seed(seed); no ImageNet weights can be had offline) whose
-BatchNorm running statistics are estimated once on training images; its x_8 (128×28×28) is
-cached per view. Dense block 2 (the 12 layers that make x_f with x_8) starts from the same
-random init, is frozen in stages 1-2 and trained in stage 3 (--unfreeze block2); its
-BatchNorms keep their calibrated statistics (eval mode), so training and inference compute
-the same function. --unfreeze none keeps it frozen (x_f cached, minutes faster).
+Backbone: a frozen seeded random initialisation (torchvision's init, torch.manual_seed(seed);
+no ImageNet weights can be had offline) whose BatchNorm running statistics are estimated once
+on 256 training patches. Its output before dense layer 13-N of block 2 (at least dense layer
+12's input, 480×28×28) is cached per view, f16, in --workers single-threaded processes; the
+last N dense layers (--train-layers, default 0) are frozen in stages 1-2 and trained in stage
+3, their BatchNorms keeping the calibrated statistics (eval mode), so training and inference
+compute the same function. --reduce1 frozen (the default) also keeps reduce1 at its seeded
+init and caches its output: on the project's contended CPU its weight gradient was ~3/4 of a
+training step (the model card has the measured times).
 
 Exports the reference state-dict layout (SPEC §1) as safetensors with metadata labels,
 trained, source and "ood" (OOD statistics of the x_f texture statistics, see ood_stats), then:
