@@ -233,8 +233,8 @@ def cached_frozen(model, views, first, batch=16, workers=1):
 
     chunks = [views[i:i + batch] for i in range(0, len(views), batch)]
     bar = dict(desc="frozen backbone, every view", unit="batch", total=len(chunks))
-    if workers <= 1:
-        _worker_init(model.state_dict(), model.labels, first, torch.get_num_threads())
+    if workers <= 1:  # the model itself: building a copy here would draw from torch's RNG
+        _WORKER.update(model=model.eval(), first=first)
         return torch.cat([_worker_batch(c) for c in tqdm(chunks, **bar)])
     import multiprocessing as mp
 
