@@ -8,7 +8,7 @@
 //! [`backend`] (the backend choice, its one selection/fallback rule, the [`Network`] trait
 //! and its [`Outputs`]) · [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (the GPU
 //! runtime shared by network and planner, and the WGSL network backend) · [`engine`] (the
-//! API robot code calls) · [`perception`] (segments → terrain maps → ground grid) ·
+//! API robot code calls) · [`dataset`] / [`eval`] / [`finetune`] (datasets on disk, the paper's figures, head fine-tuning) · [`perception`] (segments → terrain maps → ground grid) ·
 //! [`planner`] (cost maps and MPPI) · [`quadruped`] (friction-cone MPC, simulator, Monte Carlo) · [`ros`] (ROS 2 bags in and out) · `cli` (the command-line tool).
 //!
 //! Robot code needs only the re-exports below: [`Engine`] and its [`BatchOutputs`], the
@@ -24,8 +24,10 @@ pub mod backend;
 #[cfg(feature = "cli")]
 pub mod cli;
 pub mod cpu;
+pub mod dataset;
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod finetune;
 pub mod gpu;
 pub mod io;
