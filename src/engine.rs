@@ -12,7 +12,7 @@
 //! # Ok::<(), rsnet::Error>(())
 //! ```
 
-use crate::cpu::{CpuNet, Outputs, Taps, Workspace};
+use crate::cpu::{CpuNet, Outputs, Precision, Taps, Workspace};
 use crate::error::{Error, Result};
 use crate::gpu::{FailureKind, GpuContext, GpuNet, PassStats};
 use crate::model::config::BANDS;
@@ -64,6 +64,7 @@ pub struct Engine {
     note: Option<String>,
     /// Preprocessed input of `run_images`, reused across calls.
     input_buf: Vec<f32>,
+    precision: Precision,
 }
 
 /// Outputs of one batch with per-patch accessors.
@@ -126,6 +127,46 @@ impl Engine {
         Engine::with_gpu_context(weights, choice, ctx)
     }
 
+    /// As [`Engine::new`], computing in `precision`. bf16 is a CPU path (AMX or AVX-512
+    /// BF16): with it, `Auto` runs on the CPU (and says so in [`Engine::note`]), `Gpu` is an
+    /// error, and a CPU with neither bf16 instruction set is an error.
+    pub fn with_precision(
+        weights: Weights,
+        choice: BackendChoice,
+        precision: Precision,
+    ) -> Result<Engine> {
+        if precision == Precision::F32 {
+            return Engine::new(weights, choice);
+        }
+        if choice == BackendChoice::Gpu {
+            return Err(Error::Input(format!(
+                "--precision {} runs on the CPU only; use --backend cpu or auto",
+                precision.name()
+            )));
+        }
+        let kernel = crate::cpu::Bf16Kernel::for_precision(precision)?;
+        let mut e = Engine::with_gpu_context(
+            weights,
+            BackendChoice::Cpu,
+            Err(Error::Gpu("not requested".into())),
+        )?;
+        e.cpu = CpuNet::with_precision(&Folded::new(&e.weights.params), precision)?;
+        e.precision = precision;
+        if choice == BackendChoice::Auto {
+            e.note = Some(format!(
+                "{} runs on the CPU ({} kernel)",
+                precision.name(),
+                kernel.map_or("f32", |k| k.name())
+            ));
+        }
+        Ok(e)
+    }
+
+    /// The precision the network computes in.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
     /// As [`Engine::new`], on a given GPU context (or the error opening one produced).
     /// Tests use it to run on a private device they can break.
     pub fn with_gpu_context(
@@ -184,6 +225,7 @@ impl Engine {
             choice,
             note,
             input_buf: Vec::new(),
+            precision: Precision::F32,
         })
     }
 

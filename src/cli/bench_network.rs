@@ -1,6 +1,9 @@
 //! `rsnet bench network`: throughput of the spectral network; the last line is JSON.
 
-use super::common::{open_engine, EngineArgs};
+use super::common::{open_engine_with, EngineArgs};
+use crate::cpu::profile::{self, Family, Profile};
+use crate::cpu::{Bf16Kernel, Precision};
+use crate::engine::{BackendChoice, Engine};
 use crate::error::Result;
 use std::time::Instant;
 
@@ -15,6 +18,11 @@ pub struct Args {
     /// Timed iterations (after one warm-up).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
     iters: u32,
+    /// Also time the CPU forward pass per layer family (stem, dense 1×1, dense 3×3,
+    /// transitions, reduce, fc1, fc2, heads), in f32 and, where the CPU has a bf16 kernel,
+    /// bf16: a table on stdout and a "profile" object in the JSON line.
+    #[arg(long)]
+    profile: bool,
 }
 
 /// Peak resident memory of this process, in MiB (Linux; None elsewhere).
@@ -29,7 +37,9 @@ pub fn peak_rss_mib() -> Option<f64> {
 pub fn run(a: Args) -> Result<()> {
     let w = a.engine.weights.load()?;
     let shapes = w.params.shapes();
-    let mut engine = open_engine(w, a.engine.backend)?;
+    let profile_weights = a.profile.then(|| w.clone());
+    let precision: Precision = a.engine.precision.into();
+    let mut engine = open_engine_with(w, a.engine.backend, precision)?;
     let b = a.batch as usize;
     let s = engine.input_size();
     // A deterministic non-constant input (values do not change the work done).
@@ -53,6 +63,10 @@ pub fn run(a: Args) -> Result<()> {
     kernel.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     let stats = engine.gpu_stats();
+    let profiles = match profile_weights {
+        Some(w) => profile_families(w, &input, b, a.iters)?,
+        None => serde_json::Value::Null,
+    };
     let gflop = shapes.flops_per_patch() * b as f64 / 1e9;
     let out = serde_json::json!({
         "what": "network",
@@ -71,10 +85,82 @@ pub fn run(a: Args) -> Result<()> {
         "passes_per_batch": stats.map(|s| s.passes),
         "kernel_ms": kernel.get(kernel.len() / 2),
         "kernel_patches_per_s": kernel.get(kernel.len() / 2).map(|ms| b as f64 / (ms / 1e3)),
+        "precision": engine.precision().name(),
+        "bf16_kernel": (engine.precision() == Precision::Bf16)
+            .then(|| Bf16Kernel::detect().map(|k| k.name()))
+            .flatten(),
+        "profile": profiles,
         "threads": rayon::current_num_threads(),
         "avx512": crate::cpu::gemm::has_avx512(),
         "peak_rss_mib": peak_rss_mib(),
     });
     println!("{out}");
     Ok(())
+}
+
+/// Runs the CPU network `iters` times per precision with the per-family timers on, prints
+/// a table and returns it as JSON (ms per batch and GFLOP/s per family).
+fn profile_families(
+    w: crate::weights::Weights,
+    input: &[f32],
+    batch: usize,
+    iters: u32,
+) -> Result<serde_json::Value> {
+    let mut precisions = vec![Precision::F32];
+    if Bf16Kernel::detect().is_some() {
+        precisions.push(Precision::Bf16);
+    } else {
+        eprintln!("rsnet: no bf16 kernel on this CPU (AMX or AVX-512 BF16): profiling f32 only");
+    }
+    let mut runs: Vec<(Precision, Profile)> = Vec::new();
+    for &p in &precisions {
+        let mut e = Engine::with_precision(w.clone(), BackendChoice::Cpu, p)?;
+        e.run_tensor(input, batch)?;
+        profile::start();
+        for _ in 0..iters {
+            std::hint::black_box(e.run_tensor(input, batch)?);
+        }
+        runs.push((p, profile::stop()));
+    }
+    let n = iters as f64;
+    let ms = |p: &Profile, f: Family| p.seconds[f as usize] * 1e3 / n;
+    let gflops = |p: &Profile, f: Family| {
+        let s = p.seconds[f as usize];
+        (s > 0.0).then(|| p.flops[f as usize] / s / 1e9)
+    };
+    let mut head = format!("{:<12}", "family");
+    for (p, _) in &runs {
+        head += &format!(" {:>10} {:>10}", format!("{} ms", p.name()), "GFLOP/s");
+    }
+    println!("per-layer profile, batch {batch}, {iters} iterations (ms per batch):");
+    println!("{head}");
+    for f in Family::ALL {
+        let mut line = format!("{:<12}", f.name());
+        for (_, p) in &runs {
+            let g = gflops(p, f).map_or("-".into(), |g| format!("{g:.1}"));
+            line += &format!(" {:>10.2} {:>10}", ms(p, f), g);
+        }
+        println!("{line}");
+    }
+    let mut total = format!("{:<12}", "total");
+    for (_, p) in &runs {
+        let s: f64 = p.seconds.iter().sum();
+        let fl: f64 = p.flops.iter().sum();
+        total += &format!(" {:>10.2} {:>10.1}", s * 1e3 / n, fl / s / 1e9);
+    }
+    println!("{total}");
+    let mut obj = serde_json::Map::new();
+    for (prec, p) in &runs {
+        let fams: serde_json::Map<String, serde_json::Value> = Family::ALL
+            .iter()
+            .map(|&f| {
+                (
+                    f.name().to_string(),
+                    serde_json::json!({"ms": ms(p, f), "gflop_per_s": gflops(p, f)}),
+                )
+            })
+            .collect();
+        obj.insert(prec.name().into(), fams.into());
+    }
+    Ok(obj.into())
 }

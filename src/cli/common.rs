@@ -82,7 +82,16 @@ pub fn choice(b: super::BackendArg) -> BackendChoice {
 
 /// Opens the engine and prints which backend runs (and why, when `auto` fell back).
 pub fn open_engine(w: Weights, b: super::BackendArg) -> Result<Engine> {
-    let e = Engine::new(w, choice(b))?;
+    open_engine_with(w, b, crate::cpu::Precision::F32)
+}
+
+/// [`open_engine`] in a given precision.
+pub fn open_engine_with(
+    w: Weights,
+    b: super::BackendArg,
+    precision: crate::cpu::Precision,
+) -> Result<Engine> {
+    let e = Engine::with_precision(w, choice(b), precision)?;
     match e.note() {
         Some(n) => eprintln!("rsnet: backend {} ({n})", e.backend().name()),
         None => eprintln!("rsnet: backend {}", e.backend().name()),
@@ -99,12 +108,35 @@ pub struct EngineArgs {
     /// Where the network runs.
     #[arg(long, value_enum, default_value_t = super::BackendArg::Auto)]
     pub backend: super::BackendArg,
+    /// Arithmetic of the CPU network: f32, or bf16 products with f32 sums (AMX or AVX-512
+    /// BF16; CPU only).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    pub precision: PrecisionArg,
+}
+
+/// `--precision`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PrecisionArg {
+    /// f32 everywhere.
+    #[default]
+    F32,
+    /// bf16 weights and activations, f32 accumulation.
+    Bf16,
+}
+
+impl From<PrecisionArg> for crate::cpu::Precision {
+    fn from(p: PrecisionArg) -> Self {
+        match p {
+            PrecisionArg::F32 => crate::cpu::Precision::F32,
+            PrecisionArg::Bf16 => crate::cpu::Precision::Bf16,
+        }
+    }
 }
 
 impl EngineArgs {
     /// Loads the weights and opens the engine, telling stderr what runs.
     pub fn open(&self) -> Result<Engine> {
-        open_engine(self.weights.load()?, self.backend)
+        open_engine_with(self.weights.load()?, self.backend, self.precision.into())
     }
 }
 

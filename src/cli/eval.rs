@@ -3,7 +3,7 @@
 //! and per-class accuracy, friction MAE, and, when the weights carry OOD statistics and the
 //! dataset has held-out rows, the OOD score's AUROC. The same figures as `python/evaluate.py`.
 
-use super::common::{open_engine, EngineArgs};
+use super::common::{open_engine_with, EngineArgs};
 use crate::error::{Error, Result};
 use crate::finetune::{predict, Dataset};
 use crate::model::config::BANDS;
@@ -83,7 +83,7 @@ pub fn run(a: Args) -> Result<()> {
         ),
         None => None,
     };
-    let mut engine = open_engine(weights, a.engine.backend)?;
+    let mut engine = open_engine_with(weights, a.engine.backend, a.engine.precision.into())?;
     let all: Vec<usize> = va.iter().chain(&ho).copied().collect();
     let bar = super::common::progress_bar(all.len() as u64, "eval", "patches");
     let p = predict(&mut engine, &ds, &all, a.batch as usize, Some(&bar))?;

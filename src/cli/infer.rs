@@ -2,7 +2,7 @@
 //! human line each on a terminal, one JSON line each when piped, with `--json`, or into
 //! `--output FILE.jsonl`.
 
-use super::common::{open_engine, EngineArgs};
+use super::common::{open_engine_with, EngineArgs};
 use crate::engine::BatchOutputs;
 use crate::error::{Error, Result};
 use crate::model::config::wavelength_nm;
@@ -42,7 +42,7 @@ pub struct Args {
 /// Runs `rsnet infer`.
 pub fn run(a: Args) -> Result<()> {
     let weights = a.engine.weights.load()?;
-    let mut engine = open_engine(weights, a.engine.backend)?;
+    let mut engine = open_engine_with(weights, a.engine.backend, a.engine.precision.into())?;
     if let Some(d) = &a.plot {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }

@@ -36,6 +36,9 @@ pub struct PackedB {
     data: Vec<f32>,
     /// Bias per column, zero-padded to `panels·NR`.
     bias: Vec<f32>,
+    /// The same weights in bf16 for [`super::gemm_bf16`], when the network runs in bf16
+    /// (then [`gemm`] runs the bf16 kernel).
+    bf16: Option<super::gemm_bf16::PackedBf16>,
 }
 
 impl PackedB {
@@ -58,7 +61,23 @@ impl PackedB {
             n,
             data,
             bias: b,
+            bf16: None,
         }
+    }
+
+    /// `B[kk][j]` as packed.
+    pub(crate) fn at(&self, kk: usize, j: usize) -> f32 {
+        self.data[((j / NR) * self.k + kk) * NR + j % NR]
+    }
+
+    /// The bias of column `j`.
+    pub(crate) fn bias_at(&self, j: usize) -> f32 {
+        self.bias[j]
+    }
+
+    /// Also packs the weights in bf16 so that [`gemm`] runs them on `kernel`.
+    pub fn use_bf16(&mut self, kernel: super::precision::Bf16Kernel) {
+        self.bf16 = Some(super::gemm_bf16::PackedBf16::new(self, kernel));
     }
 
     /// Number of column panels.
@@ -126,6 +145,10 @@ pub unsafe fn gemm(
     out: &(dyn Fn(usize) -> *mut f32 + Sync),
 ) {
     debug_assert_eq!(segs.iter().map(|s| s.len).sum::<usize>(), b.k);
+    super::profile::count_gemm(m, b.n, b.k, out);
+    if let Some(p) = &b.bf16 {
+        return super::gemm_bf16::gemm(m, segs, a, p, relu, out);
+    }
     let lda = match &a {
         ASource::InPlace { lda, .. } | ASource::Fill { lda, .. } => *lda,
     };

@@ -8,6 +8,8 @@
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
 
 use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use super::precision::{Bf16Kernel, Precision};
+use super::profile::{self, Family};
 use crate::model::config::*;
 use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
 use crate::model::params::Linear;
@@ -210,6 +212,41 @@ impl CpuNet {
         }
     }
 
+    /// Packs folded weights for `precision`: f32 as [`CpuNet::new`], or bf16 on the best
+    /// bf16 kernel this CPU has (an error where it has none).
+    pub fn with_precision(f: &Folded, precision: Precision) -> crate::Result<CpuNet> {
+        let mut net = CpuNet::new(f);
+        if let Some(kernel) = Bf16Kernel::for_precision(precision)? {
+            net.use_bf16(kernel);
+        }
+        Ok(net)
+    }
+
+    /// Re-packs every layer's weights in bf16 for `kernel`.
+    pub fn use_bf16(&mut self, kernel: Bf16Kernel) {
+        fn dense(d: &mut PackedDense) -> [&mut PackedB; 2] {
+            [&mut d.conv1, &mut d.conv2]
+        }
+        let mut all: Vec<&mut PackedB> = vec![
+            &mut self.stem,
+            &mut self.trans,
+            &mut self.reduce1,
+            &mut self.reduce2,
+            &mut self.fc1,
+            &mut self.fc2,
+        ];
+        all.extend(
+            self.block1
+                .iter_mut()
+                .chain(&mut self.block2)
+                .flat_map(dense),
+        );
+        for h in self.terrain.iter_mut().chain(&mut self.friction) {
+            all.extend(h.layers.iter_mut());
+        }
+        all.into_iter().for_each(|b| b.use_bf16(kernel));
+    }
+
     /// Stage sizes.
     pub fn shapes(&self) -> Shapes {
         self.shapes
@@ -248,6 +285,7 @@ impl CpuNet {
         let s = self.shapes;
         // Stem: the input, zero-padded by 3 and channels-last, so each im2col row is 7 copies
         // of 21 contiguous values.
+        profile::enter(Family::Stem);
         let sp = s.input + 6;
         let hw = s.input * s.input;
         ws.input_nhwc[..sp * sp * 3].fill(0.0);
@@ -297,6 +335,7 @@ impl CpuNet {
             .as_ref()
             .map(|_| nchw(&ws.block1, s.stem, BLOCK1_CH, &[(0, STEM_CH)]));
 
+        profile::enter(Family::Transition);
         // Transition: BN+ReLU, 2×2 average pool, then the 1×1 conv (pool and 1×1 conv commute).
         let (sb, xs) = (s.stem, s.x8);
         let b1 = &ws.block1;
@@ -336,6 +375,7 @@ impl CpuNet {
         for d in &self.block2 {
             dense_layer(d, s.x8, BLOCK2_CH, &mut ws.block2, &mut ws.bott2);
         }
+        profile::enter(Family::Transition);
         xf_channel_stats(
             &ws.block2[..xs * xs * BLOCK2_CH],
             &mut ws.xf_stats[n * XF_STATS..(n + 1) * XF_STATS],
@@ -351,6 +391,7 @@ impl CpuNet {
             );
         }
 
+        profile::enter(Family::Reduce);
         // reduce1 reads x_f = channels 0..128 and 480..512 of the block-2 buffer in place.
         let r1 = SendPtr(ws.r1.as_mut_ptr());
         let w1 = s.reduce1;
@@ -406,9 +447,12 @@ impl CpuNet {
 
     fn fully_connected(&self, ws: &mut Workspace, batch: usize) -> Outputs {
         let s = self.shapes;
+        profile::enter(Family::Fc1);
         linear(&ws.feats, s.flatten(), &self.fc1, true, &mut ws.h1, batch);
+        profile::enter(Family::Fc2);
         let mut spectrum = vec![0.0f32; (batch + ROW_SLACK) * BANDS];
         linear(&ws.h1, BANDS, &self.fc2, true, &mut spectrum, batch);
+        profile::enter(Family::Heads);
         let mut run_head = |h: &PackedHead| -> Vec<f32> {
             linear(&spectrum, BANDS, &h.layers[0], false, &mut ws.head_a, batch);
             gelu(&mut ws.head_a[..batch * HEAD_HIDDEN[0]]);
@@ -442,6 +486,7 @@ impl CpuNet {
         });
         let friction = self.friction.as_ref().map(&mut run_head);
         spectrum.truncate(batch * BANDS);
+        profile::close();
         Outputs {
             batch,
             spectrum,
@@ -489,6 +534,7 @@ fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &
             );
         }
     };
+    profile::enter(Family::Dense1x1);
     let wp = w + 2;
     let bp = SendPtr(bott.as_mut_ptr());
     unsafe {
@@ -504,6 +550,7 @@ fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &
             },
         );
     }
+    profile::enter(Family::Dense3x3);
     let out = SendPtr(block.as_mut_ptr());
     unsafe {
         gemm(
