@@ -1,4 +1,4 @@
-//! Network throughput: groups `cpu` and `gpu` × batch {1, 16, 64}, end to end (input upload
+//! Network throughput: groups `cpu` (f32), `cpu-bf16` and `gpu` × batch {1, 16, 64}, end to end (input upload
 //! and readback included; throughput in patches/s as criterion's elements/s), plus
 //! `gpu-kernel`: the GPU time of the passes from timestamp queries, where the adapter has them.
 //!
@@ -61,6 +61,23 @@ fn bench(c: &mut Criterion) {
             });
         }
         g.finish();
+    }
+
+    // The same in bf16 (AMX tiles, else AVX-512 BF16); skipped where the CPU has neither.
+    let w = rsnet::weights::seeded(0, side).expect("seeded weights");
+    match Engine::with_precision(w, BackendChoice::Cpu, rsnet::cpu::Precision::Bf16) {
+        Err(e) => eprintln!("skipping network/cpu-bf16: {e}"),
+        Ok(mut e) => {
+            let mut g = c.benchmark_group(format!("network/cpu-bf16/{side}"));
+            for &b in &batches {
+                let x = input(b, side);
+                g.throughput(Throughput::Elements(b as u64));
+                g.bench_with_input(BenchmarkId::from_parameter(b), &b, |bn, &b| {
+                    bn.iter(|| e.run_tensor(&x, b).unwrap())
+                });
+            }
+            g.finish();
+        }
     }
 
     let cpu_adapter = rsnet::gpu::GpuContext::shared()

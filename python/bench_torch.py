@@ -2,6 +2,12 @@
 
     python python/bench_torch.py --batch 8 --iters 10           # CPU, all cores
     python python/bench_torch.py --batch 32 --iters 50 --cuda   # GPU, TF32 off
+    python python/bench_torch.py --engine onnxruntime --threads 2  # the module exported to ONNX
+    python python/bench_torch.py --engine openvino --precision bf16 --threads 2
+
+--engine onnxruntime|openvino exports the same module (same seeded weights, same input) to
+ONNX once per run (in a temporary directory) and times that engine; OpenVINO runs with the
+LATENCY hint and its inference precision f32 or bf16 (AMX where the CPU has it).
 
 Prints one JSON line.
 """
@@ -26,6 +32,9 @@ def main():
     ap.add_argument("--heads", action="store_true", help="also run terrain (4) + friction heads")
     ap.add_argument("--cuda", action="store_true")
     ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--engine", choices=["torch", "onnxruntime", "openvino"], default="torch")
+    ap.add_argument("--precision", choices=["f32", "bf16"], default="f32",
+                    help="openvino only: inference precision hint")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -54,6 +63,9 @@ def main():
     for h in hooks:
         h.remove()
     gflop = flops[0] / 1e9  # conv + linear only, per patch
+
+    if args.engine != "torch":
+        return bench_exported(args, model, x, gflop)
 
     def sync():
         if args.cuda:
@@ -88,6 +100,64 @@ def main():
         rec["device"] = torch.cuda.get_device_name(0)
         rec["tf32"] = False
     print(json.dumps(rec))
+
+
+def bench_exported(args, model, x, gflop):
+    """Exports `model` to ONNX and times ONNX Runtime or OpenVINO on `x` (median of rounds)."""
+    import tempfile
+
+    import numpy as np
+
+    class Spectrum(torch.nn.Module):
+        def __init__(self, m):
+            super().__init__()
+            self.m = m
+
+        def forward(self, inp):
+            return self.m(inp)["spectrum"]
+
+    xn = x.cpu().numpy()
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "rsnet.onnx")
+        with torch.no_grad():
+            ref = model(x.cpu())["spectrum"].numpy()
+            torch.onnx.export(Spectrum(model.cpu()).eval(), (x.cpu(),), path,
+                              input_names=["input"], output_names=["spectrum"],
+                              opset_version=17, dynamo=False)
+        if args.engine == "onnxruntime":
+            import onnxruntime as ort
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = args.threads
+            so.inter_op_num_threads = 1
+            sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+            run = lambda: sess.run(None, {"input": xn})[0]  # noqa: E731
+            version, impl = ort.__version__, "onnxruntime-cpu-" + args.precision
+        else:
+            import openvino as ov
+            core = ov.Core()
+            cfg = {"INFERENCE_NUM_THREADS": args.threads, "PERFORMANCE_HINT": "LATENCY",
+                   "INFERENCE_PRECISION_HINT": "bf16" if args.precision == "bf16" else "f32"}
+            compiled = core.compile_model(core.read_model(path), "CPU", cfg)
+            req = compiled.create_infer_request()
+            run = lambda: req.infer({0: xn})[compiled.output(0)]  # noqa: E731
+            version, impl = ov.__version__, "openvino-cpu-" + args.precision
+        for _ in range(args.warmup):
+            out = run()
+        times = []
+        for _ in range(args.iters):
+            t0 = time.perf_counter()
+            out = run()
+            times.append(time.perf_counter() - t0)
+    times.sort()
+    med = times[len(times) // 2]
+    err = float(np.abs(out - ref).max() / np.abs(ref).max())
+    print(json.dumps({
+        "what": "network", "impl": impl, "version": version, "batch": args.batch,
+        "input_size": args.input_size, "iters": args.iters, "threads": args.threads,
+        "patches_per_s": args.batch / med, "ms_per_batch": med * 1e3,
+        "gflop_per_patch": round(gflop, 4), "gflop_per_s": gflop * args.batch / med,
+        "spectrum_err_vs_torch_f32": err,
+    }))
 
 
 if __name__ == "__main__":

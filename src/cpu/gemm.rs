@@ -66,6 +66,7 @@ impl PackedB {
     }
 
     /// `B[kk][j]` as packed.
+    /// (Only before [`PackedB::use_bf16`].)
     pub(crate) fn at(&self, kk: usize, j: usize) -> f32 {
         self.data[((j / NR) * self.k + kk) * NR + j % NR]
     }
@@ -75,9 +76,13 @@ impl PackedB {
         self.bias[j]
     }
 
-    /// Also packs the weights in bf16 so that [`gemm`] runs them on `kernel`.
+    /// Re-packs the weights in bf16 so that [`gemm`] runs them on `kernel` (the f32 copy is
+    /// dropped; call once).
     pub fn use_bf16(&mut self, kernel: super::precision::Bf16Kernel) {
+        assert!(self.bf16.is_none(), "weights are already packed in bf16");
         self.bf16 = Some(super::gemm_bf16::PackedBf16::new(self, kernel));
+        // The f32 copy is never read again (gemm runs the bf16 one): free it.
+        self.data = Vec::new();
     }
 
     /// Number of column panels.

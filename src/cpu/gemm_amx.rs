@@ -20,11 +20,14 @@ pub fn amx_usable() -> bool {
         static OK: OnceLock<bool> = OnceLock::new();
         *OK.get_or_init(|| {
             // Leaf 7 is read only where leaf 0 says it exists.
-            let max = std::arch::x86_64::__cpuid(0).eax;
+            // (`unsafe` for the toolchains before CPUID became a safe intrinsic.)
+            #[allow(unused_unsafe)]
+            let max = unsafe { std::arch::x86_64::__cpuid(0) }.eax;
             if max < 7 {
                 return false;
             }
-            let edx = std::arch::x86_64::__cpuid_count(7, 0).edx;
+            #[allow(unused_unsafe)]
+            let edx = unsafe { std::arch::x86_64::__cpuid_count(7, 0) }.edx;
             let cpu = edx & (1 << 22) != 0 && edx & (1 << 24) != 0;
             cpu && request_tile_state()
         })
@@ -142,4 +145,16 @@ pub unsafe fn block(a: *const u16, kp: usize, b0: *const u16, b1: *const u16, c:
         sc = in(reg) sc,
         options(nostack)
     );
+}
+
+/// Stand-ins where there is no x86-64: never called ([`amx_usable`] is false).
+#[cfg(not(target_arch = "x86_64"))]
+pub unsafe fn begin() {}
+/// Stand-in (see [`begin`]).
+#[cfg(not(target_arch = "x86_64"))]
+pub unsafe fn end() {}
+/// Stand-in (see [`begin`]).
+#[cfg(not(target_arch = "x86_64"))]
+pub unsafe fn block(_: *const u16, _: usize, _: *const u16, _: *const u16, _: *mut f32) {
+    unreachable!("no AMX off x86-64")
 }

@@ -220,6 +220,21 @@ unsafe fn pack_rows(
     }
 }
 
+/// Stand-ins where there is no x86-64: never called ([`Bf16Kernel::available`] is false).
+#[cfg(not(target_arch = "x86_64"))]
+mod avx {
+    pub unsafe fn convert(_: *const f32, _: usize, _: *mut u16) {
+        unreachable!("no bf16 kernel off x86-64")
+    }
+    pub unsafe fn epilogue(_: &[f32], _: &[f32], _: bool, _: *mut f32, _: usize) {
+        unreachable!("no bf16 kernel off x86-64")
+    }
+    pub unsafe fn tile(_: *const u16, _: usize, _: *const u16, _: *const u16, _: *mut f32) {
+        unreachable!("no bf16 kernel off x86-64")
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
 mod avx {
     use super::PANEL;
     use std::arch::x86_64::*;

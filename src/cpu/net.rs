@@ -223,7 +223,7 @@ impl CpuNet {
     }
 
     /// Re-packs every layer's weights in bf16 for `kernel`.
-    pub fn use_bf16(&mut self, kernel: Bf16Kernel) {
+    fn use_bf16(&mut self, kernel: Bf16Kernel) {
         fn dense(d: &mut PackedDense) -> [&mut PackedB; 2] {
             [&mut d.conv1, &mut d.conv2]
         }
