@@ -5,10 +5,10 @@
 # the timed rounds. Prints one JSON line per engine, then a table with patches/s and each
 # engine's ratio to rsnet f32 and bf16. About 2–3 minutes on an idle 2-core machine.
 # Usage: scripts/bench_network_peers.sh [PYTHON] [BATCH] [THREADS]
-#   PYTHON: a python with torch, onnxruntime, openvino (default /work/venv/bin/python or .venv)
+#   PYTHON: a python with torch, onnxruntime and openvino (default .venv/bin/python)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY=${1:-$( [ -x .venv/bin/python ] && echo .venv/bin/python || echo /work/venv/bin/python )}
+PY=${1:-.venv/bin/python}
 BATCH=${2:-16}
 THREADS=${3:-2}
 ITERS=${ITERS:-7}

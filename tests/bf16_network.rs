@@ -135,3 +135,55 @@ fn bf16_on_the_gpu_backend_is_an_error() {
         .expect("bf16 is CPU only");
     assert!(e.to_string().contains("CPU only"), "{e}");
 }
+
+/// `bench network --profile`: every family timed in f32 (and bf16 where it runs), and the
+/// multiply-adds it counts add up to the network's 4.10 GFLOP a patch, less the 3/4 of the
+/// transition's 1×1 conv the CPU path skips by pooling first (pool and 1×1 conv commute).
+#[test]
+fn bench_profile_counts_the_network_flops() {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .args([
+            "bench",
+            "network",
+            "--backend",
+            "cpu",
+            "--batch",
+            "2",
+            "--iters",
+            "1",
+        ])
+        .arg("--profile")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8(o.stdout).unwrap();
+    assert!(
+        stdout.contains("dense 3x3") && stdout.contains("total"),
+        "{stdout}"
+    );
+    let j: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    use rsnet::model::config::{BLOCK1_CH, TRANS1_CH};
+    let shapes = Params::seeded(0, 224, HeadSpec::default())
+        .unwrap()
+        .shapes();
+    let pooled_first = 0.75 * 2.0 * (BLOCK1_CH * TRANS1_CH * shapes.stem * shapes.stem) as f64;
+    let want = (shapes.flops_per_patch() - pooled_first) * 2.0;
+    let mut precisions = vec!["f32"];
+    if Bf16Kernel::detect().is_some() {
+        precisions.push("bf16");
+    }
+    for p in precisions {
+        let fams = j["profile"][p].as_object().expect("profile per precision");
+        assert_eq!(fams.len(), 8);
+        let mut flops = 0.0;
+        for (name, f) in fams {
+            let ms = f["ms"].as_f64().unwrap();
+            assert!(ms > 0.0, "{p} {name}: {ms} ms");
+            flops += f["gflop_per_s"].as_f64().unwrap_or(0.0) * 1e9 * ms / 1e3;
+        }
+        assert!(
+            (flops / want - 1.0).abs() < 0.01,
+            "{p}: counted {flops:.3e} flops, the network has {want:.3e}"
+        );
+    }
+}

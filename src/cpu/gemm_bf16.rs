@@ -52,6 +52,7 @@ pub fn from_bf16(h: u16) -> f32 {
 
 impl PackedBf16 {
     /// Rounds `b`'s weights to bf16 for `kernel` (the bias stays f32).
+    #[allow(clippy::needless_range_loop)]
     pub fn new(b: &PackedB, kernel: Bf16Kernel) -> PackedBf16 {
         let (k, n) = (b.k, b.n);
         let kp = k.div_ceil(K_STEP) * K_STEP;
