@@ -5,10 +5,23 @@
 //! plans over it with Smooth MPPI. See the README for the CLI and `examples/` for the library.
 //!
 //! Layout: [`model`] (graph, shapes, parameters) · [`weights`] (file readers and writers) ·
-//! [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (wgpu device and WGSL backend) ·
-//! [`engine`] (the API robot code calls) · [`perception`] (segments → terrain maps → ground grid) · [`planner`] (cost maps and MPPI) · [`cli`].
+//! [`backend`] (the backend choice, its one selection/fallback rule, the [`Network`] trait
+//! and its [`Outputs`]) · [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (the GPU
+//! runtime shared by network and planner, and the WGSL network backend) · [`engine`] (the
+//! API robot code calls) · [`perception`] (segments → terrain maps → ground grid) ·
+//! [`planner`] (cost maps and MPPI) · [`quadruped`] (friction-cone MPC, simulator, Monte Carlo) · `cli` (the command-line tool).
+//!
+//! Robot code needs only the re-exports below: [`Engine`] and its [`BatchOutputs`], the
+//! weights, and [`new_planner`] with [`Planner`], [`Plan`], [`PlannerConfig`], [`CostMap`],
+//! [`State`], [`Control`].
+//!
+//! Features: `cli` (default) builds the `rsnet` tool and its pictures (clap, indicatif,
+//! plotters); a robot embedding the library uses `default-features = false` and builds none
+//! of them.
 #![warn(missing_docs)]
 
+pub mod backend;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod cpu;
 pub mod engine;
@@ -20,9 +33,16 @@ pub mod model;
 pub mod ood;
 pub mod perception;
 pub mod planner;
+#[cfg(feature = "cli")]
 pub mod plot;
 pub mod preprocess;
+pub mod quadruped;
 pub mod rng;
 pub mod weights;
 
+pub use backend::{Backend, BackendChoice, Network, Outputs};
+pub use engine::{BatchOutputs, Engine};
 pub use error::{Error, Result};
+pub use planner::{new_planner, Control, CostMap, Plan, Planner, PlannerConfig, State};
+pub use preprocess::Rgb8;
+pub use weights::Weights;

@@ -72,10 +72,11 @@ pub fn run(a: Args) -> Result<()> {
                     let c = &ds.samples[i].class;
                     l.iter().position(|x| x == c).ok_or_else(|| {
                         Error::Other(format!(
-                            "dataset {}: row {} has class {c:?}, which is not one of the weights' classes ({}); mark it split heldout or pass --labels",
+                            "dataset {}: row {} has class {}, which is not one of the weights' classes ({}); mark it split heldout or pass --labels",
                             a.data.display(),
                             i + 2,
-                            l.join(",")
+                            crate::error::quote(c),
+                            crate::error::quote_list(l)
                         ))
                     })
                 })
@@ -86,7 +87,13 @@ pub fn run(a: Args) -> Result<()> {
     let mut engine = open_engine_with(weights, a.engine.backend, a.engine.precision.into())?;
     let all: Vec<usize> = va.iter().chain(&ho).copied().collect();
     let bar = super::common::progress_bar(all.len() as u64, "eval", "patches");
-    let p = predict(&mut engine, &ds, &all, a.batch as usize, Some(&bar))?;
+    let p = predict(
+        &mut engine,
+        &ds,
+        &all,
+        a.batch as usize,
+        Some(&|n| bar.inc(n as u64)),
+    )?;
     bar.finish_and_clear();
     let nv = va.len();
     let mse: Vec<f64> = (0..all.len())

@@ -11,7 +11,9 @@ pub mod finetune;
 pub mod gridworld;
 pub mod infer;
 pub mod map;
+pub mod navigate;
 pub mod plan;
+pub mod quadruped;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
 #[derive(Parser, Debug)]
@@ -34,6 +36,8 @@ enum Command {
     Infer(infer::Args),
     /// Terrain, friction and OOD maps of an image (per segment), and a ground cost map for `plan`.
     Map(map::Args),
+    /// One camera frame to a plan: segments, terrain maps, ground grid, Smooth MPPI, pictures.
+    Navigate(navigate::Args),
     /// Convert a PyTorch checkpoint or reference safetensors into the engine's weights file.
     Convert(convert::Args),
     /// Evaluate weights on a dataset directory: spectral MSE, terrain accuracy, friction MAE, OOD AUROC.
@@ -44,7 +48,12 @@ enum Command {
     Plan(plan::Args),
     /// The paper's grid world: geometry-only vs terrain-aware MPPI.
     Gridworld(gridworld::Args),
-    /// Benchmarks (`network`, `planner`); the last line printed is JSON.
+    /// The quadruped: a friction-cone MPC trotting in a simulator (one episode).
+    #[command(subcommand)]
+    Quadruped(quadruped::QuadrupedCommand),
+    /// Paper Table III: fixed μ vs the network's μ̂ vs the true μ over many episodes.
+    QuadrupedMc(quadruped::McArgs),
+    /// Benchmarks (`network`, `planner`, `map`, `mpc`); the last line printed is JSON.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
 }
@@ -55,11 +64,14 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Infer(a) => infer::run(a),
         Command::Map(a) => map::run(a),
+        Command::Navigate(a) => navigate::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Finetune(a) => finetune::run(a),
         Command::Plan(a) => plan::run(a),
         Command::Gridworld(a) => gridworld::run(a),
+        Command::Quadruped(q) => quadruped::run(q),
+        Command::QuadrupedMc(a) => quadruped::run_mc(a),
         Command::Bench(b) => bench::run(b),
     };
     match result {
@@ -71,19 +83,6 @@ pub fn main() -> i32 {
     }
 }
 
-/// `--backend` values shared by every subcommand that computes.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum BackendArg {
-    /// A hardware GPU when one is usable, else the CPU (and say why on stderr). Software
-    /// adapters (lavapipe/llvmpipe, WARP) are declined, being slower than the CPU path, unless
-    /// RSNET_AUTO_SOFTWARE_GPU=1.
-    #[default]
-    Auto,
-    /// The multi-threaded CPU path.
-    Cpu,
-    /// The wgpu/WGSL path on any adapter, software ones included; an error when there is
-    /// none.
-    Gpu,
-}
-
-pub use crate::io::write_atomic;
+/// `--backend` values shared by every subcommand that computes: the library's
+/// [`crate::backend::BackendChoice`] (it derives clap's `ValueEnum` under the `cli` feature).
+pub use crate::backend::BackendChoice as BackendArg;

@@ -23,7 +23,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
     pub backend: BackendArg,
     /// Optimisation iterations from the start pose (each is one MPPI cycle, no shift).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100_000))]
     pub iters: usize,
     /// Samples K.
     #[arg(long, default_value_t = 1024)]
@@ -56,7 +56,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 100)]
     pub horizon: usize,
     /// Timed cycles (after 10 warm-up cycles).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100_000))]
     pub iters: usize,
 }
 
@@ -86,7 +86,7 @@ pub fn run(a: Args) -> Result<()> {
             PlannerConfig::default()
         }
     };
-    let mut p = planner::new_planner(a.backend, cfg.clone(), &map)?;
+    let mut p = super::common::open_planner(a.backend, cfg.clone(), &map)?;
     eprintln!(
         "rsnet plan: {} on {}",
         planner::cpu::variant_name(cfg.variant),
@@ -181,7 +181,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     if a.iters == 0 {
         return Err(Error::Planner("--iters must be at least 1".into()));
     }
-    let mut p = planner::new_planner(a.backend, cfg, &map)?;
+    let mut p = super::common::open_planner(a.backend, cfg, &map)?;
     let desc = p.backend();
     eprintln!(
         "rsnet bench planner: {desc}, K={} T={}",

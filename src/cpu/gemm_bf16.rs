@@ -78,6 +78,11 @@ impl PackedBf16 {
         }
     }
 
+    /// Bytes of packed weights and biases.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * 2 + self.bias.len() * 4
+    }
+
     /// The kernel these weights run on.
     pub fn kernel(&self) -> Bf16Kernel {
         self.kernel
@@ -97,7 +102,7 @@ thread_local! {
 ///
 /// # Safety
 /// `out` must return pointers valid for `n` writes, distinct rows never overlapping.
-pub unsafe fn gemm(
+pub(crate) unsafe fn gemm(
     m: usize,
     segs: &[Seg],
     a: ASource<'_>,
@@ -313,3 +318,7 @@ mod avx {
         }
     }
 }
+
+#[cfg(test)]
+#[path = "gemm_bf16_tests.rs"]
+mod tests;

@@ -1,5 +1,4 @@
-//! The CPU path: multi-threaded kernels (AVX-512 when present, portable otherwise), in f32
-//! or, on request, bf16 with f32 accumulation (AMX tiles or AVX-512 BF16).
+//! The CPU path: multi-threaded f32 kernels (AVX-512 when present, portable otherwise).
 //! It is the fallback when no GPU is usable and the oracle the GPU path is tested against.
 
 pub mod gemm;
@@ -9,5 +8,7 @@ pub mod net;
 pub mod precision;
 pub mod profile;
 
-pub use net::{CpuNet, Outputs, Taps, Workspace};
+/// The outputs type lives at the backend boundary; re-exported where it used to be.
+pub use crate::backend::Outputs;
+pub use net::{CpuNet, CpuNetwork, Taps, Workspace};
 pub use precision::{Bf16Kernel, Precision};

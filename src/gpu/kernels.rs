@@ -50,7 +50,7 @@ pub struct ConvParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct FcParams {
+pub(crate) struct FcParams {
     rows: u32,
     k4: u32,
     ldi4: u32,
@@ -63,7 +63,7 @@ struct FcParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct PoolParams {
+pub(crate) struct PoolParams {
     total: u32,
     hi: u32,
     wi: u32,
@@ -73,12 +73,14 @@ struct PoolParams {
     ldi4: u32,
     ldo4: u32,
     co4: u32,
-    pad: [u32; 3],
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct SoftmaxParams {
+pub(crate) struct SoftmaxParams {
     rows: u32,
     k: u32,
     base: u32,
@@ -87,7 +89,7 @@ struct SoftmaxParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-struct StatsParams {
+pub(crate) struct StatsParams {
     batch: u32,
     pixels: u32,
     ld: u32,
@@ -95,12 +97,19 @@ struct StatsParams {
     seg1_off: u32,
     channels: u32,
     out_base: u32,
-    pad: u32,
+    _pad: u32,
 }
 
-/// The largest parameter block (bytes); uniform slots are this, rounded to the offset
-/// alignment.
-pub const MAX_PARAMS: usize = std::mem::size_of::<ConvParams>();
+/// The largest parameter block (bytes) of any kernel, the planner's included; uniform
+/// slots are this, rounded to the offset alignment ([`uniform_slot`]).
+pub const MAX_PARAMS: usize = 128;
+const _: () = assert!(std::mem::size_of::<ConvParams>() <= MAX_PARAMS);
+
+/// Bytes between two ops' parameter blocks in one uniform buffer on `device`.
+pub fn uniform_slot(device: &wgpu::Device) -> usize {
+    let align = device.limits().min_uniform_buffer_offset_alignment as usize;
+    super::tiling::round_up(MAX_PARAMS, align.max(16))
+}
 
 /// Conv kernel mode bit: BN scale/shift + ReLU on the loads.
 pub const MODE_PRE: u32 = 1;
@@ -240,14 +249,58 @@ fn u(x: usize) -> u32 {
     u32::try_from(x).expect("sizes fit u32 (buffers are within binding limits)")
 }
 
-/// A conv over `x` into `y` with operand `g` (and, with `MODE_PRE`, `pre`).
-pub fn conv_op(
-    g: &GpuGemm,
-    pre: &wgpu::Buffer,
-    x: &wgpu::Buffer,
-    y: &wgpu::Buffer,
-    c: &ConvGeom,
-) -> OpSpec {
+/// The shape of a packed GEMM operand: what the dispatch maths needs of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GemmDims {
+    /// Real k.
+    pub k: usize,
+    /// Padded k.
+    pub k_pad: usize,
+    /// Real output columns.
+    pub n: usize,
+    /// Padded output columns.
+    pub n_pad: usize,
+}
+
+impl GpuGemm {
+    /// The operand's shape.
+    pub fn dims(&self) -> GemmDims {
+        GemmDims {
+            k: self.k,
+            k_pad: self.k_pad,
+            n: self.n,
+            n_pad: self.n_pad,
+        }
+    }
+}
+
+/// A kernel invocation's maths, before any buffer: pipeline, uniform block, workgroups.
+/// Computed by pure functions ([`conv_math`]) that tests check without a device.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpMath {
+    /// Pipeline.
+    pub key: PipeKey,
+    /// Uniform block bytes.
+    pub params: Vec<u8>,
+    /// Workgroups.
+    pub groups: [u32; 3],
+}
+
+impl OpMath {
+    /// Binds the storage buffers (bindings 1.. in order): the op ready for [`build`].
+    pub fn bind(self, bufs: Vec<wgpu::Buffer>) -> OpSpec {
+        OpSpec {
+            key: self.key,
+            params: self.params,
+            bufs,
+            groups: self.groups,
+        }
+    }
+}
+
+/// The dispatch maths of a conv (or batched FC GEMM) with operand shape `g` over `c`:
+/// the tile width and pipeline, the parameter block and the workgroup grid.
+pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
     for v in [c.ldi, c.seg0_len, c.seg0_off, c.seg1_off, c.cin_pad] {
         assert_eq!(
             v % 4,
@@ -285,18 +338,29 @@ pub fn conv_op(
         act: c.act as u32,
     };
     let (gy, gz) = split_groups(u(m_tiles));
-    OpSpec {
+    OpMath {
         key: PipeKey::Conv { tn },
         params: bytemuck::bytes_of(&p).to_vec(),
-        bufs: vec![
-            x.clone(),
-            g.w.clone(),
-            g.bias.clone(),
-            pre.clone(),
-            y.clone(),
-        ],
         groups: [u(g.n.div_ceil(tn as usize)), gy, gz],
     }
+}
+
+/// A conv over `x` into `y` with operand `g` (and, with `MODE_PRE`, `pre`): [`conv_math`]
+/// bound to its buffers.
+pub fn conv_op(
+    g: &GpuGemm,
+    pre: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    c: &ConvGeom,
+) -> OpSpec {
+    conv_math(g.dims(), c).bind(vec![
+        x.clone(),
+        g.w.clone(),
+        g.bias.clone(),
+        pre.clone(),
+        y.clone(),
+    ])
 }
 
 /// Which kernel a fully connected layer runs on.
@@ -415,7 +479,9 @@ pub fn max_pool_op(
         ldi4: u(ldi / 4),
         ldo4: u(ldo / 4),
         co4: u(co0 / 4),
-        pad: [0; 3],
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
     };
     let groups = u(total.div_ceil(WG as usize)).max(1);
     let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
@@ -466,7 +532,7 @@ pub fn channel_stats_op(
         seg1_off: u(seg1_off),
         channels: u(channels),
         out_base: u(out_base),
-        pad: 0,
+        _pad: 0,
     };
     OpSpec {
         key: PipeKey::ChannelStats,
@@ -484,10 +550,14 @@ pub fn build(
     pipes: &mut Pipelines,
     ops: Vec<OpSpec>,
 ) -> (wgpu::Buffer, Vec<Dispatch>) {
-    let align = device.limits().min_uniform_buffer_offset_alignment as usize;
-    let slot = super::tiling::round_up(MAX_PARAMS, align.max(16));
+    let slot = uniform_slot(device);
     let mut bytes = vec![0u8; slot * ops.len().max(1)];
     for (i, op) in ops.iter().enumerate() {
+        assert!(
+            op.params.len() <= MAX_PARAMS,
+            "{:?}: params over MAX_PARAMS",
+            op.key
+        );
         bytes[i * slot..i * slot + op.params.len()].copy_from_slice(&op.params);
     }
     let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
@@ -542,5 +612,168 @@ pub fn record(
         pass.set_pipeline(pipes.get(device, d.key));
         pass.set_bind_group(0, &d.bind, &[]);
         pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+    }
+}
+
+/// Every kernel parameter block the shaders mirror (for the layout test).
+#[cfg(test)]
+pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usize)>, usize)> {
+    vec![
+        host_layout!(
+            "ConvParams",
+            ConvParams {
+                m_total,
+                m_tiles,
+                hw_out,
+                wo,
+                hi,
+                wi,
+                cin4,
+                k_total,
+                k_steps,
+                ldi4,
+                seg0_len4,
+                seg0_off4,
+                seg1_off4,
+                kw,
+                stride,
+                pad,
+                mode,
+                n_out,
+                n_pad4,
+                ldo,
+                co0,
+                out_img_stride,
+                out_base,
+                act,
+            }
+        ),
+        host_layout!(
+            "FcParams",
+            FcParams {
+                rows,
+                k4,
+                ldi4,
+                n_out,
+                n_pad4,
+                ldo,
+                out_base,
+                act
+            }
+        ),
+        host_layout!(
+            "PoolParams",
+            PoolParams {
+                total,
+                hi,
+                wi,
+                ho,
+                wo,
+                c4,
+                ldi4,
+                ldo4,
+                co4,
+                _pad0,
+                _pad1,
+                _pad2,
+            }
+        ),
+        host_layout!(
+            "SoftmaxParams",
+            SoftmaxParams {
+                rows,
+                k,
+                base,
+                stride
+            }
+        ),
+        host_layout!(
+            "StatsParams",
+            StatsParams {
+                batch,
+                pixels,
+                ld,
+                seg0,
+                seg1_off,
+                channels,
+                out_base,
+                _pad,
+            }
+        ),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stem_geom(batch: usize) -> ConvGeom {
+        ConvGeom {
+            batch,
+            hi: 224,
+            wi: 224,
+            ldi: 4,
+            seg0_len: 4,
+            seg0_off: 0,
+            seg1_off: 0,
+            cin_pad: 4,
+            kw: 7,
+            stride: 2,
+            pad: 3,
+            ho: 112,
+            wo: 112,
+            ldo: 64,
+            co0: 0,
+            out_img_stride: 112 * 112 * 64,
+            out_base: 0,
+            mode: 0,
+            act: Act::Relu,
+        }
+    }
+
+    #[test]
+    fn conv_math_of_the_224_stem_without_a_device() {
+        // 7·7·4 = 196 reduction values (padded to the K tile), 64 output channels.
+        let g = GemmDims {
+            k: 196,
+            k_pad: 196usize.next_multiple_of(TK),
+            n: 64,
+            n_pad: 64,
+        };
+        for batch in [1, 16] {
+            let m = conv_math(g, &stem_geom(batch));
+            let PipeKey::Conv { tn } = m.key else {
+                panic!("{:?}", m.key)
+            };
+            assert_eq!(tn, conv_tn(64, batch * 112 * 112));
+            let p: ConvParams = bytemuck::pod_read_unaligned(&m.params);
+            assert_eq!(p.m_total as usize, batch * 112 * 112);
+            let m_tiles = (batch * 112 * 112).div_ceil(conv_tm(tn) as usize);
+            assert_eq!(p.m_tiles as usize, m_tiles);
+            assert_eq!(p.k_steps as usize, g.k_pad / TK);
+            assert_eq!((p.cin4, p.ldi4, p.kw, p.stride, p.pad), (1, 1, 7, 2, 3));
+            // Column tiles × the row tiles split over y and z, covering every tile once.
+            assert_eq!(m.groups[0] as usize, 64usize.div_ceil(tn as usize));
+            let (gy, gz) = (m.groups[1] as usize, m.groups[2] as usize);
+            assert!(gy * gz >= m_tiles && gy <= super::super::tiling::MAX_GROUPS_PER_DIM as usize);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "whole vec4s")]
+    fn conv_math_rejects_inputs_not_in_vec4s() {
+        let g = GemmDims {
+            k: 27,
+            k_pad: 27usize.next_multiple_of(TK),
+            n: 64,
+            n_pad: 64,
+        };
+        conv_math(
+            g,
+            &ConvGeom {
+                ldi: 3,
+                ..stem_geom(1)
+            },
+        );
     }
 }

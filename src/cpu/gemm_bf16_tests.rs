@@ -1,4 +1,4 @@
-//! The bf16 GEMM kernels (AMX tiles, AVX-512 BF16) against an f64 reference on odd shapes:
+//! Unit tests of the bf16 GEMM kernels (AMX tiles, AVX-512 BF16) against an f64 reference on odd shapes:
 //! rows, columns and depths that fill no tile, several segments, both row sources.
 //!
 //! Tolerances: with A and B rounded to bf16 first, the kernels' products are exact and only
@@ -7,9 +7,9 @@
 //! `|got − ref_f32| ≤ 2⁻⁸ · Σ|a·b|` (plus the same summation slack).
 //! A kernel the CPU lacks is reported as not run (stderr), never silently passed.
 
-use rsnet::cpu::gemm::{gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
-use rsnet::cpu::gemm_bf16::{from_bf16, to_bf16};
-use rsnet::cpu::Bf16Kernel;
+use crate::cpu::gemm::{gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use crate::cpu::gemm_bf16::{from_bf16, to_bf16};
+use crate::cpu::Bf16Kernel;
 
 fn lcg(seed: &mut u32) -> f32 {
     *seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
