@@ -13,7 +13,7 @@
 //! ```
 
 use crate::backend::{self, Network, NoteSink, Outputs};
-use crate::cpu::{CpuNetwork, Taps};
+use crate::cpu::{CpuNet, CpuNetwork, Precision, Taps, Workspace};
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, GpuNet, PassStats};
 use crate::model::config::BANDS;
@@ -39,6 +39,7 @@ pub struct Engine {
     sink: Option<NoteSink>,
     /// Preprocessed input of `run_images`, reused across calls.
     input_buf: Vec<f32>,
+    precision: Precision,
 }
 
 /// Outputs of one batch with per-patch accessors.
@@ -121,7 +122,48 @@ impl Engine {
             note: sel.note,
             sink: None,
             input_buf: Vec::new(),
+            precision: Precision::F32,
         })
+    }
+
+    /// As [`Engine::new`], computing in `precision`. bf16 is a CPU path (AMX or AVX-512
+    /// BF16): with it, `Auto` runs on the CPU (and says so in [`Engine::note`]), `Gpu` is an
+    /// error, and a CPU with neither bf16 instruction set is an error.
+    pub fn with_precision(
+        weights: Weights,
+        choice: BackendChoice,
+        precision: Precision,
+    ) -> Result<Engine> {
+        if precision == Precision::F32 {
+            return Engine::new(weights, choice);
+        }
+        if choice == BackendChoice::Gpu {
+            return Err(Error::Input(format!(
+                "--precision {} runs on the CPU only; use --backend cpu or auto",
+                precision.name()
+            )));
+        }
+        let kernel = crate::cpu::Bf16Kernel::for_precision(precision)?;
+        let net = CpuNet::with_precision(&Folded::new(&weights.params), precision)?;
+        let mut e = Engine::new(weights, BackendChoice::Cpu)?;
+        e.cpu = Some(CpuNetwork {
+            net,
+            ws: Workspace::default(),
+        });
+        e.precision = precision;
+        if choice == BackendChoice::Auto {
+            e.note = Some(format!(
+                "{} runs on the CPU ({} kernel)",
+                precision.name(),
+                kernel.map_or("f32", |k| k.name())
+            ));
+        }
+        Ok(e)
+    }
+
+    /// The precision the network computes in.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// Installs a callback for the notes of later fallbacks (a batch redone on the CPU);

@@ -2,8 +2,13 @@
 //! It is the fallback when no GPU is usable and the oracle the GPU path is tested against.
 
 pub mod gemm;
+pub mod gemm_amx;
+pub mod gemm_bf16;
 pub mod net;
+pub mod precision;
+pub mod profile;
 
 /// The outputs type lives at the backend boundary; re-exported where it used to be.
 pub use crate::backend::Outputs;
 pub use net::{CpuNet, CpuNetwork, Taps, Workspace};
+pub use precision::{Bf16Kernel, Precision};
