@@ -114,9 +114,10 @@ fn plan_bad_arguments_are_clear_errors() {
             1,
         ),
         (
+            // out of the argument's range: a usage error (clap), exit 2
             vec!["--start", "0.3,1,0", "--goal", "3,1", "--iters", "0"],
             "--iters",
-            1,
+            2,
         ),
         (vec!["--start", "0.3,1,0"], "--goal", 2),
     ] {
