@@ -36,6 +36,9 @@ pub struct Dataset {
     spectra: Vec<f32>,
 }
 
+/// Most rows a dataset's `index.csv` may have.
+pub const MAX_ROWS: usize = 1 << 20;
+
 fn ds_err(dir: &Path, msg: impl std::fmt::Display) -> Error {
     Error::Other(format!("dataset {}: {msg}", dir.display()))
 }
@@ -71,7 +74,7 @@ impl Dataset {
                 "no index.csv (expected columns file,class,split,mu; see data/README.md)",
             ));
         }
-        let text = std::fs::read_to_string(&index).map_err(|e| Error::io(&index, e))?;
+        let text = crate::io::read_text_limited(&index, &crate::io::DATASET_INDEX)?;
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
         let header = csv_fields(
             lines
@@ -84,13 +87,22 @@ impl Dataset {
             _ => {
                 return Err(ds_err(
                     dir,
-                    format!("index.csv header {:?} lacks file, class or split", header),
+                    format!(
+                        "index.csv header ({}) lacks file, class or split",
+                        crate::error::quote_list(&header)
+                    ),
                 ))
             }
         };
         let mc = col("mu");
         let mut samples = Vec::new();
         for (n, line) in lines.enumerate() {
+            if n >= MAX_ROWS {
+                return Err(ds_err(
+                    dir,
+                    format!("index.csv has more than {MAX_ROWS} rows"),
+                ));
+            }
             let f = csv_fields(line);
             let get = |c: usize| {
                 f.get(c).map(|s| s.trim().to_string()).ok_or_else(|| {
@@ -111,12 +123,26 @@ impl Dataset {
                     if v.is_empty() {
                         None
                     } else {
-                        Some(v.parse::<f32>().map_err(|_| {
+                        let mu = v.parse::<f32>().map_err(|_| {
                             ds_err(
                                 dir,
-                                format!("index.csv row {}: mu {v:?} is not a number", n + 2),
+                                format!(
+                                    "index.csv row {}: mu {} is not a number",
+                                    n + 2,
+                                    crate::error::quote(&v)
+                                ),
                             )
-                        })?)
+                        })?;
+                        if !(mu.is_finite() && mu >= 0.0) {
+                            return Err(ds_err(
+                                dir,
+                                format!(
+                                    "index.csv row {}: mu {mu} is not a finite number >= 0",
+                                    n + 2
+                                ),
+                            ));
+                        }
+                        Some(mu)
                     }
                 }
                 None => None,
@@ -132,22 +158,37 @@ impl Dataset {
             return Err(ds_err(dir, "index.csv has no rows"));
         }
         let sp = dir.join("spectra.f32");
-        let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
-        let want = samples.len() * BANDS * 4;
-        if bytes.len() != want {
+        let (mut f, have) = crate::io::open_limited(&sp, &crate::io::DATASET_SPECTRA)?;
+        let want = (samples.len() as u64) * (BANDS as u64) * 4;
+        if have != want {
             return Err(ds_err(
                 dir,
                 format!(
-                    "spectra.f32 has {} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
-                    bytes.len(),
+                    "spectra.f32 has {have} bytes; {} rows × {BANDS} bands × 4 bytes = {want} (wrong spectrum size?)",
                     samples.len()
                 ),
             ));
         }
-        let spectra: Vec<f32> = bytes
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
+        // Every image is there before the (large) spectra are read.
+        for (n, smp) in samples.iter().enumerate() {
+            if !smp.file.is_file() {
+                return Err(ds_err(
+                    dir,
+                    format!(
+                        "index.csv row {}: image {} is not a file",
+                        n + 2,
+                        smp.file.display()
+                    ),
+                ));
+            }
+        }
+        // Read straight into the f32 buffer: the file is held once, never as bytes and floats.
+        let mut spectra = vec![0f32; samples.len() * BANDS];
+        std::io::Read::read_exact(&mut f, bytemuck::cast_slice_mut(&mut spectra))
+            .map_err(|e| Error::io(&sp, e))?;
+        for v in spectra.iter_mut() {
+            *v = f32::from_bits(u32::from_le(v.to_bits()));
+        }
         if let Some(i) = spectra.iter().position(|v| !v.is_finite()) {
             return Err(ds_err(
                 dir,

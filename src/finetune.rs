@@ -169,6 +169,15 @@ impl Targets {
     }
 }
 
+/// Most rows a dataset's `index.csv` may have.
+pub const MAX_ROWS: usize = 1 << 20;
+/// Most epochs [`FinetuneConfig::validate`] accepts.
+pub const MAX_EPOCHS: usize = 100_000;
+/// Largest minibatch (its spectra are `batch × 1550` floats).
+pub const MAX_BATCH: usize = 4096;
+/// Largest Adam learning rate accepted.
+pub const MAX_LR: f32 = 1.0;
+
 /// Settings of [`train_head`].
 #[derive(Clone, Debug)]
 pub struct FinetuneConfig {
@@ -193,6 +202,48 @@ impl Default for FinetuneConfig {
             patience: 15,
             seed: 0,
         }
+    }
+}
+
+impl FinetuneConfig {
+    /// Checks every field: `epochs` in 1..=[`MAX_EPOCHS`], `batch` in 1..=[`MAX_BATCH`],
+    /// `lr` finite in (0, [`MAX_LR`]], `patience` ≥ 1. [`train_head`] calls it; callers
+    /// call it too, before any expensive work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Input(format!("fine-tuning: {m}")));
+        if !(1..=MAX_EPOCHS).contains(&self.epochs) {
+            return bad(format!(
+                "epochs must be in 1..={MAX_EPOCHS} (got {})",
+                self.epochs
+            ));
+        }
+        if !(1..=MAX_BATCH).contains(&self.batch) {
+            return bad(format!(
+                "batch must be in 1..={MAX_BATCH} (got {})",
+                self.batch
+            ));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0 && self.lr <= MAX_LR) {
+            return bad(format!(
+                "learning rate must be finite, > 0 and <= {MAX_LR} (got {})",
+                self.lr
+            ));
+        }
+        if self.patience == 0 {
+            return bad("patience must be at least 1 epoch (got 0)".into());
+        }
+        Ok(())
+    }
+}
+
+/// Checks a validation fraction for [`random_split`]: finite, > 0 and < 1.
+pub fn check_val_frac(frac: f32) -> Result<()> {
+    if frac.is_finite() && frac > 0.0 && frac < 1.0 {
+        Ok(())
+    } else {
+        Err(Error::Input(format!(
+            "fine-tuning: validation fraction must be finite, > 0 and < 1 (got {frac})"
+        )))
     }
 }
 
@@ -366,6 +417,7 @@ pub fn train_head(
     cfg: &FinetuneConfig,
     mut tick: impl FnMut(usize, f32, f32),
 ) -> Result<(Head, FinetuneReport)> {
+    cfg.validate()?;
     let n = y_train.len();
     if n == 0 {
         return Err(Error::Other("fine-tuning: no training samples".into()));
@@ -456,6 +508,12 @@ pub fn train_head(
         }
         let (vl, vm) = evaluate(&head, x_val, y_val);
         tick(epoch, vl, vm);
+        if y_val.len() > 0 && !vl.is_finite() {
+            return Err(diverged(
+                format!("the validation loss is {vl} after epoch {epoch}"),
+                cfg,
+            ));
+        }
         if vl < best_loss || (vl.is_finite() && !best_loss.is_finite()) {
             best_loss = vl;
             best = head.clone();
@@ -471,6 +529,13 @@ pub fn train_head(
     if y_val.len() == 0 {
         best = head;
         best_epoch = epochs_run;
+    }
+    // Never hand back a head that computes NaN (the weights would be marked trained).
+    if params_mut(&mut best)
+        .iter()
+        .any(|p| p.iter().any(|v| !v.is_finite()))
+    {
+        return Err(diverged("the head's parameters are not finite".into(), cfg));
     }
     let (vl, vm) = evaluate(&best, x_val, y_val);
     Ok((
@@ -489,6 +554,13 @@ pub fn train_head(
             val_loss_before: loss0,
             val_loss_after: vl,
         },
+    ))
+}
+
+fn diverged(what: String, cfg: &FinetuneConfig) -> Error {
+    Error::Other(format!(
+        "fine-tuning diverged: {what}; no weights written (try a lower learning rate than {})",
+        cfg.lr
     ))
 }
 

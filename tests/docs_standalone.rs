@@ -146,7 +146,16 @@ fn documents_point_at_nothing_outside_the_repository() {
         }
         for (n, span) in inline_code(&text) {
             for tok in span.split_whitespace() {
-                let abs = tok.starts_with('/') && tok.len() > 1 && tok[1..].contains('/');
+                // A filesystem path, not a ROS topic name (`/rsnet/costmap`, `/camera/image_raw`).
+                const ROOTS: [&str; 14] = [
+                    "home", "work", "root", "opt", "usr", "etc", "var", "dev", "mnt", "srv",
+                    "proc", "sys", "media", "lib",
+                ];
+                let first = tok.trim_start_matches('/').split('/').next().unwrap_or("");
+                let abs = tok.starts_with('/')
+                    && tok.len() > 1
+                    && tok[1..].contains('/')
+                    && ROOTS.contains(&first);
                 if abs && !tok.starts_with("/tmp/") {
                     problems.push(format!("{name}:{n}: an absolute path: `{tok}`"));
                 }

@@ -75,6 +75,16 @@ pub struct Args {
 
 /// Runs `rsnet finetune`.
 pub fn run(a: Args) -> Result<()> {
+    // Hyper-parameters first: a NaN learning rate is refused before any file is read.
+    FinetuneConfig {
+        epochs: a.epochs,
+        batch: a.batch,
+        lr: a.lr,
+        patience: a.patience,
+        seed: a.seed,
+    }
+    .validate()?;
+    crate::finetune::check_val_frac(a.val_frac)?;
     let ds = Dataset::open(&a.data)?;
     let wa = super::common::WeightsArgs {
         weights: a.weights.clone(),

@@ -8,7 +8,6 @@ use crate::error::{Error, Result};
 use crate::model::config::wavelength_nm;
 use crate::ood::OodStats;
 use crate::preprocess::load_image;
-use serde_json::json;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
@@ -46,7 +45,8 @@ pub struct Args {
     images: Vec<PathBuf>,
 }
 
-/// The JSON of result `i` of a batch (every field but what names the input).
+/// The JSON of result `i` of a batch (every field but what names the input), with the same
+/// f32 numbers as `rsnet infer`'s lines: one [`Record`] serialises both.
 pub(crate) fn result_json(
     out: &crate::engine::BatchOutputs,
     i: usize,
@@ -54,28 +54,13 @@ pub(crate) fn result_json(
     trained: bool,
     ood: &Option<crate::ood::OodStats>,
 ) -> Result<serde_json::Value> {
-    let mut obj = json!({
-        "backend": out.backend.name(),
-        "trained": trained,
-        "spectrum": out.spectrum(i),
-    });
-    if let (Some(probs), Some(labels)) = (out.terrain_probs(i), labels) {
-        let k = out.terrain_class(i).expect("non-empty head");
-        let map: serde_json::Map<String, serde_json::Value> = labels
-            .iter()
-            .zip(probs)
-            .map(|(l, p)| (l.clone(), json!(p)))
-            .collect();
-        obj["terrain"] = json!({"label": labels[k], "probabilities": map});
+    let rec = Record::new(Path::new(""), out, i, trained, labels.as_deref(), ood.as_ref())?;
+    let mut v: serde_json::Value = serde_json::from_str(&rec.json())
+        .map_err(|e| Error::Other(format!("result JSON: {e}")))?;
+    if let Some(m) = v.as_object_mut() {
+        m.remove("image");
     }
-    if let Some(mu) = out.friction(i) {
-        obj["friction"] = json!(mu);
-    }
-    if let Some(st) = ood {
-        let score = st.score(out.xf_stats(i))?;
-        obj["ood"] = json!({"score": score, "train_p99": st.train_p99, "outlier": f64::from(score) > st.train_p99});
-    }
-    Ok(obj)
+    Ok(v)
 }
 
 /// Runs `rsnet infer`.

@@ -21,7 +21,6 @@ pub mod layers;
 #[cfg(feature = "cli")]
 pub mod outputs;
 pub mod pipeline;
-pub mod pixel_layers;
 pub mod points;
 #[cfg(feature = "cli")]
 pub mod render;

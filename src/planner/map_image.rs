@@ -96,20 +96,15 @@ pub fn read_map_image(path: &Path) -> Result<MapPixels> {
         path: path.to_path_buf(),
         msg: m,
     };
-    let mut head = [0u8; 2];
-    {
-        use std::io::Read;
-        let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        let n = f.read(&mut head).map_err(|e| Error::io(path, e))?;
-        if n < 2 {
-            return Err(err("file is empty or truncated".into()));
-        }
+    // One bounded read (regular files only, the map-image size limit) serves both readers.
+    let bytes = crate::io::read_limited(path, &crate::io::MAP_IMAGE)?;
+    if bytes.len() < 2 {
+        return Err(err("file is empty or truncated".into()));
     }
-    if head[0] == b'P' && matches!(head[1], b'2' | b'3' | b'5' | b'6') {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    if bytes[0] == b'P' && matches!(bytes[1], b'2' | b'3' | b'5' | b'6') {
         return parse_pnm(&bytes).map_err(err);
     }
-    let img = crate::preprocess::decode_checked(path)?;
+    let img = crate::preprocess::decode_bytes_checked(path, &bytes)?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let color = img.color();
     let (channels, samples) = match (color.has_color(), color.has_alpha()) {

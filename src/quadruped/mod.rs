@@ -34,5 +34,6 @@ pub mod gait;
 pub mod model;
 pub mod montecarlo;
 pub mod mpc;
+#[cfg(feature = "cli")]
 pub mod plot;
 pub mod sim;

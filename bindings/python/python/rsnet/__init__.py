@@ -9,11 +9,10 @@ is its Python face, numpy in and out:
 >>> out = engine.infer(np.zeros((64, 64, 3), np.uint8))
 >>> out["spectrum"].shape, out["terrain"][0], float(out["friction"][0])
 
-``rsnet.Planner`` plans over cost maps, ``rsnet.map_image`` turns an image into terrain
-layers and a ground cost grid (the ``rsnet map`` command). Bad input raises ``ValueError``,
+``rsnet.Planner`` plans over cost maps. Bad input raises ``ValueError``,
 GPU failures ``rsnet.GpuError``.
 """
 
-from ._rsnet import Engine, GpuError, Planner, __version__, map_image
+from ._rsnet import Engine, GpuError, Planner, __version__
 
-__all__ = ["Engine", "GpuError", "Planner", "map_image", "__version__"]
+__all__ = ["Engine", "GpuError", "Planner", "__version__"]

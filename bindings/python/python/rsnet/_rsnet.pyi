@@ -123,20 +123,3 @@ class MapResult(TypedDict):
     ood_threshold: Optional[float]
     backend: str
     trained: bool
-
-def map_image(
-    image: Union[StrPath, npt.NDArray[np.uint8]],
-    camera: Optional[Sequence[float]] = None,
-    *,
-    ground: Tuple[float, float, float] = (8.0, 4.0, 0.05),
-    resolution: float = 0.05,
-    segments: Union[StrPath, npt.NDArray[np.integer], None] = None,
-    background: Optional[int] = None,
-    cell: int = 64,
-    min_side: int = 16,
-    costs: Optional[Mapping[str, int]] = None,
-    outliers: Literal["unknown", "class"] = "unknown",
-    batch: int = 16,
-    engine: Optional[Engine] = None,
-) -> MapResult:
-    """The ``rsnet map`` step on one image: terrain layers and a ground cost grid."""
