@@ -1,5 +1,5 @@
 //! `rsnet map --bag … --write-bag`: one folder per frame equal to `rsnet map` on the same
-//! picture, camera_info intrinsics used, and the written MCAP read back: ros2 profile, the
+//! picture (same segmenter flags on both sides), camera_info intrinsics used, and the written MCAP read back: ros2 profile, the
 //! three topics with their ros2msg schemas, OccupancyGrid / Image / String messages stamped
 //! like the input and holding the folder's results.
 
@@ -145,6 +145,8 @@ fn map_bag_writes_folders_and_a_bag_foxglove_reads() {
         "map",
         "--backend",
         "cpu",
+        "--segmenter",
+        "grid",
         "--cell",
         "64",
         "--bag",
@@ -162,6 +164,8 @@ fn map_bag_writes_folders_and_a_bag_foxglove_reads() {
         "map",
         "--backend",
         "cpu",
+        "--segmenter",
+        "grid",
         "--cell",
         "64",
         "-o",
@@ -284,7 +288,7 @@ fn map_bag_writes_folders_and_a_bag_foxglove_reads() {
             }
             "/rsnet/labels" => {
                 let f = decode_image(&m.data).unwrap();
-                let png = image::open(out.join(name).join("labels.png"))
+                let png = image::open(out.join(name).join("labels_overlay.png"))
                     .unwrap()
                     .into_rgb8();
                 assert_eq!((f.image.width, f.image.height), (128, 64));
@@ -338,6 +342,8 @@ fn camera_info_intrinsics_and_the_pgm_format() {
         "map",
         "--backend",
         "cpu",
+        "--segmenter",
+        "grid",
         "--cell",
         "64",
         "--bag",
@@ -358,6 +364,8 @@ fn camera_info_intrinsics_and_the_pgm_format() {
         "map",
         "--backend",
         "cpu",
+        "--segmenter",
+        "grid",
         "--cell",
         "64",
         "--camera",
@@ -378,6 +386,10 @@ fn camera_info_intrinsics_and_the_pgm_format() {
         std::fs::read(d.join("costmap.pgm")).unwrap(),
         std::fs::read(reference.join("costmap.pgm")).unwrap()
     );
+    // one map per folder: the PGM costmap.yaml names, no lossless PNG beside it
+    for dir in [&d, &reference] {
+        assert!(!dir.join("costmap.png").exists(), "{}", dir.display());
+    }
     let m = CostMap::load(d.join("costmap.yaml")).unwrap();
     assert!(m.data().contains(&255) && m.data().iter().any(|&c| c < 254));
     // A camera_info topic that is not one is a clear error.
@@ -399,4 +411,22 @@ fn camera_info_intrinsics_and_the_pgm_format() {
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("not sensor_msgs/msg/CameraInfo"), "{e}");
+    // One mask cannot belong to every frame of a bag.
+    let o = rsnet(&[
+        "map",
+        "--bag",
+        bag.to_str().unwrap(),
+        "--topic",
+        "/cam/image_raw",
+        "--segments",
+        png.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("rsnet: error:") && e.contains("--segments") && e.contains("--bag"),
+        "{e}"
+    );
 }

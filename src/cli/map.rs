@@ -3,6 +3,7 @@
 //! reads, and its layers. The work is `perception::pipeline`; this file parses and prints.
 
 use super::common::{parse_floats, EngineArgs};
+use crate::engine::Engine;
 use crate::error::{Error, Result};
 use crate::perception::camera::Camera;
 use crate::perception::felzenszwalb::FelzenszwalbParams;
@@ -14,7 +15,10 @@ use crate::perception::segmenter::{Method, SegmenterOptions};
 use crate::perception::segments::Segmentation;
 use crate::perception::slic::SlicParams;
 use crate::perception::{self, CostRules, MapOptions};
+use crate::planner::MapFormat;
 use crate::preprocess::{load_image, Rgb8};
+use crate::ros::image_msg::CameraIntrinsics;
+use crate::ros::mapping::write_frame_outputs;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -132,9 +136,6 @@ pub struct PerceptionArgs {
     /// Output directory (created).
     #[arg(short, long, value_name = "DIR")]
     pub(crate) out: PathBuf,
-    /// The image (PNG or JPEG).
-    #[arg(value_name = "IMAGE")]
-    pub(crate) image: PathBuf,
 }
 
 /// Arguments of `rsnet map`.
@@ -142,6 +143,18 @@ pub struct PerceptionArgs {
 pub struct Args {
     #[command(flatten)]
     p: PerceptionArgs,
+    /// Cost map format: png (rsnet's lossless costmap_2d bytes) or pgm (loads in map_server).
+    #[arg(long, value_enum, default_value_t = super::ros::MapFileFormat::Png)]
+    map_format: super::ros::MapFileFormat,
+    #[command(flatten)]
+    bag: super::ros::BagMapArgs,
+    /// The image (PNG or JPEG); not with --bag.
+    #[arg(
+        value_name = "IMAGE",
+        required_unless_present = "bag",
+        conflicts_with = "bag"
+    )]
+    image: Option<PathBuf>,
 }
 
 /// `--outliers` values.
@@ -171,63 +184,294 @@ fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
         .collect()
 }
 
-fn projection(a: &PerceptionArgs, image: &Rgb8) -> Result<Projection> {
-    let Some(c) = &a.camera else {
-        if !(a.resolution.is_finite() && a.resolution > 0.0) {
+/// `--camera` as given: a calibrated camera from a file, or the numbers of a forward pinhole
+/// whose image size is each frame's.
+enum CameraArg {
+    File(Camera),
+    Pinhole([f64; 6]),
+}
+
+/// Everything the perception arguments fix before the weights are loaded, checked.
+pub(crate) struct Plan {
+    overrides: Vec<(String, u8)>,
+    outliers: OutlierCost,
+    segments: Segments,
+    /// The mask file when `segments` is given masks.
+    mask: Option<PathBuf>,
+    segmenter: Value,
+    /// `--camera` as the user wrote it, and what it holds.
+    camera: Option<(String, CameraArg)>,
+    grid: GroundRect,
+    resolution: f32,
+    points: Option<Vec<[f32; 3]>>,
+    ground: GroundParams,
+}
+
+impl Plan {
+    /// Parses and checks the arguments; reads the camera file, masks and point cloud.
+    pub(crate) fn new(a: &PerceptionArgs) -> Result<Plan> {
+        let overrides = parse_costs(&a.costs)?;
+        if a.camera.is_none() && !(a.resolution.is_finite() && a.resolution > 0.0) {
             return Err(Error::Input(format!(
                 "--resolution must be > 0 (got {})",
                 a.resolution
             )));
         }
-        return Ok(Projection::TopDown {
+        let camera = match &a.camera {
+            None => None,
+            Some(c) => {
+                let path = std::path::Path::new(c);
+                let cam = if path.is_file() || c.ends_with(".yaml") || c.ends_with(".yml") {
+                    CameraArg::File(Camera::load(path)?)
+                } else {
+                    let v = parse_floats(c, 6, "camera")?;
+                    let v: [f64; 6] = std::array::from_fn(|i| v[i] as f64);
+                    // checked here, before any frame: the image size does not matter to it
+                    pinhole(&v, (1, 1))?;
+                    CameraArg::Pinhole(v)
+                };
+                Some((c.clone(), cam))
+            }
+        };
+        let grid = if a.ground.split(',').count() == 5 {
+            let g = parse_floats(&a.ground, 5, "ground")?;
+            GroundRect {
+                x_min: g[0],
+                x_max: g[1],
+                y_min: g[2],
+                y_max: g[3],
+                resolution: g[4],
+            }
+        } else {
+            let g = parse_floats(&a.ground, 3, "ground")?;
+            GroundRect::ahead(g[0], g[1], g[2])
+        };
+        let method = match a.segmenter {
+            Some(SegmenterArg::Mask) | None if a.segments.is_some() => SegmenterArg::Mask,
+            Some(SegmenterArg::Mask) => {
+                return Err(Error::Input(
+                    "--segmenter mask needs --segments MASKS".into(),
+                ))
+            }
+            Some(m) => {
+                if a.segments.is_some() {
+                    return Err(Error::Input(format!(
+                        "--segments gives masks, but --segmenter is {m:?}; drop one of them"
+                    )));
+                }
+                m
+            }
+            None => SegmenterArg::Slic,
+        };
+        let (segments, segmenter) = match method {
+            SegmenterArg::Mask => {
+                let m = a.segments.as_ref().expect("checked");
+                let s = Segmentation::load_masks(m, a.background)?;
+                if s.count() == 0 {
+                    return Err(Error::Input(format!(
+                        "segment mask {}: no segments (all background)",
+                        m.display()
+                    )));
+                }
+                (
+                    Segments::Given(s),
+                    json!({"name": "mask", "masks": m.display().to_string()}),
+                )
+            }
+            SegmenterArg::Grid => (
+                Segments::Grid(a.cell as usize),
+                json!({"name": "grid", "cell": a.cell}),
+            ),
+            SegmenterArg::Slic | SegmenterArg::Felzenszwalb => {
+                let m = if method == SegmenterArg::Slic {
+                    Method::Slic(SlicParams {
+                        n_segments: a.slic_segments,
+                        compactness: a.compactness,
+                        iterations: a.slic_iters,
+                        ..SlicParams::default()
+                    })
+                } else {
+                    Method::Felzenszwalb(FelzenszwalbParams {
+                        scale: a.fh_scale,
+                        sigma: a.fh_sigma,
+                        min_size: a.fh_min_size,
+                    })
+                };
+                let o = SegmenterOptions {
+                    method: m.clone(),
+                    merge_delta_e: a.merge_delta_e,
+                    max_segments: a.max_segments as usize,
+                    work_side: a.work_side,
+                };
+                let mut desc = match &m {
+                    Method::Slic(p) => {
+                        json!({"name": "slic", "n_segments": p.n_segments, "compactness": p.compactness, "iterations": p.iterations})
+                    }
+                    Method::Felzenszwalb(p) => {
+                        json!({"name": "felzenszwalb", "scale": p.scale, "sigma": p.sigma, "min_size": p.min_size})
+                    }
+                };
+                desc["merge_delta_e"] = json!(a.merge_delta_e);
+                desc["max_segments"] = json!(a.max_segments);
+                desc["work_side"] = json!(a.work_side);
+                (Segments::Builtin(o), desc)
+            }
+        };
+        let points = match &a.points {
+            Some(p) => {
+                let pts = crate::perception::points::load(p)?;
+                if pts.is_empty() {
+                    return Err(Error::Input(format!(
+                        "point cloud {}: no finite points",
+                        p.display()
+                    )));
+                }
+                Some(pts)
+            }
+            None => None,
+        };
+        Ok(Plan {
+            overrides,
+            outliers: a.outliers,
+            mask: a.segments.clone().filter(|_| method == SegmenterArg::Mask),
+            segments,
+            segmenter,
+            camera,
+            grid,
             resolution: a.resolution,
-        });
-    };
-    let path = std::path::Path::new(c);
-    let camera = if path.is_file() || c.ends_with(".yaml") || c.ends_with(".yml") {
-        Camera::load(path)?
-    } else {
-        let v = parse_floats(c, 6, "camera")?;
-        Camera::pinhole(
-            v[0] as f64,
-            v[1] as f64,
-            v[2] as f64,
-            v[3] as f64,
-            (image.width, image.height),
-            v[4] as f64,
-            (v[5] as f64).to_radians(),
-        )
-        .map_err(|e| Error::Input(format!("--camera: {e}")))?
-    };
-    let n = a.ground.split(',').count();
-    let grid = if n == 5 {
-        let g = parse_floats(&a.ground, 5, "ground")?;
-        GroundRect {
-            x_min: g[0],
-            x_max: g[1],
-            y_min: g[2],
-            y_max: g[3],
-            resolution: g[4],
-        }
-    } else {
-        let g = parse_floats(&a.ground, 3, "ground")?;
-        GroundRect::ahead(g[0], g[1], g[2])
-    };
-    let i = &camera.intrinsics;
-    if (i.width, i.height) != (image.width, image.height) {
-        return Err(Error::Input(format!(
-            "camera {c} is calibrated for {}×{} images but {} is {}×{}",
-            i.width,
-            i.height,
-            a.image.display(),
-            image.width,
-            image.height
-        )));
+            points,
+            ground: GroundParams {
+                distance: a.ground_distance,
+                max_height: a.max_height,
+                ..GroundParams::default()
+            },
+        })
     }
-    Ok(Projection::Camera {
-        camera: Box::new(camera),
-        grid,
-    })
+
+    /// The projection for `image` (named `name` in errors), with the camera's intrinsics
+    /// replaced by `intrinsics` when given; checks the masks and the camera fit the image.
+    pub(crate) fn projection(
+        &self,
+        image: &Rgb8,
+        name: &str,
+        intrinsics: Option<&CameraIntrinsics>,
+    ) -> Result<Projection> {
+        let size = (image.width, image.height);
+        if let (Segments::Given(s), Some(m)) = (&self.segments, &self.mask) {
+            if (s.width(), s.height()) != size {
+                return Err(Error::Input(format!(
+                    "segment mask {} is {}×{} but the image {name} is {}×{}",
+                    m.display(),
+                    s.width(),
+                    s.height(),
+                    image.width,
+                    image.height
+                )));
+            }
+        }
+        let Some((arg, cam)) = &self.camera else {
+            return Ok(Projection::TopDown {
+                resolution: self.resolution,
+            });
+        };
+        let mut camera = match cam {
+            CameraArg::File(c) => c.clone(),
+            CameraArg::Pinhole(v) => pinhole(v, size)?,
+        };
+        let mut source = format!("camera {arg}");
+        if let Some(k) = intrinsics {
+            camera = crate::ros::mapping::with_intrinsics(&camera, k, size)
+                .map_err(|e| Error::Input(format!("camera_info: {e}")))?;
+            source = "the camera_info".into();
+        }
+        let i = &camera.intrinsics;
+        if (i.width, i.height) != size {
+            return Err(Error::Input(format!(
+                "{source} is calibrated for {}×{} images but {name} is {}×{}",
+                i.width, i.height, image.width, image.height
+            )));
+        }
+        Ok(Projection::Camera {
+            camera: Box::new(camera),
+            grid: self.grid,
+        })
+    }
+}
+
+fn pinhole(v: &[f64; 6], size: (usize, usize)) -> Result<Camera> {
+    Camera::pinhole(v[0], v[1], v[2], v[3], size, v[4], v[5].to_radians())
+        .map_err(|e| Error::Input(format!("--camera: {e}")))
+}
+
+/// The weights loaded for a [`Plan`]: what every frame of a run is processed with.
+pub(crate) struct Session {
+    pub engine: Engine,
+    pub rules: CostRules,
+    pub labels: Vec<String>,
+    pub plan: Plan,
+    map: MapOptions,
+    trained: bool,
+}
+
+impl Session {
+    /// Opens the engine and derives the costs and crop options from its weights.
+    pub(crate) fn open(a: &PerceptionArgs, plan: Plan) -> Result<Session> {
+        let engine = a.engine.open()?;
+        let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
+            Error::Input(format!(
+                "weights {} have no terrain head (labels): a terrain map needs one",
+                engine.weights().origin
+            ))
+        })?;
+        outputs::check_id_limits(0, labels.len())?;
+        let mut rules = CostRules::for_labels(&labels, &plan.overrides)?;
+        if plan.outliers == OutlierCost::Class {
+            rules.outlier = None;
+        }
+        let patch_px = match a.patch_px {
+            Some(p) => p as usize,
+            None => perception::patch_px(engine.weights())?,
+        };
+        let trained = engine.weights().meta.trained;
+        Ok(Session {
+            engine,
+            rules,
+            labels,
+            plan,
+            map: MapOptions {
+                patch_px,
+                crops: a.crops as usize,
+                max_segments: a.max_segments as usize,
+                batch: a.batch as usize,
+            },
+            trained,
+        })
+    }
+
+    /// The options of one frame seen through `projection`.
+    pub(crate) fn frame_options(&self, projection: Projection) -> FrameOptions {
+        FrameOptions {
+            segments: self.plan.segments.clone(),
+            map: self.map.clone(),
+            rules: self.rules.clone(),
+            projection,
+            points: self.plan.points.clone(),
+            ground: self.plan.ground,
+        }
+    }
+
+    /// What the summary says about the run, for the frame `image`.
+    pub(crate) fn run_info(&self, image: &str) -> RunInfo {
+        RunInfo {
+            image: image.to_string(),
+            backend: self.engine.backend().name().to_string(),
+            trained: self.trained,
+            labels: self.labels.clone(),
+            segmenter: self.plan.segmenter.clone(),
+            patch_px: self.map.patch_px,
+            crops: self.map.crops,
+        }
+    }
 }
 
 /// A frame through perception, as the arguments ask; what `map` and `navigate` share.
@@ -238,143 +482,21 @@ pub(crate) struct Perceived {
     pub summary: Value,
 }
 
-/// Parses, checks everything cheap, loads the weights, runs the frame and writes the outputs.
-pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
-    let overrides = parse_costs(&a.costs)?;
-    let image = load_image(&a.image)?;
-    let proj = projection(a, &image)?;
-    let method = match a.segmenter {
-        Some(SegmenterArg::Mask) | None if a.segments.is_some() => SegmenterArg::Mask,
-        Some(SegmenterArg::Mask) => {
-            return Err(Error::Input(
-                "--segmenter mask needs --segments MASKS".into(),
-            ))
-        }
-        Some(m) => {
-            if a.segments.is_some() {
-                return Err(Error::Input(format!(
-                    "--segments gives masks, but --segmenter is {m:?}; drop one of them"
-                )));
-            }
-            m
-        }
-        None => SegmenterArg::Slic,
-    };
-    let (segments, segmenter) = match method {
-        SegmenterArg::Mask => {
-            let m = a.segments.as_ref().expect("checked");
-            let s = Segmentation::load_masks(m, a.background)?;
-            if (s.width(), s.height()) != (image.width, image.height) {
-                return Err(Error::Input(format!(
-                    "segment mask {} is {}×{} but the image {} is {}×{}",
-                    m.display(),
-                    s.width(),
-                    s.height(),
-                    a.image.display(),
-                    image.width,
-                    image.height
-                )));
-            }
-            if s.count() == 0 {
-                return Err(Error::Input(format!(
-                    "segment mask {}: no segments (all background)",
-                    m.display()
-                )));
-            }
-            (
-                Segments::Given(s),
-                json!({"name": "mask", "masks": m.display().to_string()}),
-            )
-        }
-        SegmenterArg::Grid => (
-            Segments::Grid(a.cell as usize),
-            json!({"name": "grid", "cell": a.cell}),
-        ),
-        SegmenterArg::Slic | SegmenterArg::Felzenszwalb => {
-            let m = if method == SegmenterArg::Slic {
-                Method::Slic(SlicParams {
-                    n_segments: a.slic_segments,
-                    compactness: a.compactness,
-                    iterations: a.slic_iters,
-                    ..SlicParams::default()
-                })
-            } else {
-                Method::Felzenszwalb(FelzenszwalbParams {
-                    scale: a.fh_scale,
-                    sigma: a.fh_sigma,
-                    min_size: a.fh_min_size,
-                })
-            };
-            let o = SegmenterOptions {
-                method: m.clone(),
-                merge_delta_e: a.merge_delta_e,
-                max_segments: a.max_segments as usize,
-                work_side: a.work_side,
-            };
-            let desc = match &m {
-                Method::Slic(p) => {
-                    json!({"name": "slic", "n_segments": p.n_segments, "compactness": p.compactness, "iterations": p.iterations})
-                }
-                Method::Felzenszwalb(p) => {
-                    json!({"name": "felzenszwalb", "scale": p.scale, "sigma": p.sigma, "min_size": p.min_size})
-                }
-            };
-            let mut desc = desc;
-            desc["merge_delta_e"] = json!(a.merge_delta_e);
-            desc["max_segments"] = json!(a.max_segments);
-            desc["work_side"] = json!(a.work_side);
-            (Segments::Builtin(o), desc)
-        }
-    };
-    let points = match &a.points {
-        Some(p) => {
-            let pts = crate::perception::points::load(p)?;
-            if pts.is_empty() {
-                return Err(Error::Input(format!(
-                    "point cloud {}: no finite points",
-                    p.display()
-                )));
-            }
-            Some(pts)
-        }
-        None => None,
-    };
-    let mut engine = a.engine.open()?;
-    let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
-        Error::Input(format!(
-            "weights {} have no terrain head (labels): a terrain map needs one",
-            engine.weights().origin
-        ))
-    })?;
-    outputs::check_id_limits(0, labels.len())?;
-    let mut rules = CostRules::for_labels(&labels, &overrides)?;
-    if a.outliers == OutlierCost::Class {
-        rules.outlier = None;
-    }
-    let patch_px = match a.patch_px {
-        Some(p) => p as usize,
-        None => perception::patch_px(engine.weights())?,
-    };
-    let trained = engine.weights().meta.trained;
-    let opts = FrameOptions {
-        segments,
-        map: MapOptions {
-            patch_px,
-            crops: a.crops as usize,
-            max_segments: a.max_segments as usize,
-            batch: a.batch as usize,
-        },
-        rules: rules.clone(),
-        projection: proj.clone(),
-        points,
-        ground: GroundParams {
-            distance: a.ground_distance,
-            max_height: a.max_height,
-            ..GroundParams::default()
-        },
-    };
+/// Checks everything cheap, loads the weights, runs the image and writes the outputs into
+/// `-o` with the cost map in `format`.
+pub(crate) fn perceive(
+    a: &PerceptionArgs,
+    image_path: &std::path::Path,
+    format: MapFormat,
+) -> Result<Perceived> {
+    let plan = Plan::new(a)?;
+    let image = load_image(image_path)?;
+    let name = image_path.display().to_string();
+    let proj = plan.projection(&image, &name, None)?;
+    let mut s = Session::open(a, plan)?;
+    let opts = s.frame_options(proj.clone());
     let bar = super::common::progress_bar(0, "", "crops");
-    let frame = pipeline::process_frame(&mut engine, &image, &opts, |done, total| {
+    let frame = pipeline::process_frame(&mut s.engine, &image, &opts, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     });
@@ -391,20 +513,13 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
         .count();
     if unknown > 0 {
         eprintln!(
-            "rsnet: {unknown} of {} segments stay unknown (too small for one {patch_px} px crop, or over --max-segments); segments.json says which and why",
-            frame.maps.segments.len()
+            "rsnet: {unknown} of {} segments stay unknown (too small for one {} px crop, or over --max-segments); segments.json says which and why",
+            frame.maps.segments.len(),
+            opts.map.patch_px
         );
     }
-    let info = RunInfo {
-        image: a.image.display().to_string(),
-        backend: engine.backend().name().to_string(),
-        trained,
-        labels,
-        segmenter,
-        patch_px,
-        crops: a.crops as usize,
-    };
-    let summary = outputs::write_outputs(&a.out, &image, &frame, &rules, &info)?;
+    let info = s.run_info(&name);
+    let summary = write_frame_outputs(&a.out, &image, &frame, &s.rules, &info, format)?;
     Ok(Perceived {
         image,
         frame,
@@ -415,7 +530,26 @@ pub(crate) fn perceive(a: &PerceptionArgs) -> Result<Perceived> {
 
 /// Runs `rsnet map`.
 pub fn run(a: Args) -> Result<()> {
-    let p = perceive(&a.p)?;
+    let format = a.map_format.into();
+    if a.bag.frames.bag.is_some() {
+        // one mask or cloud cannot belong to every frame of a bag
+        for (given, flag) in [
+            (a.p.segments.is_some(), "--segments"),
+            (a.p.points.is_some(), "--points"),
+        ] {
+            if given {
+                return Err(Error::Input(format!(
+                    "{flag} belongs to one picture; it cannot be used with --bag"
+                )));
+            }
+        }
+        return super::ros::map_bag(&a.p, &a.bag, format);
+    }
+    let image = a
+        .image
+        .as_deref()
+        .ok_or_else(|| Error::Input("give an IMAGE or --bag".into()))?;
+    let p = perceive(&a.p, image, format)?;
     println!("{}", p.summary);
     Ok(())
 }

@@ -7,8 +7,9 @@ use super::map::{perceive, PerceptionArgs};
 use crate::error::{Error, Result};
 use crate::perception::ground::Projection;
 use crate::perception::render;
-use crate::planner::{self, PlannerConfig, State};
+use crate::planner::{self, MapFormat, PlannerConfig, State};
 use serde_json::json;
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `rsnet navigate`.
@@ -16,6 +17,9 @@ use std::time::Instant;
 pub struct Args {
     #[command(flatten)]
     p: PerceptionArgs,
+    /// The camera frame (PNG or JPEG).
+    #[arg(value_name = "IMAGE")]
+    image: PathBuf,
     /// Goal `x,y` in the robot frame (m); must lie on the ground grid.
     #[arg(long, allow_hyphen_values = true)]
     goal: String,
@@ -52,7 +56,7 @@ pub fn run(a: Args) -> Result<()> {
         theta: s[2],
     };
     let goal = [g[0], g[1]];
-    let per = perceive(&a.p)?;
+    let per = perceive(&a.p, &a.image, MapFormat::Costmap2dPng)?;
     let map = &per.frame.layers.cost;
     let e = map.extent();
     for (what, x, y) in [("--start", start.x, start.y), ("--goal", goal[0], goal[1])] {
@@ -106,7 +110,7 @@ pub fn run(a: Args) -> Result<()> {
     let ms = per.frame.ms;
     let end = plan.trajectory.last().copied().unwrap_or(start);
     let summary = json!({
-        "image": a.p.image.display().to_string(),
+        "image": a.image.display().to_string(),
         "backend": per.summary["backend"],
         "planner": planner.backend(),
         "segments": per.summary["segments"],

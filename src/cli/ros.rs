@@ -1,13 +1,12 @@
 //! The bag inputs of `rsnet infer --bag` and `rsnet map --bag` (see [`crate::ros`]).
 
 use super::common::EngineArgs;
+use super::map::{PerceptionArgs, Plan, Session};
 use crate::error::{Error, Result};
-use crate::perception::ground::Projection;
-use crate::perception::{CostRules, MapOptions};
 use crate::planner::MapFormat;
 use crate::ros::bag::{Bag, BagEvent, TimeRange};
 use crate::ros::image_msg::{decode_camera_info, CameraIntrinsics};
-use crate::ros::mapping::{map_frame, with_intrinsics, write_frame_dir, FrameMapConfig};
+use crate::ros::mapping::{frame_dir_name, map_frame};
 use crate::ros::write::BagWriter;
 use crate::ros::{run_frames, FrameEvent, FrameOptions, FrameSource};
 use serde_json::json;
@@ -67,8 +66,9 @@ pub struct BagMapArgs {
     #[command(flatten)]
     /// The frames.
     pub frames: BagArgs,
-    /// sensor_msgs/msg/CameraInfo topic: its first message's intrinsics replace --camera's
-    /// fx, fy, cx, cy (--camera still gives the mount height and pitch).
+    /// sensor_msgs/msg/CameraInfo topic: its first message's intrinsics (fx, fy, cx, cy and
+    /// image size) replace --camera's, which still gives the pose (and a camera file's
+    /// distortion).
     #[arg(long, value_name = "TOPIC", requires = "bag", requires = "camera")]
     pub camera_info_topic: Option<String>,
     /// Also write the results as an MCAP bag (/rsnet/costmap, /rsnet/labels, /rsnet/segments).
@@ -256,63 +256,30 @@ fn first_camera_info(bag_path: &Path, topic: &str) -> Result<CameraIntrinsics> {
     })
 }
 
-/// What `rsnet map` hands over for a bag run.
-pub struct MapBagInputs {
-    /// Pixels → ground (intrinsics replaced from camera_info when given).
-    pub projection: Projection,
-    /// `--costs`.
-    pub overrides: Vec<(String, u8)>,
-    /// `--outliers class`.
-    pub outliers_use_class: bool,
-    /// `--min-side`, `--batch`.
-    pub options: MapOptions,
-    /// `--cell`.
-    pub cell: usize,
-    /// `--map-format`.
-    pub map_format: MapFormat,
-    /// `-o`.
-    pub out: PathBuf,
-}
+/// Frames decoded in parallel per batch of a `map --bag` run (two batches are queued).
+const MAP_FRAMES_PER_BATCH: usize = 4;
 
-/// `rsnet map --bag`: one result folder per frame (named by stamp), one JSON line each on
-/// stdout, and optionally the results as a bag.
-pub fn map_bag(engine: &EngineArgs, b: &BagMapArgs, m: MapBagInputs) -> Result<()> {
-    let (src, opts) = b.frames.open(m.options.batch)?;
+/// `rsnet map --bag`: each frame through the same path as `rsnet map IMAGE`, into one result
+/// folder per frame (named by stamp), one JSON line each on stdout, and optionally the
+/// results as a bag.
+pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> Result<()> {
+    // Check everything cheap before loading weights or running the network.
+    let plan = Plan::new(a)?;
+    let (src, opts) = b.frames.open(MAP_FRAMES_PER_BATCH)?;
     let bag_path = src.bag().path().to_path_buf();
     let topic = src.topic().name.clone();
     let intrinsics = match &b.camera_info_topic {
         Some(t) => Some(first_camera_info(&bag_path, t)?),
         None => None,
     };
-    let projection = match &intrinsics {
-        Some(k) => with_intrinsics(m.projection, k),
-        None => m.projection,
-    };
-    let mut engine = engine.open()?;
-    let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
-        Error::Input(format!(
-            "weights {} have no terrain head (labels): a terrain map needs one",
-            engine.weights().origin
-        ))
-    })?;
-    let mut rules = CostRules::for_labels(&labels, &m.overrides)?;
-    if m.outliers_use_class {
-        rules.outlier = None;
-    }
-    let cfg = FrameMapConfig {
-        cell: m.cell,
-        options: m.options.clone(),
-        rules,
-        projection,
-        map_format: m.map_format,
-    };
-    std::fs::create_dir_all(&m.out).map_err(|e| Error::io(&m.out, e))?;
+    let mut session = Session::open(a, plan)?;
+    let out = &a.out;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let mut writer = match &b.write_bag {
         Some(p) => Some(BagWriter::create(p)?),
         None => None,
     };
     let bar = super::common::progress_bar(src.topic().count.unwrap_or(0), "", "messages");
-    let backend = engine.backend().name();
     let mut names = std::collections::HashSet::new();
     let mut t = Timing::new();
     let mut last = Instant::now();
@@ -327,45 +294,52 @@ pub fn map_bag(engine: &EngineArgs, b: &BagMapArgs, m: MapBagInputs) -> Result<(
                     continue;
                 }
             };
-            if let Some(k) = &intrinsics {
-                if (k.width as usize, k.height as usize) != (f.image.width, f.image.height)
-                    && k.width > 0
-                {
-                    report_bad(
-                        &bar,
-                        &bag_path,
-                        &format!(
-                            "{topic} message {}: frame is {}×{} but the camera_info is for {}×{}",
-                            f.index, f.image.width, f.image.height, k.width, k.height
-                        ),
-                    );
+            let what = format!("{topic} message {}", f.index);
+            // A frame the camera or camera_info does not fit, or with no usable segment, is
+            // skipped like an undecodable message; other failures (the engine) end the run.
+            let t0 = Instant::now();
+            let mapped = match session
+                .plan
+                .projection(&f.image, &what, intrinsics.as_ref())
+            {
+                Ok(proj) => {
+                    let frame_opts = session.frame_options(proj);
+                    let info = session.run_info(&format!("{}:{what}", bag_path.display()));
+                    let dir = out.join(frame_dir_name(f.header.stamp, f.index, &mut names));
+                    map_frame(
+                        &mut session.engine,
+                        &f.image,
+                        &frame_opts,
+                        &info,
+                        &dir,
+                        format,
+                    )
+                }
+                Err(e) => Err(e),
+            };
+            t.network += t0.elapsed();
+            let fm = match mapped {
+                Ok(fm) => fm,
+                Err(Error::Input(m)) => {
+                    report_bad(&bar, &bag_path, &format!("{what}: {m}"));
                     t.bad += 1;
                     continue;
                 }
+                Err(e) => return Err(e),
+            };
+            for w in &fm.frame.warnings {
+                bar.suspend(|| eprintln!("rsnet: warning: {what}: {w}"));
             }
-            let t0 = Instant::now();
-            let fm = map_frame(&mut engine, &f.image, &cfg)?;
-            t.network += t0.elapsed();
-            let mut name = format!("{}.{:09}", f.header.stamp.sec, f.header.stamp.nanosec);
-            if !names.insert(name.clone()) {
-                name = format!("{name}_{}", f.index);
-                names.insert(name.clone());
-            }
-            let dir = m.out.join(&name);
-            let mut summary = fm.summary.clone();
+            let mut summary = fm.summary;
             summary["topic"] = json!(topic);
             summary["stamp"] = json!(f.header.stamp);
             summary["frame_id"] = json!(f.header.frame_id);
             summary["index"] = json!(f.index);
-            summary["backend"] = json!(backend);
-            summary["labels"] = json!(labels);
-            summary["out"] = json!(dir.display().to_string());
-            write_frame_dir(&dir, &f.image, &fm, &summary, cfg.map_format)?;
             if let Some(w) = writer.as_mut() {
                 w.write_frame(
                     &f.header,
                     f.log_time,
-                    &fm.cost,
+                    &fm.frame.layers.cost,
                     (f.image.width, f.image.height, &fm.overlay),
                     &summary.to_string(),
                 )?;
@@ -381,5 +355,5 @@ pub fn map_bag(engine: &EngineArgs, b: &BagMapArgs, m: MapBagInputs) -> Result<(
     if let Some(w) = writer {
         w.finish()?;
     }
-    t.finish("segment inference and mapping")
+    t.finish("segmentation, inference and mapping")
 }

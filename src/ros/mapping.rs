@@ -1,141 +1,152 @@
-//! The per-frame work of `rsnet map --bag`: a frame → grid segments → [`perception::map_image`]
-//! → the ground cost map, a label overlay and a JSON summary; and one result folder per frame.
+//! The per-frame work of `rsnet map --bag`: each frame goes through the same path as
+//! `rsnet map IMAGE` ([`pipeline::process_frame`], then the output folder), and gets a label
+//! overlay for the `/rsnet/labels` topic. Also the pieces a bag run needs besides: intrinsics
+//! from `camera_info`, and folder names from header stamps.
 
-use crate::engine::Engine;
-use crate::perception::ground::{ground_grid, Projection};
-use crate::perception::segments::Segmentation;
-use crate::perception::{self, render, CostRules, MapOptions, TerrainMaps};
-use crate::planner::{CostMap, MapFormat};
-use crate::preprocess::Rgb8;
-use crate::Result;
-use serde_json::json;
+use super::image_msg::{CameraIntrinsics, Stamp};
+use crate::error::Result;
+use crate::perception::camera::{Camera, Intrinsics};
+#[cfg(feature = "cli")]
+use crate::{
+    engine::Engine,
+    perception::{
+        outputs::{self, RunInfo},
+        pipeline::{self, FrameOptions, FrameResult},
+        render, CostRules, TerrainMaps,
+    },
+    planner::MapFormat,
+    preprocess::Rgb8,
+};
+use std::collections::HashSet;
+#[cfg(feature = "cli")]
 use std::path::Path;
 
-/// What every frame is mapped with.
-#[derive(Clone, Debug)]
-pub struct FrameMapConfig {
-    /// Side of the grid segments (pixels).
-    pub cell: usize,
-    /// Square size limit and batch.
-    pub options: MapOptions,
-    /// Class, unclassified and outlier costs.
-    pub rules: CostRules,
-    /// Pixels → ground.
-    pub projection: Projection,
-    /// Format of each folder's cost map.
-    pub map_format: MapFormat,
+/// `camera` with its intrinsics replaced by `camera_info`'s fx, fy, cx, cy and image size
+/// (a size of 0 in the message, which some drivers leave unset, keeps `frame_size`); the pose
+/// and distortion stay (`camera_info` has no extrinsics, and rsnet reads only its `k`).
+pub fn with_intrinsics(
+    camera: &Camera,
+    k: &CameraIntrinsics,
+    frame_size: (usize, usize),
+) -> Result<Camera> {
+    let (width, height) = if k.width == 0 || k.height == 0 {
+        frame_size
+    } else {
+        (k.width as usize, k.height as usize)
+    };
+    // Through `Camera::new`: it checks the values and recomputes what depends on them.
+    Camera::new(
+        Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            width,
+            height,
+        },
+        camera.distortion,
+        camera.translation,
+        camera.rotation,
+    )
 }
 
+/// The result folder name of a frame: its header stamp `<sec>.<nanosec>`, with `_<index>`
+/// appended when an earlier frame of the run had the same stamp (`used` remembers them).
+pub fn frame_dir_name(stamp: Stamp, index: u64, used: &mut HashSet<String>) -> String {
+    let mut name = format!("{}.{:09}", stamp.sec, stamp.nanosec);
+    if !used.insert(name.clone()) {
+        name = format!("{name}_{index}");
+        used.insert(name.clone());
+    }
+    name
+}
+
+/// Writes every output of a processed frame into `dir` (see [`outputs`]) with the cost map in
+/// `format`, and returns the summary. What `rsnet map IMAGE` and each bag frame write.
+#[cfg(feature = "cli")]
+pub fn write_frame_outputs(
+    dir: &Path,
+    image: &Rgb8,
+    frame: &FrameResult,
+    rules: &CostRules,
+    info: &RunInfo,
+    format: MapFormat,
+) -> Result<serde_json::Value> {
+    let summary = outputs::write_outputs(dir, image, frame, rules, info)?;
+    if format != MapFormat::Costmap2dPng {
+        // The outputs hold the lossless map; rewrite it in `format` and drop its image, so
+        // the folder holds one map, the one costmap.yaml names.
+        frame
+            .layers
+            .cost
+            .save_as(dir.join("costmap.yaml"), format)?;
+        let png = dir.join("costmap.png");
+        match std::fs::remove_file(&png) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(crate::Error::io(&png, e))
+            }
+            _ => {}
+        }
+    }
+    Ok(summary)
+}
+
+/// The frame with each classified segment's class colour blended in half and half (rgb8,
+/// the frame's size); unclassified pixels keep the frame's colour.
+#[cfg(feature = "cli")]
+pub fn label_overlay(image: &Rgb8, maps: &TerrainMaps) -> Vec<u8> {
+    let colours = render::labels_rgb(maps);
+    let mut overlay = image.data.clone();
+    for y in 0..image.height {
+        for x in 0..image.width {
+            if maps.at(x, y).is_some_and(|s| s.label.is_some()) {
+                let i = (y * image.width + x) * 3;
+                for c in i..i + 3 {
+                    overlay[c] = ((image.data[c] as u16 + colours[c] as u16) / 2) as u8;
+                }
+            }
+        }
+    }
+    overlay
+}
+
+/// File of the label overlay in a bag frame's folder.
+pub const OVERLAY_FILE: &str = "labels_overlay.png";
+
 /// The results for one frame.
+#[cfg(feature = "cli")]
 pub struct FrameMap {
-    /// Per-segment results.
-    pub maps: TerrainMaps,
-    /// The ground cost map.
-    pub cost: CostMap,
-    /// The frame with each classified segment's class colour blended in (rgb8).
+    /// Segments, maps, ground layers.
+    pub frame: FrameResult,
+    /// [`label_overlay`] of the frame (also in the folder as [`OVERLAY_FILE`]).
     pub overlay: Vec<u8>,
-    /// Counts and the cost-map placement.
+    /// The summary [`write_frame_outputs`] returned.
     pub summary: serde_json::Value,
 }
 
-/// Replaces a camera projection's intrinsics by `camera_info`'s (mount height and pitch
-/// stay); a top-down projection is returned as it is.
-pub fn with_intrinsics(p: Projection, k: &super::image_msg::CameraIntrinsics) -> Projection {
-    match p {
-        Projection::Camera { mut camera, grid } => {
-            camera.intrinsics.fx = k.fx;
-            camera.intrinsics.fy = k.fy;
-            camera.intrinsics.cx = k.cx;
-            camera.intrinsics.cy = k.cy;
-            Projection::Camera { camera, grid }
-        }
-        other => other,
-    }
-}
-
-/// Maps one frame.
-pub fn map_frame(engine: &mut Engine, image: &Rgb8, cfg: &FrameMapConfig) -> Result<FrameMap> {
-    let seg = Segmentation::grid(image.width, image.height, cfg.cell)?;
-    let maps = perception::map_image(engine, image, seg, &cfg.options, |_, _| {})?;
-    let (w, h) = (image.width, image.height);
-    let cost = ground_grid(&cfg.projection, w, h, |x, y| cfg.rules.cost(&maps, x, y))?;
-    let colours = render::labels_rgb(&maps);
-    let mut overlay = image.data.clone();
-    for y in 0..h {
-        for x in 0..w {
-            if maps.at(x, y).is_some() {
-                let i = (y * w + x) * 3;
-                for c in 0..3 {
-                    overlay[i + c] = ((image.data[i + c] as u16 + colours[i + c] as u16) / 2) as u8;
-                }
-            }
-        }
-    }
-    let labels = maps.labels.clone().unwrap_or_default();
-    let mut per_class = vec![0usize; labels.len()];
-    for y in 0..h {
-        for x in 0..w {
-            if let Some(l) = maps.at(x, y).and_then(|s| s.label) {
-                if l < per_class.len() {
-                    per_class[l] += 1;
-                }
-            }
-        }
-    }
-    let summary = json!({
-        "width": w, "height": h,
-        "segments": maps.segments.len(),
-        "classified": maps.segments.iter().filter(|s| s.square.is_some()).count(),
-        "ood_outliers": maps.segments.iter().filter(|s| s.outlier).count(),
-        "pixels_per_class": labels.iter().cloned().zip(per_class)
-            .map(|(k, v)| (k, json!(v))).collect::<serde_json::Map<_, _>>(),
-        "costmap": {"width": cost.width(), "height": cost.height(),
-                    "resolution": cost.resolution(), "origin": cost.origin()},
-    });
+/// Maps one frame into `dir`: [`pipeline::process_frame`], [`write_frame_outputs`] and the
+/// label overlay.
+#[cfg(feature = "cli")]
+pub fn map_frame(
+    engine: &mut Engine,
+    image: &Rgb8,
+    opts: &FrameOptions,
+    info: &RunInfo,
+    dir: &Path,
+    format: MapFormat,
+) -> Result<FrameMap> {
+    let frame = pipeline::process_frame(engine, image, opts, |_, _| {})?;
+    let mut summary = write_frame_outputs(dir, image, &frame, &opts.rules, info, format)?;
+    let overlay = label_overlay(image, &frame.maps);
+    let file = dir.join(OVERLAY_FILE);
+    crate::io::write_atomic(
+        &file,
+        &crate::plot::png_bytes(image.width as u32, image.height as u32, &overlay)?,
+    )?;
+    summary["labels_overlay"] = serde_json::json!(file.display().to_string());
     Ok(FrameMap {
-        maps,
-        cost,
+        frame,
         overlay,
         summary,
     })
-}
-
-/// Writes `dir/` (created): `costmap.yaml` + image, `labels.png` (the overlay),
-/// `label_ids.png` (class id per pixel, 255 none) and `segments.json` (the summary plus every
-/// segment's result).
-pub fn write_frame_dir(
-    dir: &Path,
-    image: &Rgb8,
-    fm: &FrameMap,
-    summary: &serde_json::Value,
-    fmt: MapFormat,
-) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
-    let (w, h) = (image.width, image.height);
-    fm.cost.save_as(dir.join("costmap.yaml"), fmt)?;
-    crate::io::write_atomic(
-        &dir.join("labels.png"),
-        &crate::plot::png_bytes(w as u32, h as u32, &fm.overlay)?,
-    )?;
-    let mut ids = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            ids.push(
-                fm.maps
-                    .at(x, y)
-                    .and_then(|s| s.label)
-                    .map_or(255u8, |l| l as u8),
-            );
-        }
-    }
-    let ids = image::GrayImage::from_raw(w as u32, h as u32, ids).expect("one id per pixel");
-    crate::io::write_png_atomic(&dir.join("label_ids.png"), &ids.into())?;
-    let mut doc = summary.clone();
-    doc["segment_results"] = json!(fm.maps.segments);
-    crate::io::write_atomic(
-        &dir.join("segments.json"),
-        serde_json::to_string_pretty(&doc)
-            .expect("serialisable")
-            .as_bytes(),
-    )
 }
