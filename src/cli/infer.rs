@@ -2,13 +2,13 @@
 //! human line each on a terminal, one JSON line each when piped, with `--json`, or into
 //! `--output FILE.jsonl`.
 
+use serde_json::json;
 use super::common::{open_engine, EngineArgs};
 use crate::engine::BatchOutputs;
 use crate::error::{Error, Result};
 use crate::model::config::wavelength_nm;
 use crate::ood::OodStats;
 use crate::preprocess::load_image;
-use serde_json::json;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
