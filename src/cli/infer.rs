@@ -54,9 +54,16 @@ pub(crate) fn result_json(
     trained: bool,
     ood: &Option<crate::ood::OodStats>,
 ) -> Result<serde_json::Value> {
-    let rec = Record::new(Path::new(""), out, i, trained, labels.as_deref(), ood.as_ref())?;
-    let mut v: serde_json::Value = serde_json::from_str(&rec.json())
-        .map_err(|e| Error::Other(format!("result JSON: {e}")))?;
+    let rec = Record::new(
+        Path::new(""),
+        out,
+        i,
+        trained,
+        labels.as_deref(),
+        ood.as_ref(),
+    )?;
+    let mut v: serde_json::Value =
+        serde_json::from_str(&rec.json()).map_err(|e| Error::Other(format!("result JSON: {e}")))?;
     if let Some(m) = v.as_object_mut() {
         m.remove("image");
     }
