@@ -20,6 +20,11 @@ use std::path::Path;
 /// over the 40 convolutions, spread over all layer families (keeping any one family in f32
 /// leaves it above 1e-2). The test holds what is reached, so a regression fails.
 const SPECTRUM_TOL: f32 = 1.5e-2;
+/// Spectrum tolerance × max|ref| of bf16 against f32 on the bundled default over the test
+/// subset. Measured 2.43e-2 (with the stem in f32; 7.7e-2 with it in bf16): the trained
+/// default is more sensitive to its features' rounding than the seeded goldens' random
+/// heads. Above the goldens' bound, held where it is reached.
+const SUBSET_SPECTRUM_TOL: f32 = 3e-2;
 /// Head outputs (softmax probabilities, the friction scalar) × max|ref|.
 const HEAD_TOL: f32 = 5e-2;
 
@@ -94,7 +99,6 @@ fn bf16_matches_pytorch_at_224() {
 }
 
 #[test]
-#[ignore = "open: on the retrained default (2026-12-15) bf16 differs from f32 by 7.7e-2 x max|ref| on the subset spectra and agrees on 70/72 labels; on the seeded goldens it is 1.2e-2 (bf16_network goldens tests)"]
 fn bf16_terrain_labels_match_f32_on_the_test_subset() {
     if !bf16_here("test_subset") {
         return;
@@ -118,15 +122,17 @@ fn bf16_terrain_labels_match_f32_on_the_test_subset() {
         "terrain label agreement bf16 vs f32: {same}/{} = {frac:.3}",
         ds.len()
     );
+    eprintln!(
+        "subset spectra bf16 vs f32: {:.2e} x max|ref|",
+        common::max_rel_err(&b.spectra, &a.spectra)
+    );
     assert!(ds.len() >= 40);
-    // The target is 99 % on the validation split; on the retrained default's 72-patch
-    // subset bf16 agrees on 70 (97 %): two near-ties flip. Held at 95 % until the final retrain.
-    assert!(frac >= 0.95, "{same}/{} labels agree", ds.len());
+    assert!(frac >= 0.99, "{same}/{} labels agree", ds.len());
     check(
         "subset spectra bf16 vs f32",
         &b.spectra,
         &a.spectra,
-        SPECTRUM_TOL,
+        SUBSET_SPECTRUM_TOL,
     );
 }
 

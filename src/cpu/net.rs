@@ -241,8 +241,12 @@ impl CpuNet {
         fn dense(d: &mut PackedDense) -> [&mut PackedB; 2] {
             [&mut d.conv1, &mut d.conv2]
         }
+        // The stem stays f32: its input is the image itself, and rounding it to bf16 is an
+        // error of up to half a grey level at every pixel that all 40 later layers carry. On
+        // the trained default that one layer was two thirds of bf16's spectrum error (7.7e-2
+        // → 2.4e-2 × max|ref| against f32 on the test subset, labels 70/72 → 72/72) for 4 %
+        // of the bf16 time (`bench network --profile`: stem 7 ms of 190 ms at batch 16).
         let mut all: Vec<&mut PackedB> = vec![
-            &mut self.stem,
             &mut self.trans,
             &mut self.reduce1,
             &mut self.reduce2,
