@@ -32,7 +32,13 @@ pub struct Args {
     #[arg(long, default_value_t = 1.0, value_name = "F")]
     rescale: f32,
     /// Directory for confusion.png (created).
-    #[arg(long, value_name = "DIR", default_value = "out/eval-rs")]
+    #[arg(
+        short,
+        long = "output",
+        visible_alias = "out",
+        value_name = "DIR",
+        default_value = "out/eval-rs"
+    )]
     out: PathBuf,
     /// Print the figures as one JSON line (last line of stdout) instead of tables.
     #[arg(long)]

@@ -134,7 +134,7 @@ pub struct PerceptionArgs {
     #[arg(long, default_value_t = 2.0)]
     max_height: f32,
     /// Output directory (created).
-    #[arg(short, long, value_name = "DIR")]
+    #[arg(short, long = "output", visible_alias = "out", value_name = "DIR")]
     pub(crate) out: PathBuf,
 }
 
