@@ -117,6 +117,11 @@ pub const MAP_YAML: Limit = Limit {
     what: "map YAML",
     max_bytes: MIB,
 };
+/// A camera YAML (ROS camera_info keys plus a pose): a few dozen lines.
+pub const CAMERA_YAML: Limit = Limit {
+    what: "camera file",
+    max_bytes: MIB,
+};
 /// A cost map's image.
 pub const MAP_IMAGE: Limit = Limit {
     what: "map image",

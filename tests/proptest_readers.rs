@@ -245,3 +245,164 @@ proptest! {
         assert_peak();
     }
 }
+
+/// The camera file of the perception tests: ROS camera_info keys plus a pose.
+const CAMERA_YAML: &str = "image_width: 128
+image_height: 64
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [100, 0, 64, 0, 100, 32, 0, 0, 1]
+distortion_model: plumb_bob
+distortion_coefficients: {rows: 1, cols: 5, data: [-0.05, 0.01, 0, 0, 0]}
+pose:
+  translation: [0.0, 0.0, 1.0]
+  rpy_deg: [0, 30, 0]
+";
+
+/// 50 points of a small scene, as PCD (ASCII or binary) or PLY (ASCII or binary
+/// little-endian): the four kinds of cloud file the perception reader takes.
+fn cloud_file(kind: usize) -> (&'static str, Vec<u8>) {
+    let pts: Vec<[f32; 3]> = (0..50)
+        .map(|i| {
+            [
+                i as f32 * 0.1,
+                (i % 7) as f32 * 0.2 - 0.6,
+                (i % 3) as f32 * 0.05,
+            ]
+        })
+        .collect();
+    let n = pts.len();
+    let bin: Vec<u8> = pts
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .collect();
+    let text: String = pts
+        .iter()
+        .map(|p| format!("{} {} {}\n", p[0], p[1], p[2]))
+        .collect();
+    let pcd_head = |data: &str| {
+        format!(
+            "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\n\
+             TYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n"
+        )
+    };
+    let ply_head = |format: &str| {
+        format!(
+            "ply\nformat {format} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\n\
+             property float z\nend_header\n"
+        )
+    };
+    match kind {
+        0 => (
+            "pcd",
+            [pcd_head("ascii").into_bytes(), text.into_bytes()].concat(),
+        ),
+        1 => ("pcd", [pcd_head("binary").into_bytes(), bin].concat()),
+        2 => (
+            "ply",
+            [ply_head("ascii").into_bytes(), text.into_bytes()].concat(),
+        ),
+        _ => (
+            "ply",
+            [ply_head("binary_little_endian").into_bytes(), bin].concat(),
+        ),
+    }
+}
+
+#[test]
+fn the_unmutated_perception_files_read() {
+    let d = tempfile::tempdir().unwrap();
+    for kind in 0..4 {
+        let (ext, bytes) = cloud_file(kind);
+        let p = d.path().join(format!("c{kind}.{ext}"));
+        std::fs::write(&p, bytes).unwrap();
+        let pts = rsnet::perception::points::load(&p).unwrap();
+        assert_eq!(pts.len(), 50, "{}", p.display());
+        assert!((pts[49][0] - 4.9).abs() < 1e-6);
+    }
+    let cam = d.path().join("cam.yaml");
+    std::fs::write(&cam, CAMERA_YAML).unwrap();
+    rsnet::perception::camera::Camera::load(&cam).unwrap();
+}
+
+/// Headers that claim far more than the file holds: an error (or what the file really has),
+/// within the memory cap, never an allocation of what the header says.
+#[test]
+fn cloud_headers_that_claim_millions_of_points_fail_cheaply() {
+    let d = tempfile::tempdir().unwrap();
+    for (kind, from, to) in [
+        (1usize, "POINTS 50", "POINTS 19999999"),
+        (1, "WIDTH 50", "WIDTH 19999999"),
+        (3, "element vertex 50", "element vertex 4000000000"),
+        (2, "element vertex 50", "element vertex 19999999"),
+    ] {
+        let (ext, bytes) = cloud_file(kind);
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        let head_end = text
+            .find(if ext == "pcd" { "DATA" } else { "end_header" })
+            .unwrap();
+        let mut b = bytes[..head_end].to_vec();
+        let head = String::from_utf8(b.clone()).unwrap().replace(from, to);
+        b = head.into_bytes();
+        b.extend_from_slice(&bytes[head_end..]);
+        let p = d.path().join(format!("big{kind}.{ext}"));
+        std::fs::write(&p, &b).unwrap();
+        let r = rsnet::perception::points::load(&p);
+        if let Ok(pts) = &r {
+            assert!(pts.len() <= 50, "{from} → {to}: {} points", pts.len());
+        }
+        assert_peak();
+    }
+}
+
+#[test]
+fn camera_files_that_are_huge_or_deep_are_refused_by_name() {
+    let d = tempfile::tempdir().unwrap();
+    let big = d.path().join("big.yaml");
+    let mut text = CAMERA_YAML.to_string();
+    text.push_str(&format!("# {}\n", "x".repeat(2 << 20)));
+    std::fs::write(&big, text).unwrap();
+    let e = rsnet::perception::camera::Camera::load(&big)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("big.yaml") && e.contains("camera file"), "{e}");
+    let deep = d.path().join("deep.yaml");
+    std::fs::write(&deep, format!("{CAMERA_YAML}extra: {}\n", "[".repeat(5000))).unwrap();
+    let e = rsnet::perception::camera::Camera::load(&deep)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("deep.yaml") && e.contains("levels deep"), "{e}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn mutated_point_clouds_read_or_fail(edits in prop::collection::vec(edit(), 1..5), kind in 0usize..4) {
+        let d = tempfile::tempdir().unwrap();
+        let (ext, bytes) = cloud_file(kind);
+        let p = d.path().join(format!("m.{ext}"));
+        std::fs::write(&p, apply(bytes, &edits)).unwrap();
+        match rsnet::perception::points::load(&p) {
+            // Whatever reads holds only finite points.
+            Ok(pts) => prop_assert!(pts.iter().all(|q| q.iter().all(|v| v.is_finite()))),
+            Err(e) => prop_assert!(e.to_string().contains("m."), "{e}"),
+        }
+        assert_peak();
+    }
+
+    #[test]
+    fn mutated_camera_files_load_or_fail(edits in prop::collection::vec(edit(), 1..5)) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("cam.yaml");
+        std::fs::write(&p, apply(CAMERA_YAML.as_bytes().to_vec(), &edits)).unwrap();
+        if let Ok(cam) = rsnet::perception::camera::Camera::load(&p) {
+            // A camera that loads projects a point ahead of it to finite pixels or to none.
+            if let Some((u, v)) = cam.project([3.0, 0.0, 0.0]) {
+                prop_assert!(u.is_finite() && v.is_finite());
+            }
+        }
+        assert_peak();
+    }
+}

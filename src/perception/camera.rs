@@ -313,10 +313,19 @@ impl Camera {
 
     /// Reads a camera YAML (see the module docs). Every problem names the file and field.
     pub fn load(path: &Path) -> Result<Camera> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        // Bounded like every other file the engine reads: a camera file is a few dozen lines.
+        let text = crate::io::read_text_limited(path, &crate::io::CAMERA_YAML)?;
         let err = |field: &str, m: String| {
             Error::Input(format!("camera file {}: {field}: {m}", path.display()))
         };
+        let depth = crate::planner::costmap::yaml_depth(&text);
+        let max = crate::planner::costmap::MAX_YAML_DEPTH;
+        if depth > max {
+            return Err(err(
+                "YAML",
+                format!("nests {depth} levels deep, more than the {max} a camera file may"),
+            ));
+        }
         let doc: Value = serde_norway::from_str(&text).map_err(|e| err("YAML", e.to_string()))?;
         if !doc.is_mapping() {
             return Err(err("YAML", "expected a mapping of camera_info keys".into()));

@@ -475,7 +475,7 @@ fn read_map_yaml(path: &Path) -> Result<String> {
 /// `robot's map` is plain text) and closes by the end of its line (map files have no
 /// multi-line strings), so nothing can hide brackets from the count. Stops counting once
 /// past [`MAX_YAML_DEPTH`].
-fn yaml_depth(text: &str) -> usize {
+pub(crate) fn yaml_depth(text: &str) -> usize {
     let mut deepest = 0usize;
     let mut flow = 0usize;
     let mut indents: Vec<usize> = Vec::new();
