@@ -5,7 +5,7 @@
 mod common;
 
 use rsnet::cpu::{CpuNet, Outputs, Workspace};
-use rsnet::gpu::GpuNet;
+use rsnet::gpu::{GpuNet, GpuNetOptions, ShaderChecks};
 use rsnet::model::fold::Folded;
 use rsnet::model::{HeadSpec, Params};
 
@@ -119,6 +119,33 @@ fn chunked_batches_match_unchunked() {
     // Chunks of 2: batch 5 runs as 2 + 2 + 1 (GEMV and the reused plan both exercised).
     let p = Params::seeded(77, 64, HEADS).unwrap();
     run_both(&p, &[5], Some(2));
+}
+
+#[test]
+fn trusted_and_checked_shaders_both_match_the_cpu() {
+    // The trusted modules (no runtime bounds checks, workgroup memory not zeroed) against
+    // wgpu's checked ones: both equal the CPU oracle, and each other to float rounding (the
+    // checks clamp indices that are already in bounds, so nothing may change).
+    let Some(ctx) = common::gpu() else { return };
+    let p = Params::seeded(99, 64, HEADS).unwrap();
+    let f = Folded::new(&p);
+    let x = input(3, 64, 21);
+    let c = CpuNet::new(&f).forward(&mut Workspace::default(), &x, 3, None);
+    let mut outs = Vec::new();
+    for checks in [ShaderChecks::Trusted, ShaderChecks::Checked] {
+        let opts = GpuNetOptions {
+            checks: Some(checks),
+            ..GpuNetOptions::default()
+        };
+        let mut g = GpuNet::with_options(ctx.clone(), &f, opts).unwrap();
+        assert_eq!(g.shader_checks(), checks);
+        let o = g.forward(&x, 3).unwrap();
+        compare(checks.name(), &o, &c);
+        outs.push(o);
+    }
+    let (e, m) = max_err(&outs[0].spectrum, &outs[1].spectrum);
+    eprintln!("trusted vs checked: spectrum max err {e:.3e} of {m:.4}");
+    assert!(e <= 1e-5 * m, "trusted and checked spectra differ by {e}");
 }
 
 #[test]

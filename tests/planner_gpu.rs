@@ -166,6 +166,7 @@ fn gpu_best_trajectory_and_bad_inputs() {
 // --- Failures: an error or a CPU fallback, never a plan of zeros ---------------------------
 
 use rsnet::gpu::pipelines::{PipeKey, Pipelines};
+use rsnet::gpu::ShaderChecks;
 use rsnet::gpu::{FailureKind, GpuContext};
 use rsnet::planner::{new_planner_on, Plan};
 use rsnet::{BackendChoice, Error};
@@ -200,6 +201,33 @@ fn close(a: &Plan, b: &Plan) {
             "{x:?} {y:?}"
         );
     }
+}
+
+#[test]
+fn trusted_and_checked_planner_shaders_both_match_the_cpu() {
+    // The planner's kernels compiled without runtime checks (the default) and with them:
+    // the same plans as the CPU planner, and the same rollout costs as each other.
+    let Some(ctx) = common::gpu() else { return };
+    let map = free_map();
+    let cfg = small_cfg();
+    let goal = [4.0, 3.0];
+    let mut cpu = CpuPlanner::new(cfg.clone(), &map).unwrap();
+    let want = cpu.plan(START, goal).unwrap();
+    let mut costs = Vec::new();
+    for checks in [ShaderChecks::Trusted, ShaderChecks::Checked] {
+        let mut g =
+            GpuPlanner::with_pipelines(ctx.clone(), cfg.clone(), &map, Pipelines::new(checks))
+                .unwrap();
+        close(&g.plan(START, goal).unwrap(), &want);
+        costs.push(g.read_costs().unwrap());
+    }
+    let worst = costs[0]
+        .iter()
+        .zip(&costs[1])
+        .map(|(a, b)| rel(*a, *b))
+        .fold(0.0, f32::max);
+    eprintln!("trusted vs checked planner: worst rel cost diff {worst:.2e}");
+    assert!(worst <= 1e-6, "{worst}");
 }
 
 #[test]

@@ -4,7 +4,7 @@
 
 use super::pack::PackedGemm;
 use super::pipelines::{PipeKey, Pipelines};
-use super::tiling::{conv_tm, conv_tn, gemv_ct, split_groups, GEMV_MAX_ROWS, TK, WG};
+use super::tiling::{conv_tm, conv_tn, gemv_ct, round_up, split_groups, GEMV_MAX_ROWS, TK, WG};
 use bytemuck::{Pod, Zeroable};
 
 /// The activation an epilogue applies.
@@ -231,6 +231,10 @@ pub struct OpSpec {
     pub params: Vec<u8>,
     /// Storage buffers, bindings 1.. in order.
     pub bufs: Vec<wgpu::Buffer>,
+    /// Bytes of each storage binding the kernel may touch with these parameters (the
+    /// largest index it forms, plus one element): [`build`] refuses a smaller buffer, which
+    /// is what lets the modules run without runtime bounds checks ([`PipeKey::trusted`]).
+    pub extents: Vec<u64>,
     /// Workgroups.
     pub groups: [u32; 3],
 }
@@ -274,14 +278,18 @@ impl GpuGemm {
     }
 }
 
-/// A kernel invocation's maths, before any buffer: pipeline, uniform block, workgroups.
-/// Computed by pure functions ([`conv_math`]) that tests check without a device.
+/// A kernel invocation's maths, before any buffer: pipeline, uniform block, workgroups
+/// and how much of each binding it touches. Computed by pure functions ([`conv_math`],
+/// [`gemv_math`], [`fc_math`], [`pool_math`], [`softmax_math`], [`stats_math`]) that tests
+/// check without a device; binding buffers is the separate step ([`OpMath::bind`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct OpMath {
     /// Pipeline.
     pub key: PipeKey,
     /// Uniform block bytes.
     pub params: Vec<u8>,
+    /// Bytes touched per storage binding (bindings 1.., see [`OpSpec::extents`]).
+    pub extents: Vec<u64>,
     /// Workgroups.
     pub groups: [u32; 3],
 }
@@ -289,13 +297,20 @@ pub struct OpMath {
 impl OpMath {
     /// Binds the storage buffers (bindings 1.. in order): the op ready for [`build`].
     pub fn bind(self, bufs: Vec<wgpu::Buffer>) -> OpSpec {
+        assert_eq!(bufs.len(), self.extents.len(), "{:?}: bindings", self.key);
         OpSpec {
             key: self.key,
             params: self.params,
             bufs,
+            extents: self.extents,
             groups: self.groups,
         }
     }
+}
+
+/// Bytes of `floats` f32 values.
+fn f32s(floats: usize) -> u64 {
+    floats as u64 * 4
 }
 
 /// The dispatch maths of a conv (or batched FC GEMM) with operand shape `g` over `c`:
@@ -308,8 +323,35 @@ pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
             "conv input geometry must be in whole vec4s: {c:?}"
         );
     }
+    // Divisors of the kernel's index maths (run without division guards when trusted).
+    assert!(
+        c.batch > 0 && c.ho > 0 && c.wo > 0 && c.kw > 0 && c.cin_pad > 0 && c.ldi > 0,
+        "empty conv geometry: {c:?}"
+    );
+    // Channel segments inside the pixel stride: every x read is inside the input pixels.
+    let seg0 = c.seg0_len.min(c.cin_pad);
+    assert!(
+        c.seg0_off + seg0 <= c.ldi
+            && (c.cin_pad <= c.seg0_len || c.seg1_off + c.cin_pad - c.seg0_len <= c.ldi),
+        "conv channel segments outside the pixel stride: {c:?}"
+    );
+    if c.mode & MODE_POOL2 != 0 {
+        assert!(
+            c.kw == 1 && 2 * c.ho <= c.hi && 2 * c.wo <= c.wi,
+            "the 2×2 pool reads outside the input: {c:?}"
+        );
+    }
+    assert!(
+        g.k <= g.k_pad && g.k_pad % TK == 0 && g.n <= g.n_pad,
+        "operand {g:?}"
+    );
     let m_total = c.batch * c.ho * c.wo;
     let tn = conv_tn(g.n, m_total);
+    // Column tiles stay inside the padded weight rows (n_pad is a multiple of every TN).
+    assert!(
+        g.n.div_ceil(tn as usize) * tn as usize <= g.n_pad,
+        "operand {g:?}"
+    );
     let m_tiles = m_total.div_ceil(conv_tm(tn) as usize);
     let p = ConvParams {
         m_total: u(m_total),
@@ -338,9 +380,23 @@ pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
         act: c.act as u32,
     };
     let (gy, gz) = split_groups(u(m_tiles));
+    let y_end =
+        c.out_base + (c.batch - 1) * c.out_img_stride + (c.ho * c.wo - 1) * c.ldo + c.co0 + g.n;
     OpMath {
         key: PipeKey::Conv { tn },
         params: bytemuck::bytes_of(&p).to_vec(),
+        // x, w, bias, pre (only read with MODE_PRE: scales then shifts), y.
+        extents: vec![
+            f32s(c.batch * c.hi * c.wi * c.ldi),
+            f32s(g.k_pad * g.n_pad),
+            f32s(g.n),
+            if c.mode & MODE_PRE != 0 {
+                f32s(2 * c.cin_pad)
+            } else {
+                0
+            },
+            f32s(y_end),
+        ],
         groups: [u(g.n.div_ceil(tn as usize)), gy, gz],
     }
 }
@@ -381,48 +437,60 @@ pub fn fc_path(rows: usize) -> FcPath {
     }
 }
 
-/// A fully connected layer: `rows` rows of `x` (stride `ldi`, a multiple of 4) into `y`
-/// (stride `ldo`, from element `out_base`).
-#[allow(clippy::too_many_arguments)]
-pub fn fc_op(
-    g: &GpuGemm,
-    dummy: &wgpu::Buffer,
-    x: &wgpu::Buffer,
+/// The GEMV's maths: `rows` (1..=4) rows of stride `ldi` (a multiple of 4, ≥ k) through
+/// operand `g` into rows of stride `ldo` from element `out_base`.
+pub fn gemv_math(
+    g: GemmDims,
+    rows: usize,
     ldi: usize,
-    y: &wgpu::Buffer,
     ldo: usize,
     out_base: usize,
+    act: Act,
+) -> OpMath {
+    assert!((1..=GEMV_MAX_ROWS).contains(&rows), "GEMV rows {rows}");
+    assert!(ldi.is_multiple_of(4) && ldi >= g.k && g.k_pad >= round_up(g.k, 4));
+    let ct = gemv_ct(g.n);
+    let groups = g.n.div_ceil(4 * ct as usize);
+    assert!(groups * 4 * ct as usize <= g.n_pad, "operand {g:?}");
+    let p = FcParams {
+        rows: u(rows),
+        k4: u(g.k.div_ceil(4)),
+        ldi4: u(ldi / 4),
+        n_out: u(g.n),
+        n_pad4: u(g.n_pad / 4),
+        ldo: u(ldo),
+        out_base: u(out_base),
+        act: act as u32,
+    };
+    OpMath {
+        key: PipeKey::Gemv { ct },
+        params: bytemuck::bytes_of(&p).to_vec(),
+        // x, w, bias, y.
+        extents: vec![
+            f32s((rows - 1) * ldi + 4 * g.k.div_ceil(4)),
+            f32s(g.k_pad * g.n_pad),
+            f32s(g.n),
+            f32s(out_base + (rows - 1) * ldo + g.n),
+        ],
+        groups: [u(groups), 1, 1],
+    }
+}
+
+/// A fully connected layer's maths on `path`: [`gemv_math`], or [`conv_math`] as a 1×1
+/// conv on `rows` 1×1 images (which then binds a dummy `pre`).
+pub fn fc_math(
+    g: GemmDims,
     rows: usize,
+    ldi: usize,
+    ldo: usize,
+    out_base: usize,
     act: Act,
     path: FcPath,
-) -> OpSpec {
-    assert!(ldi.is_multiple_of(4) && ldi >= g.k);
+) -> OpMath {
     match path {
-        FcPath::Gemv => {
-            assert!(rows <= GEMV_MAX_ROWS);
-            let ct = gemv_ct(g.n);
-            let p = FcParams {
-                rows: u(rows),
-                k4: u(g.k.div_ceil(4)),
-                ldi4: u(ldi / 4),
-                n_out: u(g.n),
-                n_pad4: u(g.n_pad / 4),
-                ldo: u(ldo),
-                out_base: u(out_base),
-                act: act as u32,
-            };
-            OpSpec {
-                key: PipeKey::Gemv { ct },
-                params: bytemuck::bytes_of(&p).to_vec(),
-                bufs: vec![x.clone(), g.w.clone(), g.bias.clone(), y.clone()],
-                groups: [u(g.n.div_ceil(4 * ct as usize)), 1, 1],
-            }
-        }
-        FcPath::Gemm => conv_op(
+        FcPath::Gemv => gemv_math(g, rows, ldi, ldo, out_base, act),
+        FcPath::Gemm => conv_math(
             g,
-            dummy,
-            x,
-            y,
             &ConvGeom {
                 batch: rows,
                 hi: 1,
@@ -448,6 +516,92 @@ pub fn fc_op(
     }
 }
 
+/// A fully connected layer: `rows` rows of `x` (stride `ldi`, a multiple of 4) into `y`
+/// (stride `ldo`, from element `out_base`): [`fc_math`] bound to its buffers.
+#[allow(clippy::too_many_arguments)]
+pub fn fc_op(
+    g: &GpuGemm,
+    dummy: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    ldi: usize,
+    y: &wgpu::Buffer,
+    ldo: usize,
+    out_base: usize,
+    rows: usize,
+    act: Act,
+    path: FcPath,
+) -> OpSpec {
+    let m = fc_math(g.dims(), rows, ldi, ldo, out_base, act, path);
+    let (w, b) = (g.w.clone(), g.bias.clone());
+    match path {
+        FcPath::Gemv => m.bind(vec![x.clone(), w, b, y.clone()]),
+        FcPath::Gemm => m.bind(vec![x.clone(), w, b, dummy.clone(), y.clone()]),
+    }
+}
+
+/// Where a 3×3 s2 p1 max pool reads and writes (channels-last, vec4 over channels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PoolGeom {
+    /// Images.
+    pub batch: usize,
+    /// Input rows.
+    pub hi: usize,
+    /// Input columns.
+    pub wi: usize,
+    /// Channels pooled (a multiple of 4).
+    pub c: usize,
+    /// Input pixel stride.
+    pub ldi: usize,
+    /// Output pixel stride.
+    pub ldo: usize,
+    /// First output channel written.
+    pub co0: usize,
+}
+
+/// The max pool's maths: output side `(h − 1)/2 + 1`, one invocation per output vec4.
+pub fn pool_math(g: &PoolGeom) -> OpMath {
+    assert!(
+        g.c > 0
+            && g.c.is_multiple_of(4)
+            && g.ldi.is_multiple_of(4)
+            && g.ldo.is_multiple_of(4)
+            && g.co0.is_multiple_of(4)
+            && g.c <= g.ldi
+            && g.co0 + g.c <= g.ldo
+            && g.batch > 0
+            && g.hi > 0
+            && g.wi > 0,
+        "pool geometry {g:?}"
+    );
+    let (ho, wo) = ((g.hi - 1) / 2 + 1, (g.wi - 1) / 2 + 1);
+    let total = g.batch * ho * wo * g.c / 4;
+    let p = PoolParams {
+        total: u(total),
+        hi: u(g.hi),
+        wi: u(g.wi),
+        ho: u(ho),
+        wo: u(wo),
+        c4: u(g.c / 4),
+        ldi4: u(g.ldi / 4),
+        ldo4: u(g.ldo / 4),
+        co4: u(g.co0 / 4),
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
+    };
+    let groups = u(total.div_ceil(WG as usize)).max(1);
+    let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
+    OpMath {
+        key: PipeKey::MaxPool,
+        params: bytemuck::bytes_of(&p).to_vec(),
+        extents: vec![
+            f32s(g.batch * g.hi * g.wi * g.ldi),
+            f32s((g.batch * ho * wo - 1) * g.ldo + g.co0 + g.c),
+        ],
+        groups: [gx, groups.div_ceil(gx), 1],
+    }
+}
+
 /// Max pool 3×3 s2 p1 of `c` channels (a multiple of 4) into channels `co0..` of `y`.
 #[allow(clippy::too_many_arguments)]
 pub fn max_pool_op(
@@ -461,51 +615,94 @@ pub fn max_pool_op(
     ldo: usize,
     co0: usize,
 ) -> OpSpec {
-    assert!(
-        c.is_multiple_of(4)
-            && ldi.is_multiple_of(4)
-            && ldo.is_multiple_of(4)
-            && co0.is_multiple_of(4)
-    );
-    let (ho, wo) = ((hi - 1) / 2 + 1, (wi - 1) / 2 + 1);
-    let total = batch * ho * wo * c / 4;
-    let p = PoolParams {
-        total: u(total),
-        hi: u(hi),
-        wi: u(wi),
-        ho: u(ho),
-        wo: u(wo),
-        c4: u(c / 4),
-        ldi4: u(ldi / 4),
-        ldo4: u(ldo / 4),
-        co4: u(co0 / 4),
-        _pad0: 0,
-        _pad1: 0,
-        _pad2: 0,
-    };
-    let groups = u(total.div_ceil(WG as usize)).max(1);
-    let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
-    OpSpec {
-        key: PipeKey::MaxPool,
-        params: bytemuck::bytes_of(&p).to_vec(),
-        bufs: vec![x.clone(), y.clone()],
-        groups: [gx, groups.div_ceil(gx), 1],
-    }
+    pool_math(&PoolGeom {
+        batch,
+        hi,
+        wi,
+        c,
+        ldi,
+        ldo,
+        co0,
+    })
+    .bind(vec![x.clone(), y.clone()])
 }
 
-/// Softmax over `rows` rows of `k` values at `base + r·stride` of `v`, in place.
-pub fn softmax_op(v: &wgpu::Buffer, rows: usize, k: usize, base: usize, stride: usize) -> OpSpec {
+/// The softmax's maths: `rows` rows of `k` values at `base + r·stride`, one invocation a
+/// row.
+pub fn softmax_math(rows: usize, k: usize, base: usize, stride: usize) -> OpMath {
+    assert!(
+        rows > 0 && k > 0 && k <= stride,
+        "softmax of {rows} × {k} (stride {stride})"
+    );
     let p = SoftmaxParams {
         rows: u(rows),
         k: u(k),
         base: u(base),
         stride: u(stride),
     };
-    OpSpec {
+    OpMath {
         key: PipeKey::Softmax,
         params: bytemuck::bytes_of(&p).to_vec(),
-        bufs: vec![v.clone()],
-        groups: [u(rows.div_ceil(64)).max(1), 1, 1],
+        extents: vec![f32s(base + (rows - 1) * stride + k)],
+        groups: [u(rows.div_ceil(64)), 1, 1],
+    }
+}
+
+/// Softmax over `rows` rows of `k` values at `base + r·stride` of `v`, in place.
+pub fn softmax_op(v: &wgpu::Buffer, rows: usize, k: usize, base: usize, stride: usize) -> OpSpec {
+    softmax_math(rows, k, base, stride).bind(vec![v.clone()])
+}
+
+/// Where the x_f statistics read and write: `batch` patches of `pixels` pixels at pixel
+/// stride `ld`, channels `0..seg0` then `seg1_off..` (`channels` in all), written at
+/// `out_base` as `batch` rows of `2 · channels` (means, then standard deviations).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StatsGeom {
+    /// Patches.
+    pub batch: usize,
+    /// Pixels per patch.
+    pub pixels: usize,
+    /// Pixel stride of the input.
+    pub ld: usize,
+    /// Channels taken from the start.
+    pub seg0: usize,
+    /// Where the rest start.
+    pub seg1_off: usize,
+    /// Channels of x_f.
+    pub channels: usize,
+    /// First output float.
+    pub out_base: usize,
+}
+
+/// The statistics' maths: one invocation per (patch, channel).
+pub fn stats_math(g: &StatsGeom) -> OpMath {
+    assert!(
+        g.batch > 0
+            && g.pixels > 0
+            && g.channels > 0
+            && g.seg0 <= g.channels
+            && g.seg0 <= g.ld
+            && g.seg1_off + (g.channels - g.seg0) <= g.ld,
+        "statistics geometry {g:?}"
+    );
+    let p = StatsParams {
+        batch: u(g.batch),
+        pixels: u(g.pixels),
+        ld: u(g.ld),
+        seg0: u(g.seg0),
+        seg1_off: u(g.seg1_off),
+        channels: u(g.channels),
+        out_base: u(g.out_base),
+        _pad: 0,
+    };
+    OpMath {
+        key: PipeKey::ChannelStats,
+        params: bytemuck::bytes_of(&p).to_vec(),
+        extents: vec![
+            f32s(g.batch * g.pixels * g.ld),
+            f32s(g.out_base + g.batch * 2 * g.channels),
+        ],
+        groups: [u((g.batch * g.channels).div_ceil(64)), 1, 1],
     }
 }
 
@@ -524,22 +721,16 @@ pub fn channel_stats_op(
     channels: usize,
     out_base: usize,
 ) -> OpSpec {
-    let p = StatsParams {
-        batch: u(batch),
-        pixels: u(pixels),
-        ld: u(ld),
-        seg0: u(seg0),
-        seg1_off: u(seg1_off),
-        channels: u(channels),
-        out_base: u(out_base),
-        _pad: 0,
-    };
-    OpSpec {
-        key: PipeKey::ChannelStats,
-        params: bytemuck::bytes_of(&p).to_vec(),
-        bufs: vec![x.clone(), y.clone()],
-        groups: [u((batch * channels).div_ceil(64)).max(1), 1, 1],
-    }
+    stats_math(&StatsGeom {
+        batch,
+        pixels,
+        ld,
+        seg0,
+        seg1_off,
+        channels,
+        out_base,
+    })
+    .bind(vec![x.clone(), y.clone()])
 }
 
 /// Writes every op's parameters into one uniform buffer (one aligned slot each) and builds
@@ -558,6 +749,18 @@ pub fn build(
             "{:?}: params over MAX_PARAMS",
             op.key
         );
+        // The trusted modules run without bounds checks: a binding smaller than what the
+        // kernel may touch is a host bug, caught here rather than as stray memory accesses.
+        assert_eq!(op.bufs.len(), op.extents.len(), "{:?}: bindings", op.key);
+        for (j, (b, &need)) in op.bufs.iter().zip(&op.extents).enumerate() {
+            assert!(
+                b.size() >= need,
+                "{:?}: binding {} holds {} bytes, the kernel may touch {need}",
+                op.key,
+                j + 1,
+                b.size()
+            );
+        }
         bytes[i * slot..i * slot + op.params.len()].copy_from_slice(&op.params);
     }
     let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
@@ -757,6 +960,190 @@ mod tests {
             let (gy, gz) = (m.groups[1] as usize, m.groups[2] as usize);
             assert!(gy * gz >= m_tiles && gy <= super::super::tiling::MAX_GROUPS_PER_DIM as usize);
         }
+    }
+
+    #[test]
+    fn conv_extents_cover_what_the_kernel_touches() {
+        // The 224 stem at batch 2: x is 2·224²·4 floats, y 2·112²·64, w k_pad·n_pad.
+        let g = GemmDims {
+            k: 196,
+            k_pad: 208,
+            n: 64,
+            n_pad: 128,
+        };
+        let m = conv_math(g, &stem_geom(2));
+        assert_eq!(
+            m.extents,
+            vec![
+                (2 * 224 * 224 * 4 * 4) as u64,
+                (208 * 128 * 4) as u64,
+                64 * 4,
+                0, // no MODE_PRE: `pre` is never read
+                (2 * 112 * 112 * 64 * 4) as u64,
+            ]
+        );
+        // A dense layer's conv2 writing its 32 channels into slice 96.. of a 256-channel
+        // block: the last write is the last pixel's channel 127.
+        let c = ConvGeom {
+            batch: 1,
+            hi: 56,
+            wi: 56,
+            ldi: 128,
+            seg0_len: 128,
+            cin_pad: 128,
+            kw: 3,
+            pad: 1,
+            ho: 56,
+            wo: 56,
+            stride: 1,
+            ldo: 256,
+            co0: 96,
+            out_img_stride: 56 * 56 * 256,
+            mode: MODE_PRE,
+            ..stem_geom(1)
+        };
+        let g = GemmDims {
+            k: 1152,
+            k_pad: 1152,
+            n: 32,
+            n_pad: 128,
+        };
+        let m = conv_math(g, &c);
+        assert_eq!(m.extents[3], 2 * 128 * 4);
+        assert_eq!(m.extents[4], ((56 * 56 - 1) * 256 + 96 + 32) as u64 * 4);
+    }
+
+    #[test]
+    #[should_panic(expected = "segments outside the pixel stride")]
+    fn conv_math_rejects_channels_past_the_pixel_stride() {
+        let g = GemmDims {
+            k: 1152,
+            k_pad: 1152,
+            n: 32,
+            n_pad: 128,
+        };
+        conv_math(
+            g,
+            &ConvGeom {
+                seg0_len: 64,
+                seg1_off: 100, // 100 + (128 − 64) > 128
+                cin_pad: 128,
+                ldi: 128,
+                ..stem_geom(1)
+            },
+        );
+    }
+
+    #[test]
+    fn gemv_and_fc_maths_without_a_device() {
+        // fc2 at batch 3: 1550 → 1550, rows of 1552 floats, written at 0.
+        let g = GemmDims {
+            k: 1550,
+            k_pad: 1552,
+            n: 1550,
+            n_pad: 1664,
+        };
+        let m = gemv_math(g, 3, 1552, 1552, 0, Act::Relu);
+        let ct = gemv_ct(1550);
+        assert_eq!(m.key, PipeKey::Gemv { ct });
+        assert_eq!(m.groups, [1550usize.div_ceil(4 * ct as usize) as u32, 1, 1]);
+        let p: FcParams = bytemuck::pod_read_unaligned(&m.params);
+        assert_eq!((p.rows, p.k4, p.ldi4, p.n_pad4), (3, 388, 388, 416));
+        assert_eq!(
+            m.extents,
+            vec![
+                ((2 * 1552 + 1552) * 4) as u64,
+                (1552 * 1664 * 4) as u64,
+                1550 * 4,
+                ((2 * 1552 + 1550) * 4) as u64,
+            ]
+        );
+        // The same layer at batch 16 is a GEMM: five bindings (a dummy `pre`), one row of
+        // 1×1 "pixels" per patch.
+        let m = fc_math(g, 16, 1552, 1552, 10, Act::Relu, FcPath::Gemm);
+        assert!(matches!(m.key, PipeKey::Conv { .. }));
+        assert_eq!(m.extents.len(), 5);
+        assert_eq!(m.extents[4], ((10 + 15 * 1552 + 1550) * 4) as u64);
+        assert_eq!(fc_path(4), FcPath::Gemv);
+        assert_eq!(fc_path(5), FcPath::Gemm);
+    }
+
+    #[test]
+    #[should_panic(expected = "GEMV rows")]
+    fn gemv_refuses_more_rows_than_its_accumulators() {
+        let g = GemmDims {
+            k: 8,
+            k_pad: 16,
+            n: 8,
+            n_pad: 128,
+        };
+        gemv_math(g, 5, 8, 8, 0, Act::None);
+    }
+
+    #[test]
+    fn pool_softmax_and_stats_maths_without_a_device() {
+        // The 224 stem's pool: 112² × 64 channels into slice 0.. of block 1 (256 channels).
+        let m = pool_math(&PoolGeom {
+            batch: 2,
+            hi: 112,
+            wi: 112,
+            c: 64,
+            ldi: 64,
+            ldo: 256,
+            co0: 0,
+        });
+        let p: PoolParams = bytemuck::pod_read_unaligned(&m.params);
+        assert_eq!((p.ho, p.wo, p.c4, p.ldo4), (56, 56, 16, 64));
+        assert_eq!(p.total as usize, 2 * 56 * 56 * 16);
+        assert!((m.groups[0] * m.groups[1]) as usize * WG as usize >= p.total as usize);
+        assert_eq!(m.extents[0], (2 * 112 * 112 * 64 * 4) as u64);
+        assert_eq!(m.extents[1], ((2 * 56 * 56 - 1) * 256 + 64) as u64 * 4);
+        // Odd sides round up: 7 → 4.
+        let m = pool_math(&PoolGeom {
+            batch: 1,
+            hi: 7,
+            wi: 5,
+            c: 4,
+            ldi: 4,
+            ldo: 4,
+            co0: 0,
+        });
+        let p: PoolParams = bytemuck::pod_read_unaligned(&m.params);
+        assert_eq!((p.ho, p.wo), (4, 3));
+
+        let m = softmax_math(130, 5, 1552 * 130, 5);
+        assert_eq!(m.groups, [3, 1, 1]);
+        assert_eq!(m.extents, vec![((1552 * 130 + 129 * 5 + 5) * 4) as u64]);
+
+        // x_f at 224: 28² pixels of the 512-channel block 2, channels 0..128 and 480..512.
+        let m = stats_math(&StatsGeom {
+            batch: 3,
+            pixels: 784,
+            ld: 512,
+            seg0: 128,
+            seg1_off: 480,
+            channels: 160,
+            out_base: 100,
+        });
+        assert_eq!(m.groups, [(3 * 160usize).div_ceil(64) as u32, 1, 1]);
+        assert_eq!(
+            m.extents,
+            vec![(3 * 784 * 512 * 4) as u64, ((100 + 3 * 320) * 4) as u64]
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "statistics geometry")]
+    fn stats_refuse_channels_past_the_pixel_stride() {
+        stats_math(&StatsGeom {
+            batch: 1,
+            pixels: 4,
+            ld: 500,
+            seg0: 128,
+            seg1_off: 480,
+            channels: 160,
+            out_base: 0,
+        });
     }
 
     #[test]

@@ -40,4 +40,5 @@ pub mod tiling;
 
 pub use context::GpuContext;
 pub use failure::{FailureKind, GpuFailure};
-pub use net::{GpuNet, PassStats};
+pub use net::{GpuNet, GpuNetOptions, PassStats};
+pub use pipelines::ShaderChecks;

@@ -16,7 +16,7 @@ use super::context::GpuContext;
 use super::failure::{read_mapped, scoped, staging, GpuFailure};
 use super::kernels::*;
 use super::pack::*;
-use super::pipelines::Pipelines;
+use super::pipelines::{Pipelines, ShaderChecks};
 use super::tiling::{chunks, max_chunk, round_up};
 use crate::cpu::Outputs;
 use crate::model::config::*;
@@ -219,10 +219,26 @@ fn dense_geom(n: usize, side: usize, ldi: usize, cin: usize) -> ConvGeom {
     }
 }
 
+/// How a [`GpuNet`] is built (the defaults come from the environment).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GpuNetOptions {
+    /// How the shader modules are compiled; `None`: [`ShaderChecks::from_env`].
+    pub checks: Option<ShaderChecks>,
+}
+
 impl GpuNet {
     /// Packs and uploads the weights, compiles the pipelines. An error when a weight
     /// buffer exceeds the adapter's binding limit (say, fc1 at a very large input size).
     pub fn new(ctx: Arc<GpuContext>, f: &Folded) -> Result<GpuNet, GpuFailure> {
+        GpuNet::with_options(ctx, f, GpuNetOptions::default())
+    }
+
+    /// As [`GpuNet::new`], with `opts`.
+    pub fn with_options(
+        ctx: Arc<GpuContext>,
+        f: &Folded,
+        opts: GpuNetOptions,
+    ) -> Result<GpuNet, GpuFailure> {
         let s = f.shapes;
         let net = scoped(&ctx, || {
             let (d, q) = (&ctx.device, &ctx.queue);
@@ -252,7 +268,7 @@ impl GpuNet {
             );
             let net = GpuNet {
                 shapes: s,
-                pipes: Pipelines::default(),
+                pipes: Pipelines::new(opts.checks.unwrap_or_else(ShaderChecks::from_env)),
                 dummy: upload(d, q, "dummy", &[0.0; 4]),
                 stem: GpuGemm::new(d, q, "stem", &pack_conv(&f.stem)),
                 block1: dense(&f.block1, "block1"),
@@ -304,6 +320,11 @@ impl GpuNet {
     /// The device context.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// How the network's shader modules were compiled.
+    pub fn shader_checks(&self) -> ShaderChecks {
+        self.pipes.checks()
     }
 
     /// Patches per pass (from the binding limits; see [`GpuNet::set_max_chunk`]).

@@ -126,15 +126,122 @@ impl PipeKey {
     }
 }
 
+/// How shader modules are compiled.
+///
+/// - `Trusted` (the default): wgpu's runtime checks off
+///   ([`wgpu::ShaderRuntimeChecks::unchecked`]: no bounds-check clamps around array
+///   accesses, no loop-bounding counters, no guards on integer division) and workgroup
+///   memory not zero-initialised, for every kernel [`PipeKey::trusted`] vouches for. Where a
+///   driver does not unroll them, the clamps turn register arrays into local memory and the
+///   zeroing costs each workgroup a 16 KiB store from one lane (Metal, DX12).
+/// - `Checked`: wgpu's defaults (every check on, workgroup memory zeroed), as a WebGPU
+///   implementation must do for untrusted code. `RSNET_GPU_CHECKED_SHADERS=1` selects it,
+///   to measure what the checks cost or to rule them out when chasing a wrong answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShaderChecks {
+    /// Runtime checks off where the index maths is proven in bounds.
+    Trusted,
+    /// wgpu's checked modules for every kernel.
+    Checked,
+}
+
+impl ShaderChecks {
+    /// `Checked` when `RSNET_GPU_CHECKED_SHADERS=1`, else `Trusted`.
+    pub fn from_env() -> ShaderChecks {
+        match std::env::var("RSNET_GPU_CHECKED_SHADERS").as_deref() {
+            Ok("1") => ShaderChecks::Checked,
+            _ => ShaderChecks::Trusted,
+        }
+    }
+
+    /// "trusted" or "checked", as the benchmarks print it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ShaderChecks::Trusted => "trusted",
+            ShaderChecks::Checked => "checked",
+        }
+    }
+}
+
+impl PipeKey {
+    /// Whether this kernel's modules may be compiled without runtime checks: every index it
+    /// forms is proven in bounds of its bindings (given the extents the host checks before
+    /// binding: [`super::kernels::OpSpec::extents`], asserted in
+    /// [`super::kernels::build`]), every loop ends, every integer divisor is non-zero (the
+    /// dispatch maths asserts it), and every workgroup array element is written before any
+    /// invocation reads it (so zero-initialising workgroup memory changes nothing).
+    pub fn trusted(self) -> bool {
+        match self {
+            // conv.wgsl. Workgroup memory: the A loop stores all TK·TM floats of As
+            // (s < 4·TM, four k each) and the B loop all TK·NT vec4s of Bs before the first
+            // barrier of every k step; reads (kk·TM + ty + i·MT < TK·TM, kk·NT + tx < TK·NT)
+            // stay inside what was written, and TK·TM ≤ 2048, TK·NT ≤ 512 for every TN
+            // (tiling tests). acc[i] has constant bounds. Global: A loads return 0 unless
+            // m < m_total and k < k_total, and (without the pool) only read pixels with
+            // 0 ≤ iy < hi, 0 ≤ ix < wi; channel segments lie inside the pixel stride and
+            // the pool reads 2·ho ≤ hi rows (asserted by `conv_math`); B reads rows < k_pad
+            // and column tiles < n_pad (n_pad is a multiple of every TN); epilogue writes
+            // only m < m_total, n < n_out. Divisors cin4, hw_out, wo, kw ≥ 1 (asserted).
+            PipeKey::Conv { .. } => true,
+            // fc.wgsl. `red` ([ROWS][WG]) is written for all ROWS·WG entries before the
+            // first barrier; the tree reads lid + s·CT < WG for ks < s. Weights: rows
+            // 4·kq + 3 < 4·k4 ≤ k_pad, columns col4 < groups·CT ≤ n_pad/4. x: rows < p.rows
+            // ≤ 4 (asserted), kq < k4 ≤ ldi/4. Writes n < n_out of rows < p.rows.
+            PipeKey::Gemv { .. } => true,
+            // pool.wgsl: no workgroup memory; taps are clamped to [0, hi) × [0, wi); the
+            // channel c < c4 ≤ ldi/4 and co4 + c4 ≤ ldo/4 (asserted); c4, wo, ho ≥ 1.
+            PipeKey::MaxPool => true,
+            // softmax.wgsl: one row per invocation, r < rows, j < k; the host checks the
+            // buffer holds base + (rows − 1)·stride + k floats.
+            PipeKey::Softmax => true,
+            // stats.wgsl: i < batch·channels before the division by channels; x_f's two
+            // channel segments lie inside the pixel stride (asserted); q < pixels.
+            PipeKey::ChannelStats => true,
+            // mppi_rollout.wgsl: no workgroup memory; k < K, t < T over buffers sized 2·T·K
+            // and 2·T; map reads only inside map_w × map_h (the packed map holds every
+            // cell); cell ≤ 255 into the 512-entry table. No integer division.
+            PipeKey::MppiRollout => true,
+            // mppi_weights.wgsl: s_min / s_idx / s_sum are written by all 256 invocations
+            // before each reduction's first barrier; k < K; the best index is clamped below
+            // K. Loops step by WG up to K ≤ 2^24 (no wrap).
+            PipeKey::MppiWeights => true,
+            // mppi_update.wgsl: s_acc is written by all invocations before the barrier; the
+            // dispatch is exactly 2·T workgroups (row < 2T); best < K; T ≥ 1 (validated).
+            PipeKey::MppiUpdate => true,
+        }
+    }
+}
+
 /// Pipelines built on first use and kept for the device's lifetime. Build them inside
 /// [`super::failure::scoped`]: a shader that does not compile is then a classified error.
-#[derive(Default)]
 pub struct Pipelines {
     cache: HashMap<PipeKey, wgpu::ComputePipeline>,
     overrides: HashMap<PipeKey, String>,
+    checks: ShaderChecks,
+}
+
+impl Default for Pipelines {
+    /// A cache compiling as [`ShaderChecks::from_env`] says.
+    fn default() -> Self {
+        Pipelines::new(ShaderChecks::from_env())
+    }
 }
 
 impl Pipelines {
+    /// An empty cache compiling with `checks`.
+    pub fn new(checks: ShaderChecks) -> Pipelines {
+        Pipelines {
+            cache: HashMap::new(),
+            overrides: HashMap::new(),
+            checks,
+        }
+    }
+
+    /// How this cache compiles its modules.
+    pub fn checks(&self) -> ShaderChecks {
+        self.checks
+    }
+
     /// Test hook: `key` is compiled from `wgsl` instead of its shader (to inject a failing
     /// pipeline and check that it is an error, never a result).
     #[doc(hidden)]
@@ -146,17 +253,34 @@ impl Pipelines {
     /// The pipeline for `key`, compiled on first request.
     pub fn get(&mut self, device: &wgpu::Device, key: PipeKey) -> &wgpu::ComputePipeline {
         let src = self.overrides.get(&key).cloned();
+        // An overridden source (the test hook) is foreign code: always checked.
+        let trusted = self.checks == ShaderChecks::Trusted && src.is_none() && key.trusted();
         self.cache.entry(key).or_insert_with(|| {
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            let desc = wgpu::ShaderModuleDescriptor {
                 label: Some(key.entry()),
                 source: wgpu::ShaderSource::Wgsl(src.unwrap_or_else(|| key.source()).into()),
-            });
+            };
+            let module = if trusted {
+                // SAFETY: `PipeKey::trusted` states, per kernel, why every access is in
+                // bounds, every loop ends and every divisor is non-zero, given the binding
+                // extents `kernels::build` asserts and the dispatch maths' own asserts.
+                unsafe {
+                    device
+                        .create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked())
+                }
+            } else {
+                device.create_shader_module(desc)
+            };
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(key.entry()),
                 layout: None,
                 module: &module,
                 entry_point: Some(key.entry()),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[],
+                    // Every workgroup array is written before it is read (`PipeKey::trusted`).
+                    zero_initialize_workgroup_memory: !trusted,
+                },
                 cache: None,
             })
         })

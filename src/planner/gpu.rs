@@ -88,25 +88,49 @@ fn too_big(what: String) -> Error {
     Error::Gpu(GpuFailure::new(FailureKind::Unavailable, what))
 }
 
-/// The three kernels of a cycle over `b`: pipeline, buffers (bindings 1..) and workgroups.
-fn ops(b: &Buffers, cfg: &PlannerConfig) -> Vec<OpSpec> {
+/// The three kernels of a cycle over `b` for a map of `map_bytes` packed bytes: pipeline,
+/// buffers (bindings 1..), the bytes each kernel may touch of them, and workgroups.
+fn ops(b: &Buffers, cfg: &PlannerConfig, map_bytes: u64) -> Vec<OpSpec> {
     let params = vec![0u8; std::mem::size_of::<GpuParams>()];
-    let op = |key, bufs: &[&wgpu::Buffer], groups: u32| OpSpec {
+    let op = |key, bufs: &[(&wgpu::Buffer, u64)], groups: u32| OpSpec {
         key,
         params: params.clone(),
-        bufs: bufs.iter().map(|&x| x.clone()).collect(),
+        bufs: bufs.iter().map(|&(x, _)| x.clone()).collect(),
+        extents: bufs.iter().map(|&(_, e)| e).collect(),
         groups: [groups, 1, 1],
     };
+    let (k, t) = (cfg.samples as u64, cfg.horizon as u64);
+    let (nominal, actions, per_k) = (t * 2 * 4, k * t * 2 * 4, k * 4);
     vec![
         op(
             PipeKey::MppiRollout,
-            &[&b.nominal, &b.map, &b.lut, &b.actions, &b.costs],
+            &[
+                (&b.nominal, nominal),
+                (&b.map, map_bytes),
+                (&b.lut, 512 * 4),
+                (&b.actions, actions),
+                (&b.costs, per_k),
+            ],
             (cfg.samples as u32).div_ceil(ROLLOUT_WG),
         ),
-        op(PipeKey::MppiWeights, &[&b.costs, &b.weights, &b.stats], 1),
+        op(
+            PipeKey::MppiWeights,
+            &[
+                (&b.costs, per_k),
+                (&b.weights, per_k),
+                (&b.stats, STATS_BYTES),
+            ],
+            1,
+        ),
         op(
             PipeKey::MppiUpdate,
-            &[&b.actions, &b.weights, &b.stats, &b.nominal, &b.out],
+            &[
+                (&b.actions, actions),
+                (&b.weights, per_k),
+                (&b.stats, STATS_BYTES),
+                (&b.nominal, nominal),
+                (&b.out, 4 * t * 4),
+            ],
             2 * cfg.horizon as u32,
         ),
     ]
@@ -171,8 +195,12 @@ impl GpuPlanner {
             for key in PipeKey::MPPI {
                 pipes.get(dev, key);
             }
-            let (uniforms, dispatches) =
-                kernels::build(dev, &ctx.queue, &mut pipes, ops(&bufs, &cfg));
+            let (uniforms, dispatches) = kernels::build(
+                dev,
+                &ctx.queue,
+                &mut pipes,
+                ops(&bufs, &cfg, packed.len() as u64),
+            );
             ctx.queue
                 .write_buffer(&bufs.lut, 0, bytemuck::cast_slice(&cfg.cell_cost_table()));
             ctx.queue.write_buffer(&bufs.map, 0, &packed);
@@ -302,7 +330,7 @@ impl Planner for GpuPlanner {
                     &ctx.device,
                     &ctx.queue,
                     &mut self.pipes,
-                    ops(&self.bufs, &self.cfg),
+                    ops(&self.bufs, &self.cfg, bytes.len() as u64),
                 );
                 self.uniforms = u;
                 self.dispatches = d;
@@ -373,7 +401,7 @@ pub fn weights_and_update(
             horizon,
             ..PlannerConfig::default()
         };
-        let mut specs = ops(&bufs, &cfg);
+        let mut specs = ops(&bufs, &cfg, 16);
         specs.remove(0);
         for s in &mut specs {
             s.params = bytemuck::bytes_of(&p).to_vec();
