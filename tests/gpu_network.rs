@@ -149,6 +149,72 @@ fn trusted_and_checked_shaders_both_match_the_cpu() {
 }
 
 #[test]
+fn a_memory_budget_splits_the_batch_and_changes_no_output() {
+    // A budget of the weights plus 2.5 patches' buffers: 2 patches a pass, so batch 5 runs
+    // as 2 + 2 + 1 (the last on the same plan), and equals the one-pass run and the CPU.
+    let Some(ctx) = common::gpu() else { return };
+    let p = Params::seeded(31, 64, HEADS).unwrap();
+    let f = Folded::new(&p);
+    let x = input(5, 64, 8);
+    let mut whole = GpuNet::with_options(
+        ctx.clone(),
+        &f,
+        GpuNetOptions {
+            memory_budget: Some(u64::MAX),
+            ..GpuNetOptions::default()
+        },
+    )
+    .unwrap();
+    let one = whole.forward(&x, 5).unwrap();
+    assert_eq!(whole.last_stats().passes, 1);
+    let b = whole.pass_bytes();
+    eprintln!("64² pass: {b:?}");
+    let budget = b.fixed + 5 * b.total_per_patch / 2;
+    let mut small = GpuNet::with_options(
+        ctx.clone(),
+        &f,
+        GpuNetOptions {
+            memory_budget: Some(budget),
+            ..GpuNetOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(small.max_chunk(), 2, "budget {budget}");
+    let split = small.forward(&x, 5).unwrap();
+    assert_eq!(small.last_stats().passes, 3);
+    // The GEMV path (2 rows a pass) against the GEMM path (5 rows): float rounding only.
+    let (e, m) = max_err(&split.spectrum, &one.spectrum);
+    eprintln!("budget-capped vs one pass: spectrum max err {e:.3e} of {m:.4}");
+    assert!(e <= 1e-5 * m, "{e}");
+    let (e, _) = max_err(
+        split.terrain_probs.as_ref().unwrap(),
+        one.terrain_probs.as_ref().unwrap(),
+    );
+    assert!(e <= 1e-5, "{e}");
+    assert_eq!(
+        split.xf_stats, one.xf_stats,
+        "the backbone does not depend on the chunk"
+    );
+    let c = CpuNet::new(&f).forward(&mut Workspace::default(), &x, 5, None);
+    compare("budget-capped", &split, &c);
+
+    // Less than the weights and one patch: a typed error naming the budget, not a crash.
+    let err = GpuNet::with_options(
+        ctx,
+        &f,
+        GpuNetOptions {
+            memory_budget: Some(b.fixed + b.total_per_patch - 1),
+            ..GpuNetOptions::default()
+        },
+    )
+    .err()
+    .expect("the budget cannot hold one patch");
+    eprintln!("too small a budget: {err}");
+    assert_eq!(err.kind, rsnet::gpu::FailureKind::OutOfMemory);
+    assert!(err.to_string().contains("budget"), "{err}");
+}
+
+#[test]
 fn pytorch_golden_at_64_on_gpu() {
     let Some(ctx) = common::gpu() else { return };
     let bytes = std::fs::read(concat!(

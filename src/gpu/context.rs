@@ -35,6 +35,10 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// The optional features that were enabled (timestamp queries, f16).
     pub features: wgpu::Features,
+    /// Device memory the network may use for its weights and one pass, when bounded
+    /// ([`super::tiling::default_budget`]: `RSNET_GPU_MEMORY_MB`, or half the host's
+    /// available memory on an adapter that shares it); it caps the patches per pass.
+    pub memory_budget: Option<u64>,
     /// Set by the device-lost callback.
     lost: Arc<AtomicBool>,
     /// Set when a wait ran past the timeout: the device is not trusted again.
@@ -62,7 +66,18 @@ impl GpuContext {
         .map_err(|e| unavailable(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use the CPU backend")))?;
         let info = adapter.get_info();
         let offered = adapter.limits();
-        check_limits(&offered, &info)?;
+        kernel_fit(&offered).map_err(|short| {
+            Error::Gpu(GpuFailure::short_limit(
+                format!("adapter {} offers {short}", info.name),
+                short,
+            ))
+        })?;
+        let memory_budget = super::tiling::default_budget(
+            info.device_type,
+            std::env::var("RSNET_GPU_MEMORY_MB").ok().as_deref(),
+            super::tiling::host_available_bytes(),
+        )
+        .map_err(unavailable)?;
         let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
         let features = adapter.features() & wanted;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -103,6 +118,7 @@ impl GpuContext {
             info,
             limits: offered,
             features,
+            memory_budget,
             lost,
             hung: AtomicBool::new(false),
             timeout_ms: AtomicU64::new(
@@ -265,47 +281,110 @@ impl ContextCache {
     }
 }
 
-fn check_limits(l: &wgpu::Limits, info: &wgpu::AdapterInfo) -> Result<()> {
-    let short = |what: &str, have: u64, need: u64| {
-        unavailable(format!(
-            "adapter {} offers {what} = {have}, the kernels need at least {need}",
-            info.name
-        ))
-    };
-    if l.max_storage_buffer_binding_size < MIN_STORAGE_BINDING {
-        return Err(short(
+/// A device limit below what the kernels need: which one, what the adapter offers and what
+/// is needed (the typed part of the [`FailureKind::Unavailable`] error an adapter like that
+/// gets, never a crash or a wrong answer).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShortLimit {
+    /// The `wgpu::Limits` field.
+    pub limit: &'static str,
+    /// What the adapter offers.
+    pub have: u64,
+    /// What the kernels need.
+    pub need: u64,
+}
+
+impl std::fmt::Display for ShortLimit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} = {}, the kernels need at least {}",
+            self.limit, self.have, self.need
+        )
+    }
+}
+
+/// Whether the kernels run within `l`: the first limit that is short, if any. The
+/// kernels have one shape (256-invocation workgroups; the conv tiles and the GEMV reduction
+/// each hold 16 KiB of workgroup memory), so an adapter below that — a board offering
+/// 128 invocations or 8 KiB — is told which limit is short rather than given kernels that
+/// do not compile or run wrong.
+pub fn kernel_fit(l: &wgpu::Limits) -> std::result::Result<(), ShortLimit> {
+    let checks = [
+        (
             "max_storage_buffer_binding_size",
             l.max_storage_buffer_binding_size,
             MIN_STORAGE_BINDING,
-        ));
-    }
-    if l.max_compute_workgroup_storage_size < MIN_WORKGROUP_STORAGE {
-        return Err(short(
+        ),
+        (
             "max_compute_workgroup_storage_size",
             l.max_compute_workgroup_storage_size as u64,
             MIN_WORKGROUP_STORAGE as u64,
-        ));
-    }
-    if l.max_storage_buffers_per_shader_stage < MIN_STORAGE_BUFFERS_PER_STAGE {
-        return Err(short(
+        ),
+        (
             "max_storage_buffers_per_shader_stage",
             l.max_storage_buffers_per_shader_stage as u64,
             MIN_STORAGE_BUFFERS_PER_STAGE as u64,
-        ));
-    }
-    if l.max_compute_invocations_per_workgroup < MIN_INVOCATIONS_PER_WORKGROUP {
-        return Err(short(
+        ),
+        (
             "max_compute_invocations_per_workgroup",
             l.max_compute_invocations_per_workgroup as u64,
             MIN_INVOCATIONS_PER_WORKGROUP as u64,
-        ));
+        ),
+        (
+            "max_compute_workgroup_size_x",
+            l.max_compute_workgroup_size_x as u64,
+            MIN_INVOCATIONS_PER_WORKGROUP as u64,
+        ),
+    ];
+    match checks.into_iter().find(|&(_, have, need)| have < need) {
+        Some((limit, have, need)) => Err(ShortLimit { limit, have, need }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kernel_fit_names_the_limit_that_is_short() {
+        // WebGPU's defaults (what a Raspberry Pi 5's V3D offers for compute: 16 KiB of
+        // workgroup memory, 256 invocations) are enough.
+        assert_eq!(kernel_fit(&wgpu::Limits::default()), Ok(()));
+        let small = |f: fn(&mut wgpu::Limits)| {
+            let mut l = wgpu::Limits::default();
+            f(&mut l);
+            kernel_fit(&l).unwrap_err()
+        };
+        let s = small(|l| l.max_compute_invocations_per_workgroup = 128);
+        assert_eq!(
+            (s.limit, s.have, s.need),
+            ("max_compute_invocations_per_workgroup", 128, 256)
+        );
+        let s = small(|l| l.max_compute_workgroup_storage_size = 8 << 10);
+        assert_eq!(
+            (s.limit, s.have, s.need),
+            ("max_compute_workgroup_storage_size", 8192, 16384)
+        );
+        let s = small(|l| l.max_compute_workgroup_size_x = 128);
+        assert_eq!(s.limit, "max_compute_workgroup_size_x");
+        let s = small(|l| l.max_storage_buffer_binding_size = 1 << 20);
+        assert_eq!(s.limit, "max_storage_buffer_binding_size");
+        // WebGL2-class limits (no compute at all) are refused on the first short limit.
+        assert!(kernel_fit(&wgpu::Limits::downlevel_webgl2_defaults()).is_err());
+        // The error an adapter like that gets: Unavailable, with the limit attached.
+        let s = small(|l| l.max_compute_invocations_per_workgroup = 128);
+        let e = GpuFailure::short_limit(format!("adapter test offers {s}"), s);
+        assert_eq!(e.kind, FailureKind::Unavailable);
+        assert_eq!(e.short_limit, Some(s));
+        assert!(
+            e.to_string().contains(
+                "max_compute_invocations_per_workgroup = 128, the kernels need at least 256"
+            ),
+            "{e}"
+        );
+    }
 
     #[test]
     fn a_lost_context_is_reopened_and_a_failed_open_is_remembered() {

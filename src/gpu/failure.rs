@@ -29,6 +29,8 @@ pub struct GpuFailure {
     pub kind: FailureKind,
     /// What wgpu or the driver said.
     pub msg: String,
+    /// For an adapter whose limits are below the kernels' needs: which limit.
+    pub short_limit: Option<super::context::ShortLimit>,
 }
 
 impl fmt::Display for GpuFailure {
@@ -58,6 +60,16 @@ impl GpuFailure {
         GpuFailure {
             kind,
             msg: msg.into(),
+            short_limit: None,
+        }
+    }
+
+    /// [`FailureKind::Unavailable`] for an adapter whose `short` limit is below the kernels'
+    /// needs.
+    pub fn short_limit(msg: impl Into<String>, short: super::context::ShortLimit) -> GpuFailure {
+        GpuFailure {
+            short_limit: Some(short),
+            ..GpuFailure::new(FailureKind::Unavailable, msg)
         }
     }
 

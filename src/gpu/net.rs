@@ -13,11 +13,11 @@
 //! = 43, plus 3 per head and 1 softmax for the terrain head (50 with both heads).
 
 use super::context::GpuContext;
-use super::failure::{read_mapped, scoped, staging, GpuFailure};
+use super::failure::{read_mapped, scoped, staging, FailureKind, GpuFailure};
 use super::kernels::*;
 use super::pack::*;
 use super::pipelines::{Pipelines, ShaderChecks};
-use super::tiling::{chunks, max_chunk, round_up};
+use super::tiling::{balanced_chunk, chunk_size, chunks, round_up, ChunkLimits, PassBytes};
 use crate::cpu::Outputs;
 use crate::model::config::*;
 use crate::model::fold::Folded;
@@ -160,6 +160,20 @@ impl PatchFloats {
         }
     }
 
+    /// Floats per patch of every buffer of a pass, the readback staging of the outputs
+    /// included (what the memory budget counts).
+    pub fn total(&self) -> usize {
+        self.input
+            + self.scratch
+            + self.block1
+            + self.block2
+            + self.reduce1
+            + self.features
+            + self.fc1
+            + self.heads
+            + 2 * self.outputs
+    }
+
     /// The largest buffer's floats per patch (what the binding limit caps).
     pub fn largest(&self) -> usize {
         [
@@ -224,6 +238,11 @@ fn dense_geom(n: usize, side: usize, ldi: usize, cin: usize) -> ConvGeom {
 pub struct GpuNetOptions {
     /// How the shader modules are compiled; `None`: [`ShaderChecks::from_env`].
     pub checks: Option<ShaderChecks>,
+    /// Device memory (bytes) the network may use for its weights and one pass; the patches
+    /// per pass are capped so both fit. `None`: the context's
+    /// ([`GpuContext::memory_budget`]: `RSNET_GPU_MEMORY_MB`, or half the host's available
+    /// memory on an adapter that shares it).
+    pub memory_budget: Option<u64>,
 }
 
 impl GpuNet {
@@ -257,15 +276,6 @@ impl GpuNet {
             let head = |h: &crate::model::params::Head| {
                 [0, 1, 2].map(|i| GpuGemm::new(d, q, "head", &pack_linear(&h.layers[i])))
             };
-            let lim = &ctx.limits;
-            let chunk = max_chunk(
-                PatchFloats::new(&s, f.terrain.as_ref().map_or(0, |h| h.outputs())).largest()
-                    as u64
-                    * 4,
-                lim.max_storage_buffer_binding_size,
-                lim.max_buffer_size,
-                CHUNK_CAP,
-            );
             let net = GpuNet {
                 shapes: s,
                 pipes: Pipelines::new(opts.checks.unwrap_or_else(ShaderChecks::from_env)),
@@ -287,19 +297,36 @@ impl GpuNet {
                 terrain: f.terrain.as_ref().map(head),
                 friction: f.friction.as_ref().map(head),
                 plans: HashMap::new(),
-                chunk: chunk.as_ref().map_or(1, |c| *c),
+                chunk: 1,
                 last: PassStats::default(),
                 host_in: Vec::new(),
                 ctx: ctx.clone(),
             };
-            (net, chunk)
+            net
         })?;
-        let (mut net, chunk) = net;
-        chunk.map_err(|m| GpuFailure::new(super::failure::FailureKind::Other, m))?;
+        let mut net = net;
+        let lim = &ctx.limits;
+        let bytes = net.pass_bytes();
+        net.chunk = chunk_size(
+            bytes,
+            ChunkLimits {
+                max_binding: lim.max_storage_buffer_binding_size,
+                max_buffer: lim.max_buffer_size,
+                budget: opts.memory_budget.or(ctx.memory_budget),
+                cap: CHUNK_CAP,
+            },
+        )
+        .map_err(|e| {
+            let kind = match e {
+                super::tiling::ChunkError::Budget { .. } => FailureKind::OutOfMemory,
+                super::tiling::ChunkError::Binding { .. } => FailureKind::Unavailable,
+            };
+            GpuFailure::new(kind, format!("on {}: {e}", ctx.info.name))
+        })?;
         let binding = ctx.limits.max_storage_buffer_binding_size;
         if net.fc1.bytes() > binding {
             return Err(GpuFailure::new(
-                super::failure::FailureKind::Other,
+                FailureKind::Other,
                 format!(
                     "fc1's weights are {} MiB; adapter {} binds at most {} MiB per buffer",
                     net.fc1.bytes() >> 20,
@@ -327,9 +354,47 @@ impl GpuNet {
         self.pipes.checks()
     }
 
-    /// Patches per pass (from the binding limits; see [`GpuNet::set_max_chunk`]).
+    /// Patches per pass (from the binding limits and the memory budget; see
+    /// [`GpuNet::set_max_chunk`]).
     pub fn max_chunk(&self) -> usize {
         self.chunk
+    }
+
+    /// What a pass needs on the device: the largest buffer and all buffers per patch, and
+    /// the resident weights (with the parameter blocks of the most ops a pass records).
+    pub fn pass_bytes(&self) -> PassBytes {
+        let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
+        let pp = PatchFloats::new(&self.shapes, kt);
+        let gemm = |g: &GpuGemm| g.w.size() + g.bias.size();
+        let dense = |l: &GpuDense| l.pre.size() + gemm(&l.conv1) + gemm(&l.conv2);
+        let heads = |h: &Option<[GpuGemm; 3]>| h.as_ref().map_or(0, |h| h.iter().map(gemm).sum());
+        let weights = [
+            &self.stem,
+            &self.trans,
+            &self.reduce1,
+            &self.reduce2,
+            &self.fc1,
+            &self.fc2,
+        ]
+        .into_iter()
+        .map(gemm)
+        .sum::<u64>()
+            + self
+                .block1
+                .iter()
+                .chain(&self.block2)
+                .map(dense)
+                .sum::<u64>()
+            + self.trans_pre.size()
+            + heads(&self.terrain)
+            + heads(&self.friction);
+        // 64 parameter slots of 256 bytes (a pass records 51 dispatches) and the timestamps.
+        let params = 64 * 256 + 64;
+        PassBytes {
+            largest_per_patch: pp.largest() as u64 * 4,
+            total_per_patch: pp.total() as u64 * 4,
+            fixed: weights + params,
+        }
     }
 
     /// Lowers the patches per pass (tests use it to exercise chunking at small sizes).
@@ -356,8 +421,11 @@ impl GpuNet {
             xf_stats: Vec::with_capacity(batch * XF_STATS),
         };
         let mut stats = PassStats::default();
-        for (start, n) in chunks(batch, self.chunk) {
-            let (o, ms, d) = self.run_chunk(&input[start * img..(start + n) * img], n)?;
+        // Equal chunks (the last one shorter by less than the number of chunks runs on the
+        // same plan, its spare rows unread): one plan, one set of buffers, per batch size.
+        let m = balanced_chunk(batch, self.chunk);
+        for (start, n) in chunks(batch, m) {
+            let (o, ms, d) = self.run_chunk(&input[start * img..(start + n) * img], n, m)?;
             out.spectrum.extend_from_slice(&o.spectrum);
             out.xf_stats.extend_from_slice(&o.xf_stats);
             if let (Some(a), Some(b)) = (out.terrain_probs.as_mut(), o.terrain_probs) {
@@ -374,11 +442,15 @@ impl GpuNet {
         Ok(out)
     }
 
+    /// Runs `n` patches on the plan for `m ≥ n` (rows past `n` compute stale inputs and are
+    /// not read).
     fn run_chunk(
         &mut self,
         x: &[f32],
         n: usize,
+        m: usize,
     ) -> Result<(Outputs, Option<f64>, usize), GpuFailure> {
+        debug_assert!(n <= m);
         let s = self.shapes;
         let ctx = self.ctx.clone();
         // NCHW → channels-last with the 3 channels padded to 4 (vec4 loads in the stem).
@@ -396,14 +468,8 @@ impl GpuNet {
             }
         }
         let (out_floats, ts_at) = scoped(&ctx, || {
-            if !self.plans.contains_key(&n) {
-                if self.plans.len() >= 4 {
-                    self.plans.clear();
-                }
-                let plan = self.plan(n);
-                self.plans.insert(n, plan);
-            }
-            let plan = &self.plans[&n];
+            self.ensure_plan(m);
+            let plan = &self.plans[&m];
             ctx.queue
                 .write_buffer(&plan.input, 0, bytemuck::cast_slice(&nhwc));
             self.host_in = std::mem::take(&mut nhwc);
@@ -438,7 +504,7 @@ impl GpuNet {
             ctx.queue.submit([enc.finish()]);
             (plan.out_floats, ts_at)
         })?;
-        let plan = &self.plans[&n];
+        let plan = &self.plans[&m];
         let total = ts_at.map_or((out_floats * 4) as u64, |a| a + 16);
         let bytes = read_mapped(&ctx, &plan.staging, total)?;
         let vals: &[f32] = bytemuck::cast_slice(&bytes[..out_floats * 4]);
@@ -451,7 +517,11 @@ impl GpuNet {
             spectrum.extend_from_slice(&vals[r * BANDS_LD..][..BANDS]);
         }
         let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
-        let at = OutputLayout { n, k_terrain: kt };
+        // The plan's layout (m rows); the first n rows of each region are this chunk's.
+        let at = OutputLayout {
+            n: m,
+            k_terrain: kt,
+        };
         let (tb, fb, sb) = (at.terrain(), at.friction(), at.stats());
         let out = Outputs {
             batch: n,
@@ -757,13 +827,25 @@ impl GpuNet {
         }
     }
 
+    /// Builds the plan for passes of `n` patches unless it is cached. Cached plans hold
+    /// at most [`GpuNet::max_chunk`] patches' buffers together (a chunked batch keeps its
+    /// full chunk and its remainder only when both fit), so the memory budget holds.
+    fn ensure_plan(&mut self, n: usize) {
+        if self.plans.contains_key(&n) {
+            return;
+        }
+        let held: usize = self.plans.keys().sum();
+        if held + n > self.chunk || self.plans.len() >= 4 {
+            self.plans.clear();
+        }
+        let plan = self.plan(n);
+        self.plans.insert(n, plan);
+    }
+
     /// How many dispatches one pass of `batch` patches records (building its plan if needed).
     pub fn dispatches_for(&mut self, batch: usize) -> usize {
-        let n = batch.min(self.chunk);
-        if !self.plans.contains_key(&n) {
-            let p = self.plan(n);
-            self.plans.insert(n, p);
-        }
+        let n = balanced_chunk(batch, self.chunk);
+        self.ensure_plan(n);
         debug_assert_eq!(self.plans[&n].batch, n);
         self.plans[&n].dispatches.len()
     }

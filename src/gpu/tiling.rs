@@ -1,4 +1,6 @@
-//! Tile and chunk choices, as plain functions on plain numbers (unit-tested without a device).
+//! Tile and chunk choices, as plain functions on plain numbers (unit-tested without a device):
+//! the kernels' tile shapes, and how many patches one pass holds within the adapter's
+//! binding limits and the memory budget ([`chunk_size`], [`default_budget`]).
 //!
 //! The kernels' fixed shapes: the implicit-GEMM conv (`shaders/conv.wgsl`) runs 256
 //! invocations, each accumulating 4 × 4 outputs, so a tile of `TN` output channels holds
@@ -68,23 +70,142 @@ pub fn split_groups(groups: u32) -> (u32, u32) {
     (y, g.div_ceil(y))
 }
 
-/// How many patches one forward pass may hold: the largest per-patch buffer times the
-/// chunk must fit both the binding limit and the buffer-size limit, and the chunk is at
-/// most `cap`. An error when even one patch does not fit (the message says which limit).
-pub fn max_chunk(
-    per_patch_bytes: u64,
-    max_binding: u64,
-    max_buffer: u64,
-    cap: usize,
-) -> Result<usize, String> {
-    let limit = max_binding.min(max_buffer);
-    if per_patch_bytes > limit {
-        return Err(format!(
-            "one patch needs a {per_patch_bytes}-byte buffer; the adapter binds at most {limit} bytes \
-             (max_storage_buffer_binding_size {max_binding}, max_buffer_size {max_buffer})"
-        ));
+/// What one pass of patches needs on the device, in bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PassBytes {
+    /// The largest single buffer per patch (what the binding and buffer-size limits cap).
+    pub largest_per_patch: u64,
+    /// Every buffer of a pass per patch (activations, outputs, the readback staging).
+    pub total_per_patch: u64,
+    /// What does not grow with the chunk: the resident weights and parameter blocks.
+    pub fixed: u64,
+}
+
+/// What bounds the patches of one pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChunkLimits {
+    /// The adapter's `max_storage_buffer_binding_size`.
+    pub max_binding: u64,
+    /// The adapter's `max_buffer_size`.
+    pub max_buffer: u64,
+    /// Device memory the network may use (weights + one pass), if bounded.
+    pub budget: Option<u64>,
+    /// The most patches a pass holds whatever the rest allows.
+    pub cap: usize,
+}
+
+/// Why not even one patch fits a pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChunkError {
+    /// One patch's largest buffer exceeds what the adapter binds.
+    Binding {
+        /// Bytes of that buffer.
+        per_patch: u64,
+        /// `max_storage_buffer_binding_size`.
+        max_binding: u64,
+        /// `max_buffer_size`.
+        max_buffer: u64,
+    },
+    /// The weights and one patch's buffers exceed the memory budget.
+    Budget {
+        /// Weights + one patch.
+        needed: u64,
+        /// The budget.
+        budget: u64,
+    },
+}
+
+impl std::fmt::Display for ChunkError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            ChunkError::Binding {
+                per_patch,
+                max_binding,
+                max_buffer,
+            } => write!(
+                f,
+                "one patch needs a {per_patch}-byte buffer; the adapter binds at most {} bytes \
+                 (max_storage_buffer_binding_size {max_binding}, max_buffer_size {max_buffer})",
+                max_binding.min(max_buffer)
+            ),
+            ChunkError::Budget { needed, budget } => write!(
+                f,
+                "the weights and one patch need {} MiB of GPU memory, more than the budget of \
+                 {} MiB (RSNET_GPU_MEMORY_MB or the library's memory_budget)",
+                needed.div_ceil(1 << 20),
+                budget >> 20
+            ),
+        }
     }
-    Ok(((limit / per_patch_bytes.max(1)) as usize).clamp(1, cap.max(1)))
+}
+
+/// Patches per pass: the most whose largest buffer fits the binding limits, whose buffers
+/// plus the weights fit the memory budget, and at most `cap` (at least 1, else an error
+/// naming what is short).
+pub fn chunk_size(b: PassBytes, l: ChunkLimits) -> Result<usize, ChunkError> {
+    let bind = l.max_binding.min(l.max_buffer);
+    if b.largest_per_patch > bind {
+        return Err(ChunkError::Binding {
+            per_patch: b.largest_per_patch,
+            max_binding: l.max_binding,
+            max_buffer: l.max_buffer,
+        });
+    }
+    let mut n = (bind / b.largest_per_patch.max(1)).min(l.cap.max(1) as u64);
+    if let Some(budget) = l.budget {
+        let needed = b.fixed + b.total_per_patch;
+        if needed > budget {
+            return Err(ChunkError::Budget { needed, budget });
+        }
+        n = n.min((budget - b.fixed) / b.total_per_patch.max(1));
+    }
+    Ok(n.max(1) as usize)
+}
+
+/// The default memory budget of an adapter: `RSNET_GPU_MEMORY_MB` when set (`env`);
+/// otherwise, for an adapter that shares the host's memory (integrated GPUs such as a
+/// Raspberry Pi's V3D or a Jetson's, and CPU drivers), half of what the host has available
+/// (`host_available`, from /proc/meminfo), so a pass cannot push the board into the OS's
+/// out-of-memory killer; a discrete card's memory size is not exposed by wgpu, so there only
+/// the binding limits and the chunk cap bound a pass (set the variable on small cards).
+pub fn default_budget(
+    device_type: wgpu::DeviceType,
+    env: Option<&str>,
+    host_available: Option<u64>,
+) -> Result<Option<u64>, String> {
+    if let Some(v) = env {
+        return match v.trim().parse::<u64>() {
+            Ok(mb) if mb > 0 => Ok(Some(mb << 20)),
+            _ => Err(format!(
+                "RSNET_GPU_MEMORY_MB={v:?} is not a positive whole number of MiB"
+            )),
+        };
+    }
+    let shared = matches!(
+        device_type,
+        wgpu::DeviceType::IntegratedGpu | wgpu::DeviceType::Cpu
+    );
+    Ok(if shared {
+        host_available.map(|b| b / 2)
+    } else {
+        None
+    })
+}
+
+/// The host's available memory (`MemAvailable` of /proc/meminfo; None elsewhere).
+pub fn host_available_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// The patches of each pass when `batch` patches run at most `chunk` a pass: as equal as
+/// can be (`⌈batch / ⌈batch / chunk⌉⌉`), so one plan serves every pass of the batch (the
+/// last pass, shorter by less than the number of passes, runs on it too).
+pub fn balanced_chunk(batch: usize, chunk: usize) -> usize {
+    let passes = batch.div_ceil(chunk.max(1)).max(1);
+    batch.div_ceil(passes).max(1)
 }
 
 /// The chunks `batch` patches run in, at most `chunk` each: `(start, len)` pairs.
@@ -149,19 +270,108 @@ mod tests {
         assert!(y * z >= 200_000 && y <= MAX_GROUPS_PER_DIM);
     }
 
+    fn bytes_224() -> PassBytes {
+        // 224²: block 1 is the largest buffer (56·56·256 floats); about 9 MB a patch in all.
+        PassBytes {
+            largest_per_patch: 56 * 56 * 256 * 4,
+            total_per_patch: 9_000_000,
+            fixed: 28 << 20,
+        }
+    }
+
     #[test]
     fn chunks_respect_binding_limits() {
-        // 224²: block 1 is 56·56·256·4 bytes a patch; lavapipe binds 128 MiB.
-        let per = 56 * 56 * 256 * 4;
-        assert_eq!(max_chunk(per, 128 << 20, u64::MAX, 64).unwrap(), 41);
-        assert_eq!(max_chunk(per, 4 << 30, 4 << 30, 64).unwrap(), 64);
-        assert_eq!(max_chunk(per, 1 << 30, 256 << 20, 1000).unwrap(), 83);
-        assert!(max_chunk(per, 1 << 20, u64::MAX, 64)
-            .unwrap_err()
-            .contains("max_storage_buffer_binding_size"));
+        let lim = |max_binding, max_buffer, cap| ChunkLimits {
+            max_binding,
+            max_buffer,
+            budget: None,
+            cap,
+        };
+        // lavapipe binds 128 MiB: 41 patches of block 1.
+        assert_eq!(
+            chunk_size(bytes_224(), lim(128 << 20, u64::MAX, 64)),
+            Ok(41)
+        );
+        assert_eq!(chunk_size(bytes_224(), lim(4 << 30, 4 << 30, 64)), Ok(64));
+        assert_eq!(
+            chunk_size(bytes_224(), lim(1 << 30, 256 << 20, 1000)),
+            Ok(83)
+        );
+        let e = chunk_size(bytes_224(), lim(1 << 20, u64::MAX, 64)).unwrap_err();
+        assert!(matches!(e, ChunkError::Binding { .. }));
+        assert!(e.to_string().contains("max_storage_buffer_binding_size"));
         assert_eq!(chunks(5, 2), vec![(0, 2), (2, 2), (4, 1)]);
         assert_eq!(chunks(3, 64), vec![(0, 3)]);
         assert_eq!(chunks(64, 41), vec![(0, 41), (41, 23)]);
+    }
+
+    #[test]
+    fn balanced_chunks_need_one_plan() {
+        // 64 at 41 a pass: two passes of 32, not 41 + 23.
+        assert_eq!(balanced_chunk(64, 41), 32);
+        assert_eq!(balanced_chunk(100, 41), 34);
+        assert_eq!(chunks(100, 34), vec![(0, 34), (34, 34), (68, 32)]);
+        assert_eq!(balanced_chunk(5, 2), 2);
+        assert_eq!(balanced_chunk(16, 128), 16);
+        assert_eq!(balanced_chunk(1, 1), 1);
+        for batch in 1..300 {
+            for chunk in 1..70 {
+                let m = balanced_chunk(batch, chunk);
+                assert!(m <= chunk && m >= 1);
+                // As few passes as `chunk` allows, and the last one not empty.
+                assert_eq!(batch.div_ceil(m), batch.div_ceil(chunk));
+            }
+        }
+    }
+
+    #[test]
+    fn a_memory_budget_caps_the_chunk() {
+        let b = bytes_224();
+        let lim = |budget| ChunkLimits {
+            max_binding: 4 << 30,
+            max_buffer: 4 << 30,
+            budget,
+            cap: 128,
+        };
+        // A 4 GiB board: (4 GiB − 28 MiB) / 9 MB = 474 → the cap of 128.
+        assert_eq!(chunk_size(b, lim(Some(4 << 30))), Ok(128));
+        // 512 MiB: (512 − 28) MiB / 9 MB = 56 patches, whose buffers and the weights fit.
+        let n = chunk_size(b, lim(Some(512 << 20))).unwrap();
+        assert_eq!(n, ((512u64 << 20) - b.fixed) as usize / 9_000_000);
+        assert!(b.fixed + n as u64 * b.total_per_patch <= 512 << 20);
+        assert!(b.fixed + (n as u64 + 1) * b.total_per_patch > 512 << 20);
+        // Exactly the weights and one patch: 1; a byte less: an error naming the budget.
+        let one = b.fixed + b.total_per_patch;
+        assert_eq!(chunk_size(b, lim(Some(one))), Ok(1));
+        let e = chunk_size(b, lim(Some(one - 1))).unwrap_err();
+        assert_eq!(
+            e,
+            ChunkError::Budget {
+                needed: one,
+                budget: one - 1
+            }
+        );
+        assert!(e.to_string().contains("budget"), "{e}");
+    }
+
+    #[test]
+    fn the_default_budget_follows_the_adapter_and_the_environment() {
+        use wgpu::DeviceType::*;
+        let avail = Some(8u64 << 30);
+        assert_eq!(
+            default_budget(IntegratedGpu, None, avail),
+            Ok(Some(4 << 30))
+        );
+        assert_eq!(default_budget(Cpu, None, avail), Ok(Some(4 << 30)));
+        assert_eq!(default_budget(DiscreteGpu, None, avail), Ok(None));
+        assert_eq!(default_budget(IntegratedGpu, None, None), Ok(None));
+        assert_eq!(
+            default_budget(DiscreteGpu, Some("300"), avail),
+            Ok(Some(300 << 20))
+        );
+        assert!(default_budget(DiscreteGpu, Some("0"), avail).is_err());
+        let e = default_budget(DiscreteGpu, Some("lots"), avail).unwrap_err();
+        assert!(e.contains("RSNET_GPU_MEMORY_MB"), "{e}");
     }
 
     #[test]
