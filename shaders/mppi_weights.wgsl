@@ -12,13 +12,19 @@ var<workgroup> s_min: array<f32, 256>;
 var<workgroup> s_idx: array<u32, 256>;
 var<workgroup> s_sum: array<f32, 256>;
 
+// Whether c is a number below +max: decided on its bits, because a compiler in fast-math
+// mode (Metal's default) may assume no NaN and fold `c < m` for a NaN c either way.
+fn below_max(c: f32) -> bool {
+    return (bitcast<u32>(c) & 0x7fffffffu) < 0x7f7fffffu;
+}
+
 @compute @workgroup_size(256)
 fn mppi_weights(@builtin(local_invocation_index) li: u32) {
     var m = 3.4028235e38;
     var mi = 0xffffffffu;
     for (var k = li; k < P.samples; k = k + WG) {
         let c = costs[k];
-        if (c < m) {
+        if (below_max(c) && c < m) {
             m = c;
             mi = k;
         }

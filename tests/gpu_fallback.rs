@@ -112,7 +112,17 @@ fn device_lost_mid_run_falls_back_under_auto_and_errors_under_gpu() {
     for (a, b) in after.raw.spectrum.iter().zip(&before.raw.spectrum) {
         assert!((a - b).abs() <= 1e-3 * m);
     }
-    assert_eq!(after.terrain_class(0), before.terrain_class(0));
+    // The same label where the top two classes are further apart than rounding (and fast
+    // math) can move them: the probabilities agree to 1e-3 (docs/gpu.md).
+    let p = before.terrain_probs(0).unwrap();
+    let mut sorted = p.to_vec();
+    sorted.sort_by(|a, b| b.total_cmp(a));
+    if sorted[0] - sorted[1] > 2e-3 {
+        assert_eq!(after.terrain_class(0), before.terrain_class(0));
+    }
+    for (a, b) in after.terrain_probs(0).unwrap().iter().zip(p) {
+        assert!((a - b).abs() <= 1e-3, "{a} vs {b}");
+    }
 }
 
 #[test]

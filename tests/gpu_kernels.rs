@@ -1,6 +1,12 @@
 //! Each GPU kernel against a plain CPU reference on random shapes, including odd sizes,
 //! channel counts that need padding, and sizes that do not divide the tiles (TM 32/64/128,
 //! TN 32/64/128, TK 16, GEMV column groups).
+//!
+//! Tolerance: |gpu − cpu| ≤ 1e-5 × max|ref| + 1e-6 per element (docs/gpu.md, "Tolerances
+//! and fast math"). The inputs are finite and the longest reduction is 1550 terms: a
+//! fast-math driver's approximate exp (GELU, softmax) and division are a few ulp, and a
+//! reassociated sum moves by ~√k·ε ≈ 2.4e-6 of its terms' size for k = 1550 (the
+//! worst-case k·ε bound is not what rounding does on random data), inside 1e-5.
 
 mod common;
 

@@ -1,6 +1,15 @@
 //! The whole network, GPU against the CPU path (the oracle): spectrum max abs error
 //! ≤ 1e-3 × max|ref| and the same terrain labels, at 64² for batches 1, 3 and 16 (with both
 //! heads), at 224² for batch 1, with the pass chunked, and from weights files in f16 and f32.
+//!
+//! Tolerances (docs/gpu.md, "Tolerances and fast math"): spectrum and x_f statistics
+//! ≤ 1e-3 × max|ref|, terrain probabilities ≤ 1e-3 absolute, friction ≤ 1e-3 × max|ref|.
+//! lavapipe lands near 1e-6 relative; the margin is for drivers that reassociate sums or
+//! approximate exp and division (Metal's fast math, wgpu's default there): a few ulp per
+//! operation, some 1e-5 relative over a 1152-long reduction at worst. Labels are compared
+//! only where the CPU's top-two margin exceeds twice the probability tolerance: a closer
+//! pair may swap under any rounding, and where the margin is wider the probability bound
+//! already forbids a swap — so the check is exact where it is meaningful.
 
 mod common;
 
@@ -34,11 +43,22 @@ fn max_err(got: &[f32], want: &[f32]) -> (f32, f32) {
     (e, m)
 }
 
-fn labels(o: &Outputs) -> Vec<usize> {
+/// The terrain probabilities' tolerance (absolute).
+const PROB_TOL: f32 = 1e-3;
+
+/// Each patch's label and the margin between its two most probable classes.
+fn labels(o: &Outputs) -> Vec<(usize, f32)> {
     let p = o.terrain_probs.as_ref().unwrap();
     let k = p.len() / o.batch;
     p.chunks(k)
-        .map(|r| (0..k).max_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap())
+        .map(|r| {
+            let best = (0..k).max_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap();
+            let second = (0..k)
+                .filter(|&j| j != best)
+                .map(|j| r[j])
+                .fold(f32::NEG_INFINITY, f32::max);
+            (best, r[best] - second)
+        })
         .collect()
 }
 
@@ -65,8 +85,29 @@ fn compare(what: &str, gpu: &Outputs, cpu: &Outputs) {
     if let (Some(g), Some(c)) = (&gpu.terrain_probs, &cpu.terrain_probs) {
         let (e, _) = max_err(g, c);
         eprintln!("{what}: terrain probs max err {e:.3e}");
-        assert!(e <= 1e-3, "{what}: terrain probabilities differ by {e}");
-        assert_eq!(labels(gpu), labels(cpu), "{what}: labels differ");
+        assert!(e <= PROB_TOL, "{what}: terrain probabilities differ by {e}");
+        let (lg, lc) = (labels(gpu), labels(cpu));
+        let mut compared = 0;
+        for (i, (&(g, _), &(c, margin))) in lg.iter().zip(&lc).enumerate() {
+            if margin > 2.0 * PROB_TOL {
+                assert_eq!(
+                    g, c,
+                    "{what}: patch {i}: label {g} vs {c} (margin {margin})"
+                );
+                compared += 1;
+            }
+        }
+        eprintln!(
+            "{what}: {compared}/{} labels compared (top-2 margin > {})",
+            lg.len(),
+            2.0 * PROB_TOL
+        );
+        // Seeded heads give well-separated classes: a check that compared nothing is a
+        // broken check.
+        assert!(
+            compared * 2 >= lg.len(),
+            "{what}: only {compared} labels had a margin"
+        );
     }
     if let (Some(g), Some(c)) = (&gpu.friction, &cpu.friction) {
         let (e, m) = max_err(g, c);

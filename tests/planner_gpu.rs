@@ -1,4 +1,14 @@
 //! GPU planner against the CPU planner (same seed, same noise): on lavapipe in CI.
+//!
+//! Tolerances (docs/gpu.md, "Tolerances and fast math"): rollout costs within 1e-4
+//! relative per sample on a map without cell edges (all of them) and on terrain (99 % of
+//! them: a step that lands on the other side of a cell edge by one rounding takes that
+//! cell's whole cost), the minimum cost within 1e-4, controls within 1e-3 absolute, the
+//! named cost terms within 4 ulp of their Rust twins. The rollout's only approximable
+//! operations are one division (ln_poly) and sqrt, a few ulp under Metal's fast math, so
+//! the noise — and everything after it — moves by ~1e-6 relative, 100× inside these. No
+//! assert depends on which of two near-equal samples is the best one (the best index is
+//! checked only on costs with a clear minimum), and the all-NaN case is decided on bits.
 mod common;
 
 use rsnet::planner::gridworld::{self as gw, run_episode};
@@ -400,9 +410,13 @@ fn probe_costs() {{
         PipeKey::MppiRollout.source()
     );
     let got = run_probe(&ctx, &probe, &p, &table, 3 + 512);
-    // Equal up to one rounding (a driver may fuse a multiply-add).
+    // Equal up to a few roundings: a driver may fuse a multiply-add, and in fast-math mode
+    // (Metal) reassociate a three-factor product; 4 ulp (f32 ε = 1.19e-7) covers both.
     let same = |g: f32, w: f32, what: &str| {
-        assert!((g - w).abs() <= 2e-7 * w.abs(), "{what}: wgsl {g} rust {w}");
+        assert!(
+            (g - w).abs() <= 4.0 * f32::EPSILON * w.abs(),
+            "{what}: wgsl {g} rust {w}"
+        );
     };
     same(
         got[0],
