@@ -126,10 +126,13 @@ fn conv_gemm(@builtin(local_invocation_index) lid: u32,
     let m0 = tile_m * TM;
     let tx = lid % NT;
     let ty = lid / NT;
-    var acc: array<vec4<f32>, 4>;
-    for (var i = 0u; i < 4u; i++) {
-        acc[i] = vec4<f32>(0.0);
-    }
+    // The 4 x 4 register tile as four named vectors, not an indexed local array: FXC (DX12
+    // without DXC) miscompiles dynamically indexed local arrays in loops with barriers, and
+    // a driver that does not unroll would keep such an array in local memory.
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
     for (var step = 0u; step < p.k_steps; step++) {
         let k0 = step * TK;
         // A: TM pixels x TK k as TM * 4 vec4 slots; stored transposed [k][m].
@@ -151,25 +154,37 @@ fn conv_gemm(@builtin(local_invocation_index) lid: u32,
         workgroupBarrier();
         for (var kk = 0u; kk < TK; kk++) {
             let b = Bs[kk * NT + tx];
-            for (var i = 0u; i < 4u; i++) {
-                acc[i] = fma(vec4<f32>(As[kk * TM + ty + i * MT]), b, acc[i]);
-            }
+            let a = kk * TM + ty;
+            acc0 = fma(vec4<f32>(As[a]), b, acc0);
+            acc1 = fma(vec4<f32>(As[a + MT]), b, acc1);
+            acc2 = fma(vec4<f32>(As[a + 2u * MT]), b, acc2);
+            acc3 = fma(vec4<f32>(As[a + 3u * MT]), b, acc3);
         }
         workgroupBarrier();
     }
     let n0 = tile_n * TN + tx * 4u;
-    for (var i = 0u; i < 4u; i++) {
-        let m = m0 + ty + i * MT;
-        if (m < p.m_total) {
-            let img = m / p.hw_out;
-            let r = m % p.hw_out;
-            let o = p.out_base + img * p.out_img_stride + r * p.ldo + p.co0;
-            for (var j = 0u; j < 4u; j++) {
-                let n = n0 + j;
-                if (n < p.n_out) {
-                    y[o + n] = apply_act(acc[i][j] + bias[n], p.act);
-                }
-            }
-        }
+    store_row(m0 + ty, n0, acc0);
+    store_row(m0 + ty + MT, n0, acc1);
+    store_row(m0 + ty + 2u * MT, n0, acc2);
+    store_row(m0 + ty + 3u * MT, n0, acc3);
+}
+
+// One output pixel's four channels n0..n0+3 (bias, activation), those that exist.
+fn store_row(m: u32, n0: u32, v: vec4<f32>) {
+    if (m >= p.m_total) {
+        return;
+    }
+    let img = m / p.hw_out;
+    let r = m % p.hw_out;
+    let o = p.out_base + img * p.out_img_stride + r * p.ldo + p.co0;
+    store_one(o, n0, v.x);
+    store_one(o, n0 + 1u, v.y);
+    store_one(o, n0 + 2u, v.z);
+    store_one(o, n0 + 3u, v.w);
+}
+
+fn store_one(o: u32, n: u32, v: f32) {
+    if (n < p.n_out) {
+        y[o + n] = apply_act(v + bias[n], p.act);
     }
 }

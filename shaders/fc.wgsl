@@ -31,33 +31,50 @@ struct FcParams {
 
 var<workgroup> red: array<vec4<f32>, 1024>;   // [ROWS][WG]
 
+// acc + xv.x * w0 + xv.y * w1 + xv.z * w2 + xv.w * w3, in that order.
+fn row_fma(xv: vec4<f32>, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>,
+           acc: vec4<f32>) -> vec4<f32> {
+    var a = fma(vec4<f32>(xv.x), w0, acc);
+    a = fma(vec4<f32>(xv.y), w1, a);
+    a = fma(vec4<f32>(xv.z), w2, a);
+    return fma(vec4<f32>(xv.w), w3, a);
+}
+
 @compute @workgroup_size(256)
 fn fc_gemv(@builtin(local_invocation_index) lid: u32,
            @builtin(workgroup_id) wid: vec3<u32>) {
     let ct = lid % CT;
     let ks = lid / CT;
     let col4 = wid.x * CT + ct;
-    var acc: array<vec4<f32>, 4>;
-    for (var r = 0u; r < ROWS; r++) {
-        acc[r] = vec4<f32>(0.0);
-    }
+    // One accumulator per row as named vectors (not an array indexed by the runtime row
+    // count: FXC miscompiles such arrays in loops with barriers, and a driver that does not
+    // unroll keeps them in local memory). Rows past p.rows stay zero; the branches are
+    // uniform (p is the uniform block).
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
     for (var kq = ks; kq < p.k4; kq += KS) {
         let base = 4u * kq * p.n_pad4 + col4;
         let w0 = w[base];
         let w1 = w[base + p.n_pad4];
         let w2 = w[base + 2u * p.n_pad4];
         let w3 = w[base + 3u * p.n_pad4];
-        for (var r = 0u; r < p.rows; r++) {
-            let xv = x[r * p.ldi4 + kq];
-            acc[r] = fma(vec4<f32>(xv.x), w0, acc[r]);
-            acc[r] = fma(vec4<f32>(xv.y), w1, acc[r]);
-            acc[r] = fma(vec4<f32>(xv.z), w2, acc[r]);
-            acc[r] = fma(vec4<f32>(xv.w), w3, acc[r]);
+        acc0 = row_fma(x[kq], w0, w1, w2, w3, acc0);
+        if (p.rows > 1u) {
+            acc1 = row_fma(x[p.ldi4 + kq], w0, w1, w2, w3, acc1);
+        }
+        if (p.rows > 2u) {
+            acc2 = row_fma(x[2u * p.ldi4 + kq], w0, w1, w2, w3, acc2);
+        }
+        if (p.rows > 3u) {
+            acc3 = row_fma(x[3u * p.ldi4 + kq], w0, w1, w2, w3, acc3);
         }
     }
-    for (var r = 0u; r < ROWS; r++) {
-        red[r * WG + lid] = acc[r];
-    }
+    red[lid] = acc0;
+    red[WG + lid] = acc1;
+    red[2u * WG + lid] = acc2;
+    red[3u * WG + lid] = acc3;
     workgroupBarrier();
     for (var s = KS / 2u; s > 0u; s = s / 2u) {
         if (ks < s) {

@@ -176,7 +176,7 @@ impl PipeKey {
             // (s < 4·TM, four k each) and the B loop all TK·NT vec4s of Bs before the first
             // barrier of every k step; reads (kk·TM + ty + i·MT < TK·TM, kk·NT + tx < TK·NT)
             // stay inside what was written, and TK·TM ≤ 2048, TK·NT ≤ 512 for every TN
-            // (tiling tests). acc[i] has constant bounds. Global: A loads return 0 unless
+            // (tiling tests). The accumulators are named vectors, not an array. Global: A loads return 0 unless
             // m < m_total and k < k_total, and (without the pool) only read pixels with
             // 0 ≤ iy < hi, 0 ≤ ix < wi; channel segments lie inside the pixel stride and
             // the pool reads 2·ho ≤ hi rows (asserted by `conv_math`); B reads rows < k_pad
