@@ -258,11 +258,7 @@ fn a_memory_budget_splits_the_batch_and_changes_no_output() {
 #[test]
 fn pytorch_golden_at_64_on_gpu() {
     let Some(ctx) = common::gpu() else { return };
-    let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/golden_64.safetensors"
-    ))
-    .unwrap();
+    let bytes = common::golden_bytes("golden_64.safetensors");
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let t = |n: &str| bytemuck::pod_collect_to_vec::<u8, f32>(st.tensor(n).unwrap().data());
     let p = Params::seeded(1234, 64, HEADS).unwrap();

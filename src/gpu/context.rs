@@ -52,18 +52,45 @@ pub struct GpuContext {
 }
 
 impl GpuContext {
-    /// Opens the most capable adapter (high-performance preference) on any backend.
+    /// Opens the most capable adapter (high-performance preference) on any backend, or the
+    /// first whose name contains `WGPU_ADAPTER_NAME` (case-insensitive) when that is set.
     /// Returns [`Error::Gpu`] when there is none or it lacks what the kernels need.
     pub fn new() -> Result<Self> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|e| unavailable(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use the CPU backend")))?;
+        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+            Ok(want) if !want.is_empty() => {
+                // By hand: wgpu::util::initialize_adapter_from_env panics when none matches.
+                let all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+                let needle = want.to_lowercase();
+                let found: Vec<String> = all
+                    .iter()
+                    .map(|a| {
+                        let i = a.get_info();
+                        format!("{} ({:?})", i.name, i.backend)
+                    })
+                    .collect();
+                all.into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| {
+                        unavailable(format!(
+                            "WGPU_ADAPTER_NAME={want:?} matches no adapter (found: {})",
+                            if found.is_empty() {
+                                "none".into()
+                            } else {
+                                found.join(", ")
+                            }
+                        ))
+                    })?
+            }
+            _ => pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            }))
+            .map_err(|e| unavailable(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use the CPU backend")))?,
+        };
         let info = adapter.get_info();
         let offered = adapter.limits();
         kernel_fit(&offered).map_err(|short| {
@@ -168,11 +195,16 @@ impl GpuContext {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
 
-    /// A one-line description: adapter name, backend, driver.
+    /// A one-line description: adapter name, device type, backend, driver (the device type
+    /// says `Cpu` for a software adapter, which the device check looks for).
     pub fn describe(&self) -> String {
         format!(
-            "{} ({:?}, {} {})",
-            self.info.name, self.info.backend, self.info.driver, self.info.driver_info
+            "{} ({:?}, {:?}, {} {})",
+            self.info.name,
+            self.info.device_type,
+            self.info.backend,
+            self.info.driver,
+            self.info.driver_info
         )
     }
 

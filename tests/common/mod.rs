@@ -22,9 +22,13 @@ pub fn gpu() -> Option<Arc<GpuContext>> {
     }
 }
 
-/// A file under tests/data.
+/// A file under tests/data: of the source tree `CARGO_MANIFEST_DIR` names at run time (cargo
+/// sets it; a prebuilt test binary run elsewhere, as scripts/gpu_check.sh does, is given
+/// it), else of the tree the binary was built from.
 pub fn data(name: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
         .join("tests/data")
         .join(name)
 }
