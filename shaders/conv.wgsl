@@ -66,8 +66,10 @@ struct ConvParams {
 @group(0) @binding(4) var<storage, read> pre: array<vec4<f32>>;   // [scale: cin4][shift: cin4]
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
 
-var<workgroup> As: array<f32, 2048>;          // [TK][TM], TK * TM = 16 * 128 at most
-var<workgroup> Bs: array<vec4<f32>, 512>;     // [TK][NT], TK * NT = 16 * 32 at most
+// Sized to the pipeline's tile (TN 64: 4 + 4 KiB; TN 32 or 128: 8 + 2 or 2 + 8 KiB), not to
+// the largest one: less workgroup memory, more workgroups resident per core.
+var<workgroup> As: array<f32, TK * TM>;       // [TK][TM]
+var<workgroup> Bs: array<vec4<f32>, TK * NT>; // [TK][NT]
 
 fn pre_act(v: vec4<f32>, c4: u32) -> vec4<f32> {
     return max(v * pre[c4] + pre[p.cin4 + c4], vec4<f32>(0.0));

@@ -19,7 +19,7 @@ fn unavailable(msg: String) -> Error {
 
 /// Limits below which the kernels cannot run (checked against the adapter).
 const MIN_STORAGE_BINDING: u64 = 16 << 20;
-const MIN_WORKGROUP_STORAGE: u32 = 16 << 10;
+pub(crate) const MIN_WORKGROUP_STORAGE: u32 = 16 << 10;
 const MIN_STORAGE_BUFFERS_PER_STAGE: u32 = 8;
 const MIN_INVOCATIONS_PER_WORKGROUP: u32 = 256;
 
@@ -337,8 +337,8 @@ impl std::fmt::Display for ShortLimit {
 }
 
 /// Whether the kernels run within `l`: the first limit that is short, if any. The
-/// kernels have one shape (256-invocation workgroups; the conv tiles and the GEMV reduction
-/// each hold 16 KiB of workgroup memory), so an adapter below that — a board offering
+/// kernels have one shape (256-invocation workgroups; the GEMV reduction holds 16 KiB of
+/// workgroup memory, the conv tiles 8–10 KiB), so an adapter below that — a board offering
 /// 128 invocations or 8 KiB — is told which limit is short rather than given kernels that
 /// do not compile or run wrong.
 pub fn kernel_fit(l: &wgpu::Limits) -> std::result::Result<(), ShortLimit> {

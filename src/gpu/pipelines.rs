@@ -175,8 +175,7 @@ impl PipeKey {
             // conv.wgsl. Workgroup memory: the A loop stores all TK·TM floats of As
             // (s < 4·TM, four k each) and the B loop all TK·NT vec4s of Bs before the first
             // barrier of every k step; reads (kk·TM + ty + i·MT < TK·TM, kk·NT + tx < TK·NT)
-            // stay inside what was written, and TK·TM ≤ 2048, TK·NT ≤ 512 for every TN
-            // (tiling tests). The accumulators are named vectors, not an array. Global: A loads return 0 unless
+            // stay inside what was written, and the arrays are declared TK·TM and TK·NT long. The accumulators are named vectors, not an array. Global: A loads return 0 unless
             // m < m_total and k < k_total, and (without the pool) only read pixels with
             // 0 ≤ iy < hi, 0 ≤ ix < wi; channel segments lie inside the pixel stride and
             // the pool reads 2·ho ≤ hi rows (asserted by `conv_math`); B reads rows < k_pad
@@ -391,6 +390,32 @@ mod tests {
                 "host struct {name} is bound by no shader"
             );
         }
+    }
+
+    /// Workgroup memory each pipeline declares, from the module itself: within what
+    /// `context::kernel_fit` requires of an adapter, and the conv tiles sized to their TN.
+    #[test]
+    fn workgroup_memory_fits_what_the_adapter_check_requires() {
+        let bytes = |key: PipeKey| -> u32 {
+            let m = validate(&format!("{key:?}"), &key.source());
+            m.global_variables
+                .iter()
+                .filter(|(_, v)| v.space == naga::AddressSpace::WorkGroup)
+                .map(|(_, v)| m.types[v.ty].inner.size(m.to_ctx()))
+                .sum()
+        };
+        for key in PipeKey::all() {
+            let b = bytes(key);
+            assert!(
+                b <= super::super::context::MIN_WORKGROUP_STORAGE,
+                "{key:?} declares {b} bytes of workgroup memory"
+            );
+        }
+        assert_eq!(bytes(PipeKey::Conv { tn: 64 }), 8 << 10);
+        assert_eq!(bytes(PipeKey::Conv { tn: 32 }), 10 << 10);
+        assert_eq!(bytes(PipeKey::Conv { tn: 128 }), 10 << 10);
+        assert_eq!(bytes(PipeKey::Gemv { ct: 4 }), 16 << 10);
+        assert_eq!(bytes(PipeKey::MaxPool), 0);
     }
 
     #[test]

@@ -226,9 +226,8 @@ mod tests {
             let (nt, mt) = (tn / 4, WG / (tn / 4));
             assert_eq!(nt * mt, WG);
             assert_eq!(conv_tm(tn), 4 * mt);
-            // Workgroup memory the shader declares: As 2048 f32, Bs 512 vec4.
-            assert!(TK as u32 * conv_tm(tn) <= 2048);
-            assert!(TK as u32 * nt <= 512);
+            // The tiles the shader declares (As: TK·TM f32, Bs: TK·NT vec4) fit 16 KiB.
+            assert!(TK as u32 * conv_tm(tn) * 4 + TK as u32 * nt * 16 <= 16 << 10);
             assert_eq!(N_ALIGN as u32 % tn, 0);
         }
         assert_eq!(conv_tm(32), 128);
