@@ -1,11 +1,20 @@
 //! The whole network, GPU against the CPU path (the oracle): spectrum max abs error
 //! ≤ 1e-3 × max|ref| and the same terrain labels, at 64² for batches 1, 3 and 16 (with both
 //! heads), at 224² for batch 1, with the pass chunked, and from weights files in f16 and f32.
+//!
+//! Tolerances (docs/gpu.md, "Tolerances and fast math"): spectrum and x_f statistics
+//! ≤ 1e-3 × max|ref|, terrain probabilities ≤ 1e-3 absolute, friction ≤ 1e-3 × max|ref|.
+//! lavapipe lands near 1e-6 relative; the margin is for drivers that reassociate sums or
+//! approximate exp and division (Metal's fast math, wgpu's default there): a few ulp per
+//! operation, some 1e-5 relative over a 1152-long reduction at worst. Labels are compared
+//! only where the CPU's top-two margin exceeds twice the probability tolerance: a closer
+//! pair may swap under any rounding, and where the margin is wider the probability bound
+//! already forbids a swap — so the check is exact where it is meaningful.
 
 mod common;
 
 use rsnet::cpu::{CpuNet, Outputs, Workspace};
-use rsnet::gpu::GpuNet;
+use rsnet::gpu::{GpuNet, GpuNetOptions, ShaderChecks};
 use rsnet::model::fold::Folded;
 use rsnet::model::{HeadSpec, Params};
 
@@ -34,11 +43,22 @@ fn max_err(got: &[f32], want: &[f32]) -> (f32, f32) {
     (e, m)
 }
 
-fn labels(o: &Outputs) -> Vec<usize> {
+/// The terrain probabilities' tolerance (absolute).
+const PROB_TOL: f32 = 1e-3;
+
+/// Each patch's label and the margin between its two most probable classes.
+fn labels(o: &Outputs) -> Vec<(usize, f32)> {
     let p = o.terrain_probs.as_ref().unwrap();
     let k = p.len() / o.batch;
     p.chunks(k)
-        .map(|r| (0..k).max_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap())
+        .map(|r| {
+            let best = (0..k).max_by(|&a, &b| r[a].total_cmp(&r[b])).unwrap();
+            let second = (0..k)
+                .filter(|&j| j != best)
+                .map(|j| r[j])
+                .fold(f32::NEG_INFINITY, f32::max);
+            (best, r[best] - second)
+        })
         .collect()
 }
 
@@ -65,8 +85,29 @@ fn compare(what: &str, gpu: &Outputs, cpu: &Outputs) {
     if let (Some(g), Some(c)) = (&gpu.terrain_probs, &cpu.terrain_probs) {
         let (e, _) = max_err(g, c);
         eprintln!("{what}: terrain probs max err {e:.3e}");
-        assert!(e <= 1e-3, "{what}: terrain probabilities differ by {e}");
-        assert_eq!(labels(gpu), labels(cpu), "{what}: labels differ");
+        assert!(e <= PROB_TOL, "{what}: terrain probabilities differ by {e}");
+        let (lg, lc) = (labels(gpu), labels(cpu));
+        let mut compared = 0;
+        for (i, (&(g, _), &(c, margin))) in lg.iter().zip(&lc).enumerate() {
+            if margin > 2.0 * PROB_TOL {
+                assert_eq!(
+                    g, c,
+                    "{what}: patch {i}: label {g} vs {c} (margin {margin})"
+                );
+                compared += 1;
+            }
+        }
+        eprintln!(
+            "{what}: {compared}/{} labels compared (top-2 margin > {})",
+            lg.len(),
+            2.0 * PROB_TOL
+        );
+        // Seeded heads give well-separated classes: a check that compared nothing is a
+        // broken check.
+        assert!(
+            compared * 2 >= lg.len(),
+            "{what}: only {compared} labels had a margin"
+        );
     }
     if let (Some(g), Some(c)) = (&gpu.friction, &cpu.friction) {
         let (e, m) = max_err(g, c);
@@ -122,13 +163,102 @@ fn chunked_batches_match_unchunked() {
 }
 
 #[test]
+fn trusted_and_checked_shaders_both_match_the_cpu() {
+    // The trusted modules (no runtime bounds checks, workgroup memory not zeroed) against
+    // wgpu's checked ones: both equal the CPU oracle, and each other to float rounding (the
+    // checks clamp indices that are already in bounds, so nothing may change).
+    let Some(ctx) = common::gpu() else { return };
+    let p = Params::seeded(99, 64, HEADS).unwrap();
+    let f = Folded::new(&p);
+    let x = input(3, 64, 21);
+    let c = CpuNet::new(&f).forward(&mut Workspace::default(), &x, 3, None);
+    let mut outs = Vec::new();
+    for checks in [ShaderChecks::Trusted, ShaderChecks::Checked] {
+        let opts = GpuNetOptions {
+            checks: Some(checks),
+            ..GpuNetOptions::default()
+        };
+        let mut g = GpuNet::with_options(ctx.clone(), &f, opts).unwrap();
+        assert_eq!(g.shader_checks(), checks);
+        let o = g.forward(&x, 3).unwrap();
+        compare(checks.name(), &o, &c);
+        outs.push(o);
+    }
+    let (e, m) = max_err(&outs[0].spectrum, &outs[1].spectrum);
+    eprintln!("trusted vs checked: spectrum max err {e:.3e} of {m:.4}");
+    assert!(e <= 1e-5 * m, "trusted and checked spectra differ by {e}");
+}
+
+#[test]
+fn a_memory_budget_splits_the_batch_and_changes_no_output() {
+    // A budget of the weights plus 2.5 patches' buffers: 2 patches a pass, so batch 5 runs
+    // as 2 + 2 + 1 (the last on the same plan), and equals the one-pass run and the CPU.
+    let Some(ctx) = common::gpu() else { return };
+    let p = Params::seeded(31, 64, HEADS).unwrap();
+    let f = Folded::new(&p);
+    let x = input(5, 64, 8);
+    let mut whole = GpuNet::with_options(
+        ctx.clone(),
+        &f,
+        GpuNetOptions {
+            memory_budget: Some(u64::MAX),
+            ..GpuNetOptions::default()
+        },
+    )
+    .unwrap();
+    let one = whole.forward(&x, 5).unwrap();
+    assert_eq!(whole.last_stats().passes, 1);
+    let b = whole.pass_bytes();
+    eprintln!("64² pass: {b:?}");
+    let budget = b.fixed + 5 * b.total_per_patch / 2;
+    let mut small = GpuNet::with_options(
+        ctx.clone(),
+        &f,
+        GpuNetOptions {
+            memory_budget: Some(budget),
+            ..GpuNetOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(small.max_chunk(), 2, "budget {budget}");
+    let split = small.forward(&x, 5).unwrap();
+    assert_eq!(small.last_stats().passes, 3);
+    // The GEMV path (2 rows a pass) against the GEMM path (5 rows): float rounding only.
+    let (e, m) = max_err(&split.spectrum, &one.spectrum);
+    eprintln!("budget-capped vs one pass: spectrum max err {e:.3e} of {m:.4}");
+    assert!(e <= 1e-5 * m, "{e}");
+    let (e, _) = max_err(
+        split.terrain_probs.as_ref().unwrap(),
+        one.terrain_probs.as_ref().unwrap(),
+    );
+    assert!(e <= 1e-5, "{e}");
+    assert_eq!(
+        split.xf_stats, one.xf_stats,
+        "the backbone does not depend on the chunk"
+    );
+    let c = CpuNet::new(&f).forward(&mut Workspace::default(), &x, 5, None);
+    compare("budget-capped", &split, &c);
+
+    // Less than the weights and one patch: a typed error naming the budget, not a crash.
+    let err = GpuNet::with_options(
+        ctx,
+        &f,
+        GpuNetOptions {
+            memory_budget: Some(b.fixed + b.total_per_patch - 1),
+            ..GpuNetOptions::default()
+        },
+    )
+    .err()
+    .expect("the budget cannot hold one patch");
+    eprintln!("too small a budget: {err}");
+    assert_eq!(err.kind, rsnet::gpu::FailureKind::OutOfMemory);
+    assert!(err.to_string().contains("budget"), "{err}");
+}
+
+#[test]
 fn pytorch_golden_at_64_on_gpu() {
     let Some(ctx) = common::gpu() else { return };
-    let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/golden_64.safetensors"
-    ))
-    .unwrap();
+    let bytes = common::golden_bytes("golden_64.safetensors");
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let t = |n: &str| bytemuck::pod_collect_to_vec::<u8, f32>(st.tensor(n).unwrap().data());
     let p = Params::seeded(1234, 64, HEADS).unwrap();

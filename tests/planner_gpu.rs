@@ -1,4 +1,14 @@
 //! GPU planner against the CPU planner (same seed, same noise): on lavapipe in CI.
+//!
+//! Tolerances (docs/gpu.md, "Tolerances and fast math"): rollout costs within 1e-4
+//! relative per sample on a map without cell edges (all of them) and on terrain (99 % of
+//! them: a step that lands on the other side of a cell edge by one rounding takes that
+//! cell's whole cost), the minimum cost within 1e-4, controls within 1e-3 absolute, the
+//! named cost terms within 4 ulp of their Rust twins. The rollout's only approximable
+//! operations are one division (ln_poly) and sqrt, a few ulp under Metal's fast math, so
+//! the noise — and everything after it — moves by ~1e-6 relative, 100× inside these. No
+//! assert depends on which of two near-equal samples is the best one (the best index is
+//! checked only on costs with a clear minimum), and the all-NaN case is decided on bits.
 mod common;
 
 use rsnet::planner::gridworld::{self as gw, run_episode};
@@ -166,6 +176,7 @@ fn gpu_best_trajectory_and_bad_inputs() {
 // --- Failures: an error or a CPU fallback, never a plan of zeros ---------------------------
 
 use rsnet::gpu::pipelines::{PipeKey, Pipelines};
+use rsnet::gpu::ShaderChecks;
 use rsnet::gpu::{FailureKind, GpuContext};
 use rsnet::planner::{new_planner_on, Plan};
 use rsnet::{BackendChoice, Error};
@@ -200,6 +211,33 @@ fn close(a: &Plan, b: &Plan) {
             "{x:?} {y:?}"
         );
     }
+}
+
+#[test]
+fn trusted_and_checked_planner_shaders_both_match_the_cpu() {
+    // The planner's kernels compiled without runtime checks (the default) and with them:
+    // the same plans as the CPU planner, and the same rollout costs as each other.
+    let Some(ctx) = common::gpu() else { return };
+    let map = free_map();
+    let cfg = small_cfg();
+    let goal = [4.0, 3.0];
+    let mut cpu = CpuPlanner::new(cfg.clone(), &map).unwrap();
+    let want = cpu.plan(START, goal).unwrap();
+    let mut costs = Vec::new();
+    for checks in [ShaderChecks::Trusted, ShaderChecks::Checked] {
+        let mut g =
+            GpuPlanner::with_pipelines(ctx.clone(), cfg.clone(), &map, Pipelines::new(checks))
+                .unwrap();
+        close(&g.plan(START, goal).unwrap(), &want);
+        costs.push(g.read_costs().unwrap());
+    }
+    let worst = costs[0]
+        .iter()
+        .zip(&costs[1])
+        .map(|(a, b)| rel(*a, *b))
+        .fold(0.0, f32::max);
+    eprintln!("trusted vs checked planner: worst rel cost diff {worst:.2e}");
+    assert!(worst <= 1e-6, "{worst}");
 }
 
 #[test]
@@ -372,9 +410,13 @@ fn probe_costs() {{
         PipeKey::MppiRollout.source()
     );
     let got = run_probe(&ctx, &probe, &p, &table, 3 + 512);
-    // Equal up to one rounding (a driver may fuse a multiply-add).
+    // Equal up to a few roundings: a driver may fuse a multiply-add, and in fast-math mode
+    // (Metal) reassociate a three-factor product; 4 ulp (f32 ε = 1.19e-7) covers both.
     let same = |g: f32, w: f32, what: &str| {
-        assert!((g - w).abs() <= 2e-7 * w.abs(), "{what}: wgsl {g} rust {w}");
+        assert!(
+            (g - w).abs() <= 4.0 * f32::EPSILON * w.abs(),
+            "{what}: wgsl {g} rust {w}"
+        );
     };
     same(
         got[0],

@@ -19,7 +19,7 @@ fn unavailable(msg: String) -> Error {
 
 /// Limits below which the kernels cannot run (checked against the adapter).
 const MIN_STORAGE_BINDING: u64 = 16 << 20;
-const MIN_WORKGROUP_STORAGE: u32 = 16 << 10;
+pub(crate) const MIN_WORKGROUP_STORAGE: u32 = 16 << 10;
 const MIN_STORAGE_BUFFERS_PER_STAGE: u32 = 8;
 const MIN_INVOCATIONS_PER_WORKGROUP: u32 = 256;
 
@@ -35,6 +35,10 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// The optional features that were enabled (timestamp queries, f16).
     pub features: wgpu::Features,
+    /// Device memory the network may use for its weights and one pass, when bounded
+    /// ([`super::tiling::default_budget`]: `RSNET_GPU_MEMORY_MB`, or half the host's
+    /// available memory on an adapter that shares it); it caps the patches per pass.
+    pub memory_budget: Option<u64>,
     /// Set by the device-lost callback.
     lost: Arc<AtomicBool>,
     /// Set when a wait ran past the timeout: the device is not trusted again.
@@ -48,21 +52,59 @@ pub struct GpuContext {
 }
 
 impl GpuContext {
-    /// Opens the most capable adapter (high-performance preference) on any backend.
+    /// Opens the most capable adapter (high-performance preference) on any backend, or the
+    /// first whose name contains `WGPU_ADAPTER_NAME` (case-insensitive) when that is set.
     /// Returns [`Error::Gpu`] when there is none or it lacks what the kernels need.
     pub fn new() -> Result<Self> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|e| unavailable(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use the CPU backend")))?;
+        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+            Ok(want) if !want.is_empty() => {
+                // By hand: wgpu::util::initialize_adapter_from_env panics when none matches.
+                let all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+                let needle = want.to_lowercase();
+                let found: Vec<String> = all
+                    .iter()
+                    .map(|a| {
+                        let i = a.get_info();
+                        format!("{} ({:?})", i.name, i.backend)
+                    })
+                    .collect();
+                all.into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| {
+                        unavailable(format!(
+                            "WGPU_ADAPTER_NAME={want:?} matches no adapter (found: {})",
+                            if found.is_empty() {
+                                "none".into()
+                            } else {
+                                found.join(", ")
+                            }
+                        ))
+                    })?
+            }
+            _ => pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            }))
+            .map_err(|e| unavailable(format!("no GPU adapter found ({e}); install a Vulkan, Metal or DX12 driver, or use the CPU backend")))?,
+        };
         let info = adapter.get_info();
         let offered = adapter.limits();
-        check_limits(&offered, &info)?;
+        kernel_fit(&offered).map_err(|short| {
+            Error::Gpu(GpuFailure::short_limit(
+                format!("adapter {} offers {short}", info.name),
+                short,
+            ))
+        })?;
+        let memory_budget = super::tiling::default_budget(
+            info.device_type,
+            std::env::var("RSNET_GPU_MEMORY_MB").ok().as_deref(),
+            super::tiling::host_available_bytes(),
+        )
+        .map_err(unavailable)?;
         let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
         let features = adapter.features() & wanted;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -103,6 +145,7 @@ impl GpuContext {
             info,
             limits: offered,
             features,
+            memory_budget,
             lost,
             hung: AtomicBool::new(false),
             timeout_ms: AtomicU64::new(
@@ -152,11 +195,16 @@ impl GpuContext {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
 
-    /// A one-line description: adapter name, backend, driver.
+    /// A one-line description: adapter name, device type, backend, driver (the device type
+    /// says `Cpu` for a software adapter, which the device check looks for).
     pub fn describe(&self) -> String {
         format!(
-            "{} ({:?}, {} {})",
-            self.info.name, self.info.backend, self.info.driver, self.info.driver_info
+            "{} ({:?}, {:?}, {} {})",
+            self.info.name,
+            self.info.device_type,
+            self.info.backend,
+            self.info.driver,
+            self.info.driver_info
         )
     }
 
@@ -265,47 +313,110 @@ impl ContextCache {
     }
 }
 
-fn check_limits(l: &wgpu::Limits, info: &wgpu::AdapterInfo) -> Result<()> {
-    let short = |what: &str, have: u64, need: u64| {
-        unavailable(format!(
-            "adapter {} offers {what} = {have}, the kernels need at least {need}",
-            info.name
-        ))
-    };
-    if l.max_storage_buffer_binding_size < MIN_STORAGE_BINDING {
-        return Err(short(
+/// A device limit below what the kernels need: which one, what the adapter offers and what
+/// is needed (the typed part of the [`FailureKind::Unavailable`] error an adapter like that
+/// gets, never a crash or a wrong answer).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShortLimit {
+    /// The `wgpu::Limits` field.
+    pub limit: &'static str,
+    /// What the adapter offers.
+    pub have: u64,
+    /// What the kernels need.
+    pub need: u64,
+}
+
+impl std::fmt::Display for ShortLimit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} = {}, the kernels need at least {}",
+            self.limit, self.have, self.need
+        )
+    }
+}
+
+/// Whether the kernels run within `l`: the first limit that is short, if any. The
+/// kernels have one shape (256-invocation workgroups; the GEMV reduction holds 16 KiB of
+/// workgroup memory, the conv tiles 8–10 KiB), so an adapter below that — a board offering
+/// 128 invocations or 8 KiB — is told which limit is short rather than given kernels that
+/// do not compile or run wrong.
+pub fn kernel_fit(l: &wgpu::Limits) -> std::result::Result<(), ShortLimit> {
+    let checks = [
+        (
             "max_storage_buffer_binding_size",
             l.max_storage_buffer_binding_size,
             MIN_STORAGE_BINDING,
-        ));
-    }
-    if l.max_compute_workgroup_storage_size < MIN_WORKGROUP_STORAGE {
-        return Err(short(
+        ),
+        (
             "max_compute_workgroup_storage_size",
             l.max_compute_workgroup_storage_size as u64,
             MIN_WORKGROUP_STORAGE as u64,
-        ));
-    }
-    if l.max_storage_buffers_per_shader_stage < MIN_STORAGE_BUFFERS_PER_STAGE {
-        return Err(short(
+        ),
+        (
             "max_storage_buffers_per_shader_stage",
             l.max_storage_buffers_per_shader_stage as u64,
             MIN_STORAGE_BUFFERS_PER_STAGE as u64,
-        ));
-    }
-    if l.max_compute_invocations_per_workgroup < MIN_INVOCATIONS_PER_WORKGROUP {
-        return Err(short(
+        ),
+        (
             "max_compute_invocations_per_workgroup",
             l.max_compute_invocations_per_workgroup as u64,
             MIN_INVOCATIONS_PER_WORKGROUP as u64,
-        ));
+        ),
+        (
+            "max_compute_workgroup_size_x",
+            l.max_compute_workgroup_size_x as u64,
+            MIN_INVOCATIONS_PER_WORKGROUP as u64,
+        ),
+    ];
+    match checks.into_iter().find(|&(_, have, need)| have < need) {
+        Some((limit, have, need)) => Err(ShortLimit { limit, have, need }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kernel_fit_names_the_limit_that_is_short() {
+        // WebGPU's defaults (what a Raspberry Pi 5's V3D offers for compute: 16 KiB of
+        // workgroup memory, 256 invocations) are enough.
+        assert_eq!(kernel_fit(&wgpu::Limits::default()), Ok(()));
+        let small = |f: fn(&mut wgpu::Limits)| {
+            let mut l = wgpu::Limits::default();
+            f(&mut l);
+            kernel_fit(&l).unwrap_err()
+        };
+        let s = small(|l| l.max_compute_invocations_per_workgroup = 128);
+        assert_eq!(
+            (s.limit, s.have, s.need),
+            ("max_compute_invocations_per_workgroup", 128, 256)
+        );
+        let s = small(|l| l.max_compute_workgroup_storage_size = 8 << 10);
+        assert_eq!(
+            (s.limit, s.have, s.need),
+            ("max_compute_workgroup_storage_size", 8192, 16384)
+        );
+        let s = small(|l| l.max_compute_workgroup_size_x = 128);
+        assert_eq!(s.limit, "max_compute_workgroup_size_x");
+        let s = small(|l| l.max_storage_buffer_binding_size = 1 << 20);
+        assert_eq!(s.limit, "max_storage_buffer_binding_size");
+        // WebGL2-class limits (no compute at all) are refused on the first short limit.
+        assert!(kernel_fit(&wgpu::Limits::downlevel_webgl2_defaults()).is_err());
+        // The error an adapter like that gets: Unavailable, with the limit attached.
+        let s = small(|l| l.max_compute_invocations_per_workgroup = 128);
+        let e = GpuFailure::short_limit(format!("adapter test offers {s}"), s);
+        assert_eq!(e.kind, FailureKind::Unavailable);
+        assert_eq!(e.short_limit, Some(s));
+        assert!(
+            e.to_string().contains(
+                "max_compute_invocations_per_workgroup = 128, the kernels need at least 256"
+            ),
+            "{e}"
+        );
+    }
 
     #[test]
     fn a_lost_context_is_reopened_and_a_failed_open_is_remembered() {
