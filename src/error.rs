@@ -57,6 +57,11 @@ pub enum Error {
         path: PathBuf,
         /// What is wrong.
         msg: String,
+        /// The file-system error behind it, when there is one (missing, no permission, a
+        /// read failure); `None` when the file is there but unsuitable (too large, not a
+        /// regular file, not the format it should be). Bindings map it to their own error
+        /// kinds (Python's `FileNotFoundError`, `PermissionError`).
+        source: Option<std::io::Error>,
     },
     /// Anything else a tool reports (CLI argument checks and the like).
     #[error("{0}")]

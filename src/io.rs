@@ -152,6 +152,17 @@ fn file_err(limit: &Limit, path: &std::path::Path, msg: String) -> crate::Error 
         what: limit.what,
         path: path.to_path_buf(),
         msg,
+        source: None,
+    }
+}
+
+/// A [`file_err`] caused by the file system, which keeps the `io::Error` as its source.
+fn file_io_err(limit: &Limit, path: &std::path::Path, msg: String, e: std::io::Error) -> crate::Error {
+    crate::Error::File {
+        what: limit.what,
+        path: path.to_path_buf(),
+        msg,
+        source: Some(e),
     }
 }
 
@@ -190,7 +201,7 @@ pub fn open_limited(path: &std::path::Path, limit: &Limit) -> crate::Result<(std
             std::io::ErrorKind::NotFound => format!("does not exist ({e})"),
             _ => format!("cannot be read: {e}"),
         };
-        file_err(limit, path, msg)
+        file_io_err(limit, path, msg, e)
     };
     // Checked before opening: opening a FIFO would block until a writer comes.
     check(std::fs::metadata(path).map_err(open_err)?)?;
@@ -208,7 +219,7 @@ pub fn read_limited(path: &std::path::Path, limit: &Limit) -> crate::Result<Vec<
     let mut buf = Vec::with_capacity(len as usize);
     f.take(limit.max_bytes + 1)
         .read_to_end(&mut buf)
-        .map_err(|e| file_err(limit, path, format!("cannot be read: {e}")))?;
+        .map_err(|e| file_io_err(limit, path, format!("cannot be read: {e}"), e))?;
     if buf.len() as u64 > limit.max_bytes {
         return Err(file_err(
             limit,
@@ -264,13 +275,19 @@ mod tests {
                 .to_string();
             assert!(e.starts_with("weights file /dev/zero: is a device"), "{e}");
         }
-        let e = read_limited(&dir.path().join("none"), &MAP_YAML)
-            .unwrap_err()
-            .to_string();
+        let e = read_limited(&dir.path().join("none"), &MAP_YAML).unwrap_err();
+        // the io::Error stays the source, so callers can tell a missing file from bad content
+        assert!(
+            matches!(&e, crate::Error::File { source: Some(s), .. } if s.kind() == std::io::ErrorKind::NotFound),
+            "{e:?}"
+        );
+        let e = e.to_string();
         assert!(
             e.contains("map YAML") && e.contains("does not exist"),
             "{e}"
         );
+        let e = read_limited(dir.path(), &WEIGHTS).unwrap_err();
+        assert!(matches!(e, crate::Error::File { source: None, .. }), "{e:?}");
         std::fs::write(&p, [0xffu8, 0xfe]).unwrap();
         let e = read_text_limited(&p, &MAP_YAML).unwrap_err().to_string();
         assert!(e.contains("not UTF-8"), "{e}");

@@ -3,7 +3,7 @@
 use crate::cli::common::parse_floats;
 use crate::cli::BackendArg;
 use crate::planner::plot::{PathSpec, Scene};
-use crate::planner::{self, CostMap, PlannerConfig, State};
+use crate::planner::{self, CostMap, PlannerConfig, State, Variant};
 use crate::{Error, Result};
 use std::path::PathBuf;
 
@@ -80,11 +80,11 @@ pub fn run(a: Args) -> Result<()> {
         seed: a.seed,
         best_trajectory: true,
         shift: false,
-        ..if a.vanilla {
-            PlannerConfig::vanilla()
+        ..PlannerConfig::for_variant(if a.vanilla {
+            Variant::Vanilla
         } else {
-            PlannerConfig::default()
-        }
+            Variant::Smooth
+        })
     };
     let mut p = super::common::open_planner(a.backend, cfg.clone(), &map)?;
     eprintln!(

@@ -189,6 +189,43 @@ impl TerrainMaps {
         s.spectrum_index.map(|i| &self.spectra[i * b..(i + 1) * b])
     }
 
+    /// The segment id of every pixel, row-major (`u16::MAX`: in no segment), as
+    /// `segment_ids.png` holds it; an error when the ids do not fit 16 bits.
+    pub fn segment_ids(&self) -> Result<Vec<u16>> {
+        if self.segments.len() >= u16::MAX as usize {
+            return Err(Error::Input(format!(
+                "{} segments: at most {} (segment ids are 16-bit)",
+                self.segments.len(),
+                u16::MAX - 1
+            )));
+        }
+        Ok(self
+            .segmentation
+            .ids()
+            .iter()
+            .map(|&i| if i == NONE { u16::MAX } else { i as u16 })
+            .collect())
+    }
+
+    /// The terrain class index of every pixel, row-major (255: no class), as
+    /// `label_ids.png` holds it; an error when there are more than 254 classes.
+    pub fn label_ids(&self) -> Result<Vec<u8>> {
+        let classes = self.labels.as_ref().map_or(0, Vec::len);
+        if classes > 254 {
+            return Err(Error::Input(format!(
+                "{classes} terrain classes: label ids hold at most 254 (255 = none)"
+            )));
+        }
+        let (w, h) = (self.segmentation.width(), self.segmentation.height());
+        let mut ids = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                ids.push(self.at(x, y).and_then(|s| s.label).map_or(255u8, |l| l as u8));
+            }
+        }
+        Ok(ids)
+    }
+
     /// Classified segments.
     pub fn classified(&self) -> usize {
         self.segments.iter().filter(|s| s.classified()).count()

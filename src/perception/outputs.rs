@@ -63,31 +63,14 @@ pub fn write_outputs(
     check_id_limits(maps.segments.len(), info.labels.len())?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let (w, h) = (image.width, image.height);
-    let seg_ids: Vec<u16> = maps
-        .segmentation
-        .ids()
-        .iter()
-        .map(|&i| {
-            if i == super::segments::NONE {
-                u16::MAX
-            } else {
-                i as u16
-            }
-        })
-        .collect();
-    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w as u32, h as u32, seg_ids)
-        .expect("one id per pixel");
+    let seg_ids = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+        w as u32,
+        h as u32,
+        maps.segment_ids()?,
+    )
+    .expect("one id per pixel");
     crate::io::write_png_atomic(&dir.join("segment_ids.png"), &seg_ids.into())?;
-    let mut label_ids = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            label_ids.push(
-                maps.at(x, y)
-                    .and_then(|s| s.label)
-                    .map_or(255u8, |l| l as u8),
-            );
-        }
-    }
+    let label_ids = maps.label_ids()?;
     let label_ids =
         image::GrayImage::from_raw(w as u32, h as u32, label_ids).expect("one label per pixel");
     crate::io::write_png_atomic(&dir.join("label_ids.png"), &label_ids.into())?;

@@ -85,6 +85,16 @@ impl Default for PlannerConfig {
 }
 
 impl PlannerConfig {
+    /// The defaults of `variant`: [`PlannerConfig::default`] for Smooth MPPI,
+    /// [`PlannerConfig::vanilla`] for vanilla. What `rsnet plan` and the Python `Planner`
+    /// start from before applying the settings they are given.
+    pub fn for_variant(variant: Variant) -> Self {
+        match variant {
+            Variant::Smooth => PlannerConfig::default(),
+            Variant::Vanilla => PlannerConfig::vanilla(),
+        }
+    }
+
     /// Vanilla MPPI with noise on the actions themselves (0.8 m/s, 1 rad/s) and no
     /// smoothness cost: with independent per-step noise Σ‖Δa‖² would mostly score the noise.
     pub fn vanilla() -> Self {

@@ -438,6 +438,7 @@ fn read_map_yaml(path: &Path) -> Result<String> {
         what: crate::io::MAP_YAML.what,
         path: path.to_path_buf(),
         msg,
+        source: None,
     };
     let image_magic: [&[u8]; 4] = [b"\x89PNG", b"\xff\xd8\xff", b"P5", b"P2"];
     if image_magic.iter().any(|m| bytes.starts_with(m)) {

@@ -1,6 +1,8 @@
 //! The crate's errors as Python exceptions, with the crate's messages.
 
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{
+    PyFileNotFoundError, PyOSError, PyPermissionError, PyRuntimeError, PyValueError,
+};
 use pyo3::PyErr;
 
 pyo3::create_exception!(
@@ -10,18 +12,31 @@ pyo3::create_exception!(
     "A GPU failure: no usable adapter for backend=\"gpu\", a lost device, out of GPU memory."
 );
 
-/// `ValueError` for anything the caller passed (weights, images, arrays, maps, planner
-/// inputs), `rsnet.GpuError` for GPU failures, `OSError` for the file system.
+/// The crate's errors as Python's: `rsnet.GpuError` for GPU failures; for files the
+/// file system refused, what Python's `open()` raises (`FileNotFoundError`,
+/// `PermissionError`, else `OSError`); `ValueError` for anything the caller passed that is
+/// unsuitable (weights, images, arrays, maps, planner inputs, a file that is there but too
+/// large, not a regular file or not what it should hold). The message is the crate's.
 pub fn to_py(e: rsnet::Error) -> PyErr {
     let msg = e.to_string();
     match e {
         rsnet::Error::Gpu(_) => GpuError::new_err(msg),
-        rsnet::Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            PyFileNotFoundError::new_err(msg)
-        }
-        rsnet::Error::Io { .. } => PyOSError::new_err(msg),
+        rsnet::Error::Io { source, .. }
+        | rsnet::Error::File {
+            source: Some(source),
+            ..
+        } => os_error(source.kind(), msg),
         rsnet::Error::Other(_) => PyRuntimeError::new_err(msg),
         _ => PyValueError::new_err(msg),
+    }
+}
+
+/// The `OSError` subclass Python raises for `kind`.
+fn os_error(kind: std::io::ErrorKind, msg: String) -> PyErr {
+    match kind {
+        std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(msg),
+        std::io::ErrorKind::PermissionDenied => PyPermissionError::new_err(msg),
+        _ => PyOSError::new_err(msg),
     }
 }
 

@@ -1,12 +1,13 @@
 //! `rsnet.Planner`: the crate's Smooth-MPPI planner over a cost map.
 
 use crate::arrays::{describe, is_dtype, kind, values};
+use crate::engine::parse_backend;
 use crate::errors::{poisoned, to_py, value_error};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use rsnet::planner::{self, CostMap, Planner, PlannerConfig, State};
+use rsnet::planner::{self, CostMap, Planner, PlannerConfig, State, Variant};
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
 
@@ -48,62 +49,49 @@ fn costmap(
     Ok(map)
 }
 
-/// `PlannerConfig::default()` (or `vanilla()` when `variant` is "vanilla") with the fields
-/// `config` names replaced; unknown fields are an error naming them.
+/// `PlannerConfig::for_variant` (the defaults `rsnet plan` starts from too) of the
+/// variant `config` names ("smooth" unless given), with the fields `config` names replaced;
+/// unknown fields are an error naming them.
 fn config(py: Python<'_>, config: Option<&Bound<'_, PyDict>>) -> PyResult<PlannerConfig> {
     let Some(config) = config else {
         return Ok(PlannerConfig::default());
     };
     let json: String = py
         .import("json")?
-        .call_method1("dumps", (config,))?
-        .extract()?;
-    let given: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&json)
+        .call_method1("dumps", (config,))
+        .and_then(|s| s.extract())
+        .map_err(|e| {
+            value_error(format!(
+                "config must be a dict of numbers, booleans and strings: {e}"
+            ))
+        })?;
+    let mut given: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&json)
         .map_err(|e| value_error(format!("config must be a dict of numbers and strings: {e}")))?;
-    let variant = match given
-        .get("variant")
-        .map(|v| v.as_str().map(str::to_lowercase))
-    {
-        None => "smooth".to_string(),
-        Some(Some(v)) if v == "smooth" || v == "vanilla" => v,
-        Some(v) => {
-            return Err(value_error(format!(
-                "config variant must be \"smooth\" or \"vanilla\", got {v:?}"
-            )))
-        }
+    let variant = match given.remove("variant") {
+        None => Variant::Smooth,
+        Some(v) => match v.as_str().map(str::to_lowercase).as_deref() {
+            Some("smooth") => Variant::Smooth,
+            Some("vanilla") => Variant::Vanilla,
+            _ => {
+                return Err(value_error(format!(
+                    "config variant must be \"smooth\" or \"vanilla\", got {v}"
+                )))
+            }
+        },
     };
-    let base = if variant == "vanilla" {
-        PlannerConfig::vanilla()
-    } else {
-        PlannerConfig::default()
-    };
-    let mut merged = serde_json::to_value(&base).expect("plain data");
+    let mut merged =
+        serde_json::to_value(PlannerConfig::for_variant(variant)).expect("plain data");
     let fields = merged.as_object_mut().expect("a struct");
     for (k, v) in given {
         if !fields.contains_key(&k) {
-            let mut known: Vec<&String> = fields.keys().collect();
+            let mut known: Vec<&str> = fields.keys().map(String::as_str).collect();
+            known.push("variant");
             known.sort();
             return Err(value_error(format!(
                 "config has no field {k:?} (fields: {})",
-                known
-                    .iter()
-                    .map(|s| s.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                known.join(", ")
             )));
         }
-        let v = if k == "variant" {
-            serde_json::Value::String(
-                if variant == "vanilla" {
-                    "Vanilla"
-                } else {
-                    "Smooth"
-                }
-                .into(),
-            )
-        } else {
-            v
-        };
         fields.insert(k, v);
     }
     let cfg: PlannerConfig =
@@ -136,8 +124,13 @@ fn floats(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<f32>> {
 ///     and origin (x, y of cell (0, 0)'s lower-left corner, m) are required.
 /// config: dict of planner settings replacing the defaults (samples, horizon, dt, v_max,
 ///     w_max, lambda, sigma_v, sigma_w, variant "smooth"|"vanilla", w_goal, w_terminal,
-///     w_terrain, w_lethal, w_unknown, w_smooth, seed, best_trajectory, shift).
-///     "variant": "vanilla" starts from the vanilla defaults.
+///     w_terrain, w_lethal, w_unknown, w_smooth, seed, best_trajectory, shift). The
+///     defaults are the library's PlannerConfig for the variant, the ones `rsnet plan`
+///     starts from too (the paper's K = 1024, T = 100, dt = 0.05 s; "vanilla" changes the
+///     noise and drops the smoothness cost); `rsnet plan` then sets shift False and
+///     best_trajectory True, as offline planning from one pose, where the defaults here
+///     (shift True) suit a control loop. The same settings and seed give the same plan as
+///     `rsnet plan` (tested to 1e-6 over every control).
 /// backend: "auto" (a usable hardware GPU, else the CPU), "cpu" or "gpu".
 ///
 /// Between calls to plan() the planner keeps its warm start (shifted by one step when
@@ -166,16 +159,7 @@ impl PyPlanner {
         config: Option<&Bound<'_, PyDict>>,
         backend: &str,
     ) -> PyResult<Self> {
-        let choice = match backend {
-            "auto" => rsnet::cli::BackendArg::Auto,
-            "cpu" => rsnet::cli::BackendArg::Cpu,
-            "gpu" => rsnet::cli::BackendArg::Gpu,
-            _ => {
-                return Err(value_error(format!(
-                    "backend must be \"auto\", \"cpu\" or \"gpu\", got {backend:?}"
-                )))
-            }
-        };
+        let choice = parse_backend(backend)?;
         let map = self::costmap(costmap, resolution, origin)?;
         let cfg = self::config(py, config)?;
         let p = py

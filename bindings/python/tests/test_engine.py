@@ -125,7 +125,6 @@ def test_bad_images_raise_value_error(cpu_engine, images, message):
     assert message in str(e.value)
 
 
-@pytest.mark.xfail(reason="open: a missing weights file is now the crate's Error::File (limits), which the binding maps to ValueError, not FileNotFoundError", strict=True)
 def test_bad_engine_arguments_raise(tmp_path):
     with pytest.raises(ValueError, match="bf16 is not implemented"):
         rsnet.Engine(precision="bf16")
@@ -143,6 +142,36 @@ def test_bad_engine_arguments_raise(tmp_path):
         rsnet.Engine(weights=empty, backend="cpu")
     with pytest.raises(ValueError, match="batch_size"):
         rsnet.Engine(backend="cpu").infer(np.zeros((8, 8, 3), np.uint8), batch_size=0)
+    # a file that is there but is no file of weights is bad input, as a directory
+    with pytest.raises(ValueError, match="a directory, not a regular file"):
+        rsnet.Engine(weights=tmp_path, backend="cpu")
+
+
+def test_unreadable_files_raise_what_open_raises(tmp_path):
+    """A missing file raises FileNotFoundError, one the file system refuses to read
+    PermissionError: the class Python's own open() raises for the same path, with the
+    crate's message naming the file and what it should hold."""
+    import os
+
+    with pytest.raises(FileNotFoundError, match=r"weights file .*missing\.safetensors: does not exist"):
+        rsnet.Engine(weights=tmp_path / "missing.safetensors", backend="cpu")
+    # Unreadable: a file without read permission; as root (who reads those anyway) a
+    # write-only sysfs attribute, which the kernel refuses to open for reading.
+    locked = tmp_path / "locked.safetensors"
+    locked.write_bytes(b"\0" * 64)
+    locked.chmod(0o200)
+    candidates = [locked, Path("/sys/bus/pci/rescan"), Path("/sys/bus/platform/drivers_probe")]
+    for path in candidates:
+        try:
+            open(path, "rb").close()
+        except PermissionError:
+            break
+        except OSError:
+            continue
+    else:
+        pytest.skip("no file here that the file system refuses to read")
+    with pytest.raises(PermissionError, match=f"{path.name}: cannot be read"):
+        rsnet.Engine(weights=path, backend="cpu")
 
 
 def test_weights_file_equals_bundled_default(cpu_engine, subset_images):

@@ -19,17 +19,24 @@ def terrain(h=60, w=80):
     return c
 
 
-@pytest.fixture
-def map_yaml(tmp_path):
-    """`terrain()` saved as a map_server map (raw mode; the image's top row is the highest y)."""
+def save_map(tmp_path, cells, mode, name="m"):
+    """`cells` (row 0 = the origin row) saved as a map YAML and its PNG, whose top row is
+    the highest y as in map_server."""
     from PIL import Image
 
-    Image.fromarray(np.flipud(terrain())).save(tmp_path / "m.png")
-    (tmp_path / "m.yaml").write_text(
-        "image: m.png\nresolution: 0.05\norigin: [-1.0, -0.5, 0.0]\nmode: raw\nnegate: 0\n"
-        "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    Image.fromarray(np.flipud(cells)).save(tmp_path / f"{name}.png")
+    (tmp_path / f"{name}.yaml").write_text(
+        f"image: {name}.png\nresolution: 0.05\norigin: [-1.0, -0.5, 0.0]\nmode: {mode}\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
     )
-    return tmp_path / "m.yaml"
+    return tmp_path / f"{name}.yaml"
+
+
+@pytest.fixture
+def map_yaml(tmp_path):
+    """`terrain()` as a map file in rsnet's lossless `costmap_2d` mode (the pixel is the
+    cost byte), so the YAML and the array forms hold the same cells."""
+    return save_map(tmp_path, terrain(), "costmap_2d")
 
 
 def cli_plan(map_yaml, iters, extra=()):
@@ -50,7 +57,6 @@ def assert_plan_equal(py, cli):
     assert py["min_cost"] == pytest.approx(cli["min_cost"], rel=1e-6, abs=TOL)
 
 
-@pytest.mark.xfail(reason="open: after the 2026-12-15 merges the package's planner and `rsnet plan` differ for the same seed (0.232 vs 0.085 in the first control); under investigation", strict=True)
 @pytest.mark.parametrize("variant", ["smooth", "vanilla"])
 def test_planner_equals_the_cli_for_a_seed(map_yaml, variant):
     cli = cli_plan(map_yaml, 6, ["--vanilla"] if variant == "vanilla" else [])
@@ -87,7 +93,44 @@ def test_reset_restarts_and_set_costmap_changes_the_plan(map_yaml):
     assert p.config["samples"] == 128 and p.config["variant"] == "Smooth"
 
 
-@pytest.mark.xfail(reason="open: a missing map YAML is now the crate's Error::File (limits), which the binding maps to ValueError, not FileNotFoundError", strict=True)
+def test_raw_mode_maps_read_as_map_server_reads_them(tmp_path):
+    """`mode: raw` is map_server's: the pixel is an OccupancyGrid value (0..100, anything
+    else unknown), turned into a cost as costmap_2d's static layer does (floor(v / 100 *
+    254), 100 lethal, unknown 255). Not the cost byte: a raw map of terrain() is another
+    map, and plans differently (what once made the package and `rsnet plan` look apart)."""
+    occ = np.zeros((60, 80), np.uint8)
+    occ[:, 30:45] = 50
+    occ[10:20, 55:65] = 100
+    occ[40:50, 5:15] = 200  # not an occupancy value: unknown
+    costs = np.where(occ <= 100, occ.astype(np.int64) * 254 // 100, 255).astype(np.uint8)
+    assert costs[0, 30] == 127 and costs[10, 55] == 254 and costs[40, 5] == 255
+    cfg = dict(samples=128, horizon=30, seed=3, shift=False)
+    from_raw = rsnet.Planner(save_map(tmp_path, occ, "raw", "r"), config=cfg, backend="cpu")
+    from_cells = rsnet.Planner(costs, resolution=0.05, origin=(-1.0, -0.5), config=cfg, backend="cpu")
+    a = [from_raw.plan((-0.8, 0.9, 0.3), (2.7, 1.2)) for _ in range(3)][-1]
+    b = [from_cells.plan((-0.8, 0.9, 0.3), (2.7, 1.2)) for _ in range(3)][-1]
+    np.testing.assert_array_equal(a["controls"], b["controls"])
+    # terrain() read as raw is not terrain(): its 200 and 254 cells are unknown there
+    other = rsnet.Planner(save_map(tmp_path, terrain(), "raw", "t"), config=cfg, backend="cpu")
+    same = rsnet.Planner(terrain(), resolution=0.05, origin=(-1.0, -0.5), config=cfg, backend="cpu")
+    c = [other.plan((-0.8, 0.9, 0.3), (2.7, 1.2)) for _ in range(3)][-1]
+    d = [same.plan((-0.8, 0.9, 0.3), (2.7, 1.2)) for _ in range(3)][-1]
+    assert np.abs(c["controls"] - d["controls"]).max() > 1e-3
+
+
+def test_default_config_is_the_librarys(map_yaml):
+    """No config: PlannerConfig::default() (the paper's setting, a control loop's warm
+    start); config={"variant": "vanilla"}: PlannerConfig::vanilla(), as `rsnet plan --vanilla`."""
+    smooth = rsnet.Planner(map_yaml, backend="cpu").config
+    assert (smooth["samples"], smooth["horizon"], smooth["dt"], smooth["variant"]) == (1024, 100, pytest.approx(0.05), "Smooth")
+    assert smooth["shift"] is True and smooth["best_trajectory"] is False and smooth["seed"] == 0
+    vanilla = rsnet.Planner(map_yaml, config={"variant": "vanilla"}, backend="cpu").config
+    assert vanilla["variant"] == "Vanilla" and vanilla["w_smooth"] == 0.0
+    assert vanilla["sigma_v"] == pytest.approx(0.8) and vanilla["sigma_w"] == pytest.approx(1.0)
+    assert {k: v for k, v in vanilla.items() if k not in ("variant", "sigma_v", "sigma_w", "w_smooth")} == {
+        k: v for k, v in smooth.items() if k not in ("variant", "sigma_v", "sigma_w", "w_smooth")}
+
+
 def test_bad_planner_input_raises(map_yaml):
     arr = terrain()
     with pytest.raises(ValueError, match="resolution"):
@@ -96,8 +139,12 @@ def test_bad_planner_input_raises(map_yaml):
         rsnet.Planner(arr.astype(np.float32), resolution=0.05, origin=(0, 0), backend="cpu")
     with pytest.raises(ValueError, match="come from the map YAML"):
         rsnet.Planner(map_yaml, resolution=0.1, backend="cpu")
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="map YAML .*nope.yaml: does not exist"):
         rsnet.Planner(map_yaml.parent / "nope.yaml", backend="cpu")
+    with pytest.raises(ValueError, match="is an image"):
+        rsnet.Planner(map_yaml.with_suffix(".png"), backend="cpu")
+    with pytest.raises(ValueError, match="variant must be"):
+        rsnet.Planner(map_yaml, config={"variant": "fancy"}, backend="cpu")
     with pytest.raises(ValueError, match="no field \"samplez\""):
         rsnet.Planner(map_yaml, config={"samplez": 3}, backend="cpu")
     with pytest.raises(ValueError, match="samples must be at least 1"):

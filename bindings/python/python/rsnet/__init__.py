@@ -9,10 +9,12 @@ is its Python face, numpy in and out:
 >>> out = engine.infer(np.zeros((64, 64, 3), np.uint8))
 >>> out["spectrum"].shape, out["terrain"][0], float(out["friction"][0])
 
-``rsnet.Planner`` plans over cost maps. Bad input raises ``ValueError``,
-GPU failures ``rsnet.GpuError``.
+``rsnet.map_image`` runs ``rsnet map``'s pipeline on a frame (segments, crops, the
+network, the ground cost grid and its layers); ``rsnet.Planner`` plans over cost maps. Bad
+input raises ``ValueError``, files that cannot be read ``FileNotFoundError`` /
+``PermissionError`` / ``OSError``, GPU failures ``rsnet.GpuError``.
 """
 
-from ._rsnet import Engine, GpuError, Planner, __version__
+from ._rsnet import Engine, GpuError, Planner, __version__, map_image
 
-__all__ = ["Engine", "GpuError", "Planner", "__version__"]
+__all__ = ["Engine", "GpuError", "Planner", "__version__", "map_image"]

@@ -107,19 +107,66 @@ class Planner:
     @property
     def config(self) -> Dict[str, Any]: ...
 
-class MapResult(TypedDict):
-    segment_ids: npt.NDArray[np.uint16]   # (H, W), 65535 = no segment
-    label_ids: npt.NDArray[np.uint8]      # (H, W), 255 = unclassified
-    friction: npt.NDArray[np.float32]     # (H, W), NaN = unclassified
-    ood: npt.NDArray[np.float32]          # (H, W), NaN = unclassified
-    outlier: npt.NDArray[np.bool_]        # (H, W)
-    cost: npt.NDArray[np.uint8]           # ground grid, row 0 = origin row
-    cost_resolution: float
-    cost_origin: Tuple[float, float]
-    labels: Optional[List[str]]
+class MapResult(TypedDict, total=False):
+    # image-aligned (H, W), as label_ids.png / segment_ids.png
+    label_ids: npt.NDArray[np.uint8]      # class index, 255 = none
+    segment_ids: npt.NDArray[np.uint16]   # 65535 = no segment
+    # the ground grid (rows, cols), row 0 = origin row, as layer_*.npy
+    cost: npt.NDArray[np.uint8]           # costmap_2d values (rsnet.Planner takes it)
+    label: npt.NDArray[np.float32]        # class index, NaN = none
+    friction: npt.NDArray[np.float32]     # mu, NaN = none
+    ood: npt.NDArray[np.float32]          # OOD score, NaN = none
+    points: npt.NDArray[np.uint32]        # point-cloud points per cell
+    resolution: float                     # m per cell
+    origin: Tuple[float, float]           # lower-left corner of cell (0, 0), m
+    # as segments.json
+    segments: List[Dict[str, Any]]        # its "segment_results"
+    labels: List[str]
     class_costs: List[int]
-    segments: List[Dict[str, Any]]        # as the CLI's segments.json
-    spectra: npt.NDArray[np.float32]      # (M, 1550)
+    classified: int
+    ood_outliers: int
     ood_threshold: Optional[float]
+    ood_fraction: float
+    warnings: List[str]
+    patch_px: int
+    crops_per_segment: int
     backend: str
     trained: bool
+    ms: Dict[str, float]                  # per stage: segment, infer, fuse, project, total
+    spectra: npt.NDArray[np.float32]      # (M, 1550), as spectra.f32
+    cloud: Dict[str, Any]                 # with points: counts and the ground plane
+
+Segmenter = Literal["slic", "felzenszwalb", "grid", "mask"]
+FloatArray = Union[npt.NDArray[np.float32], npt.NDArray[np.float64]]
+
+def map_image(
+    image: Union[StrPath, npt.NDArray[np.uint8]],
+    camera: Optional[Union[StrPath, Sequence[float]]] = None,
+    *,
+    segmenter: Optional[Segmenter] = None,
+    segments: Optional[Union[StrPath, npt.NDArray[np.integer]]] = None,
+    background: Optional[int] = None,
+    cell: int = 64,
+    slic_segments: Optional[int] = None,
+    compactness: Optional[float] = None,
+    slic_iters: Optional[int] = None,
+    fh_scale: Optional[float] = None,
+    fh_sigma: Optional[float] = None,
+    fh_min_size: Optional[int] = None,
+    merge_delta_e: Optional[float] = None,
+    max_segments: Optional[int] = None,
+    work_side: Optional[int] = None,
+    crops: Optional[int] = None,
+    patch_px: Optional[int] = None,
+    batch: Optional[int] = None,
+    costs: Optional[Mapping[str, int]] = None,
+    outliers: Literal["unknown", "class"] = "unknown",
+    resolution: float = 0.05,
+    ground: Sequence[float] = (8.0, 4.0, 0.05),
+    points: Optional[Union[StrPath, FloatArray]] = None,
+    ground_distance: Optional[float] = None,
+    max_height: Optional[float] = None,
+    engine: Optional[Engine] = None,
+) -> MapResult:
+    """One frame through ``rsnet map``'s pipeline (the same library code, the same
+    defaults); see ``help(rsnet.map_image)``. The GIL is released while it runs."""
