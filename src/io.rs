@@ -157,7 +157,12 @@ fn file_err(limit: &Limit, path: &std::path::Path, msg: String) -> crate::Error 
 }
 
 /// A [`file_err`] caused by the file system, which keeps the `io::Error` as its source.
-fn file_io_err(limit: &Limit, path: &std::path::Path, msg: String, e: std::io::Error) -> crate::Error {
+fn file_io_err(
+    limit: &Limit,
+    path: &std::path::Path,
+    msg: String,
+    e: std::io::Error,
+) -> crate::Error {
     crate::Error::File {
         what: limit.what,
         path: path.to_path_buf(),
@@ -287,7 +292,10 @@ mod tests {
             "{e}"
         );
         let e = read_limited(dir.path(), &WEIGHTS).unwrap_err();
-        assert!(matches!(e, crate::Error::File { source: None, .. }), "{e:?}");
+        assert!(
+            matches!(e, crate::Error::File { source: None, .. }),
+            "{e:?}"
+        );
         std::fs::write(&p, [0xffu8, 0xfe]).unwrap();
         let e = read_text_limited(&p, &MAP_YAML).unwrap_err().to_string();
         assert!(e.contains("not UTF-8"), "{e}");

@@ -220,7 +220,11 @@ impl TerrainMaps {
         let mut ids = Vec::with_capacity(w * h);
         for y in 0..h {
             for x in 0..w {
-                ids.push(self.at(x, y).and_then(|s| s.label).map_or(255u8, |l| l as u8));
+                ids.push(
+                    self.at(x, y)
+                        .and_then(|s| s.label)
+                        .map_or(255u8, |l| l as u8),
+                );
             }
         }
         Ok(ids)

@@ -169,7 +169,7 @@ fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
 ///
 /// map_image(image, camera=None, *, segmenter=None, segments=None, background=None,
 ///           cell=64, max_segments=None, crops=None, patch_px=None, batch=None,
-///           costs=None, outliers="unknown", resolution=0.05, ground=(8, 4, 0.05),
+///           costs=None, outliers="unknown", resolution=0.05, ground=None,
 ///           points=None, engine=None, ...)
 ///
 /// The same library code as `rsnet map IMAGE` (perception::pipeline::process_frame), with
@@ -180,7 +180,7 @@ fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
 ///     origin at its bottom-left corner); a camera YAML path (ROS camera_info plus a pose)
 ///     or (fx, fy, cx, cy, height_m, pitch_deg) for a camera over flat ground, projected
 ///     onto the grid `ground`: (range, half_width, res) or (x_min, x_max, y_min, y_max,
-///     res), metres.
+///     res), metres (None: (8, 4, 0.05), as the CLI).
 /// segmenter: "slic" (the default without segments), "felzenszwalb", "grid" (cells of
 ///     `cell` px) or "mask" (the default with segments). slic_segments, compactness,
 ///     slic_iters, fh_scale, fh_sigma, fh_min_size, merge_delta_e, work_side tune the
@@ -216,7 +216,7 @@ fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
     cell=64, slic_segments=None, compactness=None, slic_iters=None, fh_scale=None,
     fh_sigma=None, fh_min_size=None, merge_delta_e=None, max_segments=None, work_side=None,
     crops=None, patch_px=None, batch=None, costs=None, outliers="unknown", resolution=0.05,
-    ground=vec![8.0, 4.0, 0.05], points=None, ground_distance=None, max_height=None,
+    ground=None, points=None, ground_distance=None, max_height=None,
     engine=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn map_image<'py>(
@@ -242,7 +242,7 @@ pub fn map_image<'py>(
     costs: Option<BTreeMap<String, i64>>,
     outliers: &str,
     resolution: f32,
-    ground: Vec<f32>,
+    ground: Option<Vec<f32>>,
     points: Option<&Bound<'py, PyAny>>,
     ground_distance: Option<f32>,
     max_height: Option<f32>,
@@ -334,7 +334,8 @@ pub fn map_image<'py>(
             })
         }
     };
-    let grid_rect = ground_rect(&ground)?;
+    // `rsnet map --ground`'s default: 8 m ahead, 4 m to each side, 5 cm cells
+    let grid_rect = ground_rect(ground.as_deref().unwrap_or(&[8.0, 4.0, 0.05]))?;
     let cloud = match points {
         Some(_) if camera.is_none() => {
             return Err(value_error(
@@ -427,7 +428,10 @@ pub fn map_image<'py>(
         "cost",
         grid(rows, cols, layers.cost.data().to_vec()).into_pyarray(py),
     )?;
-    d.set_item("label", grid(rows, cols, layers.label.clone()).into_pyarray(py))?;
+    d.set_item(
+        "label",
+        grid(rows, cols, layers.label.clone()).into_pyarray(py),
+    )?;
     d.set_item(
         "friction",
         grid(rows, cols, layers.friction.clone()).into_pyarray(py),

@@ -79,8 +79,7 @@ fn config(py: Python<'_>, config: Option<&Bound<'_, PyDict>>) -> PyResult<Planne
             }
         },
     };
-    let mut merged =
-        serde_json::to_value(PlannerConfig::for_variant(variant)).expect("plain data");
+    let mut merged = serde_json::to_value(PlannerConfig::for_variant(variant)).expect("plain data");
     let fields = merged.as_object_mut().expect("a struct");
     for (k, v) in given {
         if !fields.contains_key(&k) {

@@ -99,6 +99,12 @@ def test_defaults_equal_cli(scene, engine, tmp_path):
     ys, xs = np.nonzero(out["segment_ids"] == s["id"])
     assert np.all(np.flipud(out["label"])[ys, xs] == s["label"])
     assert np.all(np.flipud(out["friction"])[ys, xs] == np.float32(s["friction"]))
+    # a pinhole camera onto the default ground grid (8 m ahead, 4 m each side, 5 cm)
+    cam = (250.0, 250.0, img.shape[1] / 2, img.shape[0] / 3, 1.2, 20.0)
+    run_cli("map", path, "--camera", ",".join(map(str, cam)), "--backend", "cpu", "-o", tmp_path / "cam")
+    out = rsnet.map_image(path, camera=cam, engine=engine)
+    assert out["cost"].shape == (160, 160)
+    assert_equals_cli(out, tmp_path / "cam")
 
 
 def test_grid_costs_and_an_array_equal_cli(scene, engine, tmp_path):

@@ -162,7 +162,7 @@ def map_image(
     costs: Optional[Mapping[str, int]] = None,
     outliers: Literal["unknown", "class"] = "unknown",
     resolution: float = 0.05,
-    ground: Sequence[float] = (8.0, 4.0, 0.05),
+    ground: Optional[Sequence[float]] = None,
     points: Optional[Union[StrPath, FloatArray]] = None,
     ground_distance: Optional[float] = None,
     max_height: Optional[float] = None,
