@@ -122,6 +122,11 @@ pub const CAMERA_YAML: Limit = Limit {
     what: "camera file",
     max_bytes: MIB,
 };
+/// A point cloud (`.pcd`, `.ply`): 2 GiB holds the reader's 2·10⁷-point cap even as ASCII.
+pub const POINT_CLOUD: Limit = Limit {
+    what: "point cloud",
+    max_bytes: 2048 * MIB,
+};
 /// A cost map's image.
 pub const MAP_IMAGE: Limit = Limit {
     what: "map image",

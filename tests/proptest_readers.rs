@@ -321,6 +321,14 @@ fn the_unmutated_perception_files_read() {
         assert_eq!(pts.len(), 50, "{}", p.display());
         assert!((pts[49][0] - 4.9).abs() < 1e-6);
     }
+    // A missing cloud is reported as a missing file (the crates open it themselves).
+    match rsnet::perception::points::load(&d.path().join("missing.pcd")) {
+        Err(rsnet::Error::File {
+            source: Some(source),
+            ..
+        }) => assert_eq!(source.kind(), std::io::ErrorKind::NotFound),
+        other => panic!("missing.pcd: {other:?}"),
+    }
     let cam = d.path().join("cam.yaml");
     std::fs::write(&cam, CAMERA_YAML).unwrap();
     rsnet::perception::camera::Camera::load(&cam).unwrap();

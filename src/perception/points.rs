@@ -30,6 +30,11 @@ pub fn load(path: &Path) -> Result<Vec<[f32; 3]>> {
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
+    // The crates open the file themselves: check here that it is there, is a regular file
+    // and is not absurdly large, so a missing file is reported as missing.
+    if matches!(ext.as_deref(), Some("pcd" | "ply")) {
+        crate::io::open_limited(path, &crate::io::POINT_CLOUD)?;
+    }
     let pts = match ext.as_deref() {
         Some("pcd") => load_pcd(path)?,
         Some("ply") => load_ply(path)?,
