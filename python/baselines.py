@@ -3,8 +3,8 @@ fully connected head to the 1550 bands, trained on the same terms as RS-Net (pyt
 the same seeded train split, the same scale-augmented views (the patch and --views − 1
 random-scale crops per training patch, drawn with the same seeds; one view per patch each
 epoch), the same spectral loss (MSE + λ·band-slope term, --smooth), Adam with cosine decay,
-the same epoch budget (55 = RS-Net's 30 + 10 + 15) and the same stopping rule (none: the
-last epoch's weights are kept, as for RS-Net).
+the same epoch budget (28 = RS-Net's 15 pretraining + 5 heads + 8 joint) and the same
+stopping rule (none: the last epoch's weights are kept, as for RS-Net).
 
 To keep the committed checkpoints small (< 1 MB each, f16) both pool their last feature map
 (adaptive average pooling: SRCNN to 32×3×3, U-Net to 16×4×4) before the FC head, and both
@@ -93,8 +93,8 @@ def main():
     ap.add_argument("--data", default="data/generated")
     ap.add_argument("--out", default="weights/baselines")
     ap.add_argument("--arch", choices=["srcnn", "unet", "all"], default="all")
-    ap.add_argument("--epochs", type=int, default=55, help="RS-Net's budget: 30 + 10 + 15 epochs")
-    ap.add_argument("--views", type=int, default=2, help="views per training patch, as python/train.py")
+    ap.add_argument("--epochs", type=int, default=28, help="RS-Net's budget: 15 + 5 + 8 epochs")
+    ap.add_argument("--views", type=int, default=3, help="views per training patch, as python/train.py")
     ap.add_argument("--smooth", type=float, default=100.0, help="λ of the band-slope term, as python/train.py")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)

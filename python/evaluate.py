@@ -206,6 +206,23 @@ def main():
             r["friction_mae_heldout"] = float(err[nv:].mean())
         log("Friction MAE: %.4f (%s)%s" % (r["friction_mae"], a.split,
             ", %.4f (held-out classes)" % r["friction_mae_heldout"] if ho else ""))
+        # per class: what a friction-cone controller feels is the ratio mu_hat / mu
+        r["friction_per_class"] = {}
+        for c in list(labels or []) + list(meta["heldout_classes"]):
+            m = [j for j, i in enumerate(va + ho) if rows[i]["class"] == c]
+            if not m:
+                continue
+            ratio = mu_all[m] / mu_t[m]
+            r["friction_per_class"][c] = {
+                "n": len(m), "mu": float(mu_t[m][0]), "mae": float(err[m].mean()),
+                "mean_rel_error": float((err[m] / mu_t[m]).mean()),
+                "mu_hat_median": float(np.median(mu_all[m])), "mu_hat_max": float(mu_all[m].max()),
+                "ratio_p90": float(np.percentile(ratio, 90)), "frac_ratio_le_1_6": float((ratio <= 1.6).mean())}
+        log("Friction per class (mu_hat / mu <= 1.6: what the quadruped's estimated-mu controller survives):")
+        for c, v in r["friction_per_class"].items():
+            log("  %-11s mu %.2f  MAE %.3f  rel %.2f  mu_hat median %.3f max %.3f  ratio p90 %.2f  ratio<=1.6 %.3f (n %d)"
+                % (c, v["mu"], v["mae"], v["mean_rel_error"], v["mu_hat_median"], v["mu_hat_max"], v["ratio_p90"],
+                   v["frac_ratio_le_1_6"], v["n"]))
     if "ood" in wmeta and ho:
         st = json.loads(wmeta["ood"])
         sc = ood_score(st, f_all)

@@ -2,11 +2,16 @@
 
 Stage 1, spectral pretraining: L_spec (lr 1e-3), reduce/fc only.
 Stage 2, heads: the task heads alone on the pretrained spectra (L_task, lr 1e-3).
-Stage 3, joint training: L = α·L_task + (1-α)·L_spec, α = 0.7, with
-L_task = cross-entropy (terrain head) + L1 (friction head), at lr 1e-4 (at 1e-3 the task
-term (≈1) swamps the spectral term (≈0.005) and the spectra degrade 8× within 10 epochs),
-optionally with the last dense layers of the backbone's block 2 (--train-layers N).
-Adam with cosine decay in every stage; batch 32.
+Stage 3, joint training: L = α·L_task + (1-α)·W·L_spec, α = 0.7 (the paper's), with
+L_task = cross-entropy (terrain head) + relative L1 |μ̂ − μ|/μ (friction head, --friction-loss:
+a friction-cone controller's cone is μ̂·f_z, so what makes a foot slip is the ratio μ̂/μ, and
+plain L1 weighs a 0.1 error on a μ = 0.10 plate like one on asphalt), at lr 2e-4, training
+reduce1 (--reduce1 train) and the last 4 dense layers of the backbone's block 2
+(--train-layers 4) with the rest. W = 300 (--joint-spec-weight) scales L_spec (≈0.005 after
+pretraining) to the task term's size (≈1): with W = 1 the task gradient is ~200× the
+spectral one and the joint stage rewrites the spectra for the classifier (validation MSE
+0.0045 → 0.0072 in the previous bundle; 0.0048 → 0.0069 in one joint epoch with W = 30 here,
+0.0048 → 0.0051 with W = 300). Adam with cosine decay in every stage; batch 32.
 
 L_spec = MSE(s, y) + λ·mean((Δs − Δy)²), Δ the difference between neighbouring bands
 (--smooth λ): matching the target's band-to-band slope, not just its values. fc2 maps every
@@ -187,6 +192,17 @@ def spectral_loss(s, y, smooth):
     return loss
 
 
+def friction_loss(mu, y, kind):
+    """L1 ('l1') or relative L1 ('relative': |mu_hat - mu| / mu). The relative form is the
+    error a friction-cone controller feels: its cone is mu_hat * f_z, so what makes a foot slip
+    is the ratio mu_hat / mu (the quadruped's estimated-mu controller survives about 1.6x
+    overestimation at low mu), and a 0.1 error is harmless on asphalt (0.74) but fatal on a
+    slick plate (0.10). Plain L1 weighs both the same."""
+    if kind == "relative":
+        return ((mu - y).abs() / y).mean()
+    return F.l1_loss(mu, y)
+
+
 def roughness(s):
     """Mean |s[b+1] − s[b]| per row."""
     return (s[:, 1:] - s[:, :-1]).abs().mean(1)
@@ -347,16 +363,20 @@ def main():
     ap.add_argument("--data", default="data/generated")
     ap.add_argument("--out", default="out/rsnet-trained.safetensors")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--pretrain-epochs", type=int, default=20)
+    ap.add_argument("--pretrain-epochs", type=int, default=15)
     ap.add_argument("--head-epochs", type=int, default=5, help="heads alone on the pretrained spectra, before joint")
-    ap.add_argument("--joint-epochs", type=int, default=10)
-    ap.add_argument("--joint-lr", type=float, default=1e-4,
+    ap.add_argument("--joint-epochs", type=int, default=8)
+    ap.add_argument("--joint-lr", type=float, default=2e-4,
                     help="joint stage: at 1e-3 the CE term (~1) swamps the spectral MSE (~0.005) and the spectra degrade")
+    ap.add_argument("--joint-spec-weight", type=float, default=300.0, metavar="W",
+                    help="joint loss alpha*L_task + (1-alpha)*W*L_spec: W scales L_spec (~0.005) towards L_task (~1)")
+    ap.add_argument("--friction-loss", choices=("relative", "l1"), default="relative",
+                    help="relative: |mu_hat - mu| / mu (the ratio a friction-cone controller feels); l1: |mu_hat - mu|")
     ap.add_argument("--smooth", type=float, default=100.0, help="λ of the band-slope term of L_spec (0 = plain MSE)")
-    ap.add_argument("--views", type=int, default=2, help="views per training patch: itself + random-scale crops")
-    ap.add_argument("--train-layers", type=int, default=0, choices=range(0, 13), metavar="N",
+    ap.add_argument("--views", type=int, default=3, help="views per training patch: itself + random-scale crops")
+    ap.add_argument("--train-layers", type=int, default=4, choices=range(0, 13), metavar="N",
                     help="the last N dense layers of block 2 are trained in the joint stage (0: backbone frozen)")
-    ap.add_argument("--reduce1", choices=("train", "frozen"), default="frozen",
+    ap.add_argument("--reduce1", choices=("train", "frozen"), default="train",
                     help="frozen: reduce1 keeps its seeded init and its output is cached (training ~4x cheaper)")
     ap.add_argument("--cache", default="out/backbone-cache.pt", help="frozen-backbone cache file (reused when it matches; '' = none)")
     ap.add_argument("--batch", type=int, default=32)
@@ -467,8 +487,11 @@ def main():
                 rough.append(roughness(s))
                 s_max.append(s.max(0).values)
         dead = int((torch.stack(s_max).max(0).values <= 0).sum())  # bands 0 for every patch
-        return {"mse": torch.cat(mse).mean().item(), "acc": torch.cat(acc).mean().item(),
-                "mu_mae": torch.cat(mae).mean().item(), "roughness": torch.cat(rough).mean().item(), "dead_bands": dead}
+        acc, mae, vc = torch.cat(acc), torch.cat(mae), y_cls[torch.tensor(va)]
+        return {"mse": torch.cat(mse).mean().item(), "acc": acc.mean().item(),
+                "mu_mae": mae.mean().item(), "roughness": torch.cat(rough).mean().item(), "dead_bands": dead,
+                "class_acc": {c: round(acc[vc == k].mean().item(), 4) for k, c in enumerate(labels)},
+                "class_mu_mae": {c: round(mae[vc == k].mean().item(), 4) for k, c in enumerate(labels)}}
 
     log = []
     train_views = torch.tensor([[view_of[(i, k)] for k in range(a.views)] for i in tr])
@@ -503,8 +526,8 @@ def main():
                 l_spec = spectral_loss(s, y_spec[b], a.smooth)
                 if joint:
                     lg, mu = heads_forward(model, s)
-                    l_task = F.cross_entropy(lg, y_cls[b]) + F.l1_loss(mu, y_mu[b])
-                    loss = l_task if heads_only else ALPHA * l_task + (1 - ALPHA) * l_spec
+                    l_task = F.cross_entropy(lg, y_cls[b]) + friction_loss(mu, y_mu[b], a.friction_loss)
+                    loss = l_task if heads_only else ALPHA * l_task + (1 - ALPHA) * a.joint_spec_weight * l_spec
                 else:
                     loss = l_spec
                 opt.zero_grad()
@@ -542,7 +565,8 @@ def main():
     print(json.dumps(summary))
     settings = {"seed": a.seed, "pretrain_epochs": a.pretrain_epochs, "head_epochs": a.head_epochs,
                 "joint_epochs": a.joint_epochs, "batch": a.batch, "lr": a.lr, "joint_lr": a.joint_lr,
-                "optimizer": "Adam + cosine decay", "alpha": ALPHA, "smooth": a.smooth, "views": a.views,
+                "optimizer": "Adam + cosine decay", "alpha": ALPHA,
+                "joint_spec_weight": a.joint_spec_weight, "friction_loss": a.friction_loss, "smooth": a.smooth, "views": a.views,
                 "scale_range": list(SCALE_RANGE), "fc2_init": "bias = mean training spectrum, weights 0",
                 "train_layers": a.train_layers, "reduce1": a.reduce1,
                 "backbone": ("frozen seeded random init (torchvision init, torch.manual_seed(%d)), BN statistics from "
