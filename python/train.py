@@ -203,6 +203,15 @@ def friction_loss(mu, y, kind):
     return F.l1_loss(mu, y)
 
 
+def friction_stage_loss(mu, y, over):
+    """Relative error with overestimates weighted `over`×: an overestimated μ lets the
+    controller ask a foot for more tangential force than the ground gives (it slides, the
+    robot can fall), an underestimate only narrows the cone (conservative forces; the
+    quadruped's oracle walks at μ = 0.05)."""
+    r = (mu - y) / y
+    return (over * r.clamp(min=0) + (-r).clamp(min=0)).mean()
+
+
 def roughness(s):
     """Mean |s[b+1] − s[b]| per row."""
     return (s[:, 1:] - s[:, :-1]).abs().mean(1)
@@ -379,6 +388,12 @@ def main():
     ap.add_argument("--reduce1", choices=("train", "frozen"), default="train",
                     help="frozen: reduce1 keeps its seeded init and its output is cached (training ~4x cheaper)")
     ap.add_argument("--cache", default="out/backbone-cache.pt", help="frozen-backbone cache file (reused when it matches; '' = none)")
+    ap.add_argument("--friction-epochs", type=int, default=30,
+                    help="stage 4: the friction head alone on the final spectra (0: none)")
+    ap.add_argument("--friction-over", type=float, default=2.0,
+                    help="stage 4: weight of overestimates in the relative friction error (underestimates: 1)")
+    ap.add_argument("--resume-from", default=None, metavar="FILE",
+                    help="a stage-3 file this command wrote (same settings): run only stage 4 and the export")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--workers", type=int, default=2, help="processes caching the frozen backbone's output")
@@ -453,11 +468,17 @@ def main():
     for p in model.backbone.parameters():
         p.requires_grad_(False)
     model.backbone.eval()  # BatchNorms keep their calibrated statistics throughout
-    xf = xf_of(model, hf, cache_first)  # x_f with the trained layers still frozen: stages 1-2
+    if a.resume_from:  # stages 1-3 were run by an earlier train.py run that wrote this file
+        from safetensors.torch import load_file
+
+        missing, unexpected = model.load_state_dict(load_file(a.resume_from), strict=False)
+        assert not unexpected and all(k.endswith("num_batches_tracked") or ".transition" in k or "denseblock3" in k
+                                      or "denseblock4" in k or "norm5" in k for k in missing), (missing, unexpected)
+    xf = None if a.resume_from else xf_of(model, hf, cache_first)  # x_f, trained layers still frozen: stages 1-2
     print("x_f ready after %.0f s" % (time.time() - t0))
-    state = {"tail_trained": False}
+    state = {"tail_trained": bool(a.resume_from)}
     r1 = None
-    if a.reduce1 == "frozen":  # its (ReLU'd) output once per view: training is then GEMMs only
+    if a.reduce1 == "frozen" and not a.resume_from:  # its (ReLU'd) output once per view: training is then GEMMs only
         for p in model.reduce1.parameters():
             p.requires_grad_(False)
         with torch.no_grad():
@@ -541,15 +562,58 @@ def main():
             bar.set_postfix(loss="%.4g" % (tot / len(tr)), mse="%.4g" % ev["mse"], acc="%.3f" % ev["acc"],
                             mae="%.3f" % ev["mu_mae"], rough="%.2g" % ev["roughness"], dead=ev["dead_bands"])
 
-    run_stage("pretrain", a.pretrain_epochs, joint=False, lr=a.lr)
-    run_stage("heads", a.head_epochs, joint=True, lr=a.lr, heads_only=True)
-    run_stage("joint", a.joint_epochs, joint=True, lr=a.joint_lr, train_tail=True)
+    if not a.resume_from:
+        run_stage("pretrain", a.pretrain_epochs, joint=False, lr=a.lr)
+        run_stage("heads", a.head_epochs, joint=True, lr=a.lr, heads_only=True)
+        run_stage("joint", a.joint_epochs, joint=True, lr=a.joint_lr, train_tail=True)
+    model.eval()
+    round_f16_(model)  # what is bundled is f16
+
+    # Stage 4: the friction head alone on the (frozen, rounded) network's spectra of every
+    # training view, relative error with overestimates weighted --friction-over×. Its own
+    # seeds, so running it on a saved stage-3 file (--resume-from) gives what one run gives.
+    if a.friction_epochs > 0:
+        torch.manual_seed(a.seed + 1)  # the head's dropout
+        g4 = torch.Generator().manual_seed(a.seed + 1)
+        with torch.no_grad():
+            allv = train_views.flatten()
+            s_tr = torch.cat([spectra_of(allv[j:j + 64]) for j in range(0, len(allv), 64)]).view(len(tr), a.views, -1)
+            vv = torch.tensor([view_of[(i, "val")] for i in va])
+            s_va = torch.cat([spectra_of(vv[j:j + 64]) for j in range(0, len(vv), 64)])
+        print("stage 4 spectra ready after %.0f s" % (time.time() - t0))
+        head = model.head_friction
+        opt = torch.optim.Adam(head.parameters(), lr=a.lr)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, a.friction_epochs)
+        y_tr, y_va, c_va = y_mu[torch.tensor(tr)], y_mu[torch.tensor(va)], y_cls[torch.tensor(va)]
+        for ep in tqdm(range(a.friction_epochs), desc="friction head", unit="epoch"):
+            head.train()
+            perm = torch.randperm(len(tr), generator=g4)
+            pick = torch.randint(0, a.views, (len(tr),), generator=g4)
+            tot = 0.0
+            for j in range(0, len(perm), a.batch):
+                pj = perm[j:j + a.batch]
+                loss = friction_stage_loss(head(s_tr[pj, pick[pj]]).squeeze(-1), y_tr[pj], a.friction_over)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                tot += loss.item() * len(pj)
+            sched.step()
+            head.eval()
+            with torch.no_grad():
+                mu = head(s_va).squeeze(-1)
+            ratio = mu / y_va
+            log.append({"stage": "friction", "epoch": ep, "train_loss": tot / len(tr),
+                        "val_mu_mae": (mu - y_va).abs().mean().item(),
+                        "val_class_mu_mae": {c: round((mu - y_va).abs()[c_va == k].mean().item(), 4)
+                                             for k, c in enumerate(labels)},
+                        "val_class_ratio_le_1_6": {c: round((ratio[c_va == k] <= 1.6).float().mean().item(), 4)
+                                                   for k, c in enumerate(labels)}})
+        model.eval()
+        round_f16_(model)
     minutes = (time.time() - t0) / 60
 
-    # what is bundled is f16: round, then the OOD statistics of the training split's x_f
-    # (the patch itself, view 0) and the final validation figures come from the rounded model
-    model.eval()
-    round_f16_(model)
+    # the OOD statistics of the training split's x_f (the patch itself, view 0) and the final
+    # validation figures come from the rounded model
     with torch.no_grad():
         v0 = train_views[:, 0]
         feats = torch.cat([xf_stats(block2_tail(model, hf[v0[j:j + 64]].float(), cache_first))
@@ -566,7 +630,8 @@ def main():
     settings = {"seed": a.seed, "pretrain_epochs": a.pretrain_epochs, "head_epochs": a.head_epochs,
                 "joint_epochs": a.joint_epochs, "batch": a.batch, "lr": a.lr, "joint_lr": a.joint_lr,
                 "optimizer": "Adam + cosine decay", "alpha": ALPHA,
-                "joint_spec_weight": a.joint_spec_weight, "friction_loss": a.friction_loss, "smooth": a.smooth, "views": a.views,
+                "joint_spec_weight": a.joint_spec_weight, "friction_loss": a.friction_loss,
+                "friction_epochs": a.friction_epochs, "friction_over": a.friction_over, "smooth": a.smooth, "views": a.views,
                 "scale_range": list(SCALE_RANGE), "fc2_init": "bias = mean training spectrum, weights 0",
                 "train_layers": a.train_layers, "reduce1": a.reduce1,
                 "backbone": ("frozen seeded random init (torchvision init, torch.manual_seed(%d)), BN statistics from "
