@@ -11,7 +11,12 @@ reduce1 (--reduce1 train) and the last 4 dense layers of the backbone's block 2
 pretraining) to the task term's size (≈1): with W = 1 the task gradient is ~200× the
 spectral one and the joint stage rewrites the spectra for the classifier (validation MSE
 0.0045 → 0.0072 in the previous bundle; 0.0048 → 0.0069 in one joint epoch with W = 30 here,
-0.0048 → 0.0051 with W = 300). Adam with cosine decay in every stage; batch 32.
+0.0048 → 0.0051 with W = 300). Stage 4: the friction head alone (--friction-epochs, lr
+1e-3) on the final network's spectra of every training view, relative error with overestimates
+weighted --friction-over (2): an overestimated μ lets a foot slide, an underestimate only
+narrows the cone; it seeds its own generators, so --resume-from FILE (a stage-3 file of the
+same settings) runs it alone with the result of one run. Adam with cosine decay in every
+stage; batch 32.
 
 L_spec = MSE(s, y) + λ·mean((Δs − Δy)²), Δ the difference between neighbouring bands
 (--smooth λ): matching the target's band-to-band slope, not just its values. fc2 maps every
