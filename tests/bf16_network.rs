@@ -21,10 +21,11 @@ use std::path::Path;
 /// leaves it above 1e-2). The test holds what is reached, so a regression fails.
 const SPECTRUM_TOL: f32 = 1.5e-2;
 /// Spectrum tolerance × max|ref| of bf16 against f32 on the bundled default over the test
-/// subset. Measured 2.43e-2 (with the stem in f32; 7.7e-2 with it in bf16): the trained
-/// default is more sensitive to its features' rounding than the seeded goldens' random
-/// heads. Above the goldens' bound, held where it is reached.
-const SUBSET_SPECTRUM_TOL: f32 = 3e-2;
+/// subset. Measured 3.28e-2 on the final retrain (3.6e-2 with the stem in bf16 too; the
+/// first retrain: 2.4e-2 and 7.7e-2): the trained default is more sensitive to its
+/// features' rounding than the seeded goldens' random heads. Above the goldens' bound and
+/// the 1e-2, held where it is reached so that a regression fails.
+const SUBSET_SPECTRUM_TOL: f32 = 4e-2;
 /// Head outputs (softmax probabilities, the friction scalar) × max|ref|.
 const HEAD_TOL: f32 = 5e-2;
 

@@ -242,10 +242,10 @@ impl CpuNet {
             [&mut d.conv1, &mut d.conv2]
         }
         // The stem stays f32: its input is the image itself, and rounding it to bf16 is an
-        // error of up to half a grey level at every pixel that all 40 later layers carry. On
-        // the trained default that one layer was two thirds of bf16's spectrum error (7.7e-2
-        // → 2.4e-2 × max|ref| against f32 on the test subset, labels 70/72 → 72/72) for 4 %
-        // of the bf16 time (`bench network --profile`: stem 7 ms of 190 ms at batch 16).
+        // error of up to half a grey level at every pixel that all 40 later layers carry.
+        // Against f32 on the test subset (× max|ref|): the 2026-12-15 first retrain 7.7e-2 →
+        // 2.4e-2 with labels 70/72 → 72/72; the final retrain 3.6e-2 → 3.3e-2, 72/72. It
+        // costs 4 % of the bf16 time (`bench network --profile`: stem 7 of 190 ms, batch 16).
         let mut all: Vec<&mut PackedB> = vec![
             &mut self.trans,
             &mut self.reduce1,
