@@ -527,37 +527,85 @@ fn json_lines(o: &std::process::Output) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `|a − b|` over two JSON number arrays (paths name them in the message), or a panic
+/// saying where they part.
+fn assert_close(what: &str, got: &serde_json::Value, want: &serde_json::Value) {
+    let (g, w) = (got.as_array(), want.as_array());
+    let (Some(g), Some(w)) = (g, w) else {
+        panic!("{what}: not arrays: {got} vs {want}");
+    };
+    assert_eq!(g.len(), w.len(), "{what}: lengths");
+    let mut worst = (0usize, 0f64);
+    for (i, (a, b)) in g.iter().zip(w).enumerate() {
+        let d = (a.as_f64().unwrap() - b.as_f64().unwrap()).abs();
+        if d > worst.1 {
+            worst = (i, d);
+        }
+    }
+    assert!(
+        worst.1 <= 1e-6,
+        "{what}: entry {} differs by {:e} ({} vs {})",
+        worst.0,
+        worst.1,
+        g[worst.0],
+        w[worst.0]
+    );
+}
+
+fn assert_num_close(what: &str, got: &serde_json::Value, want: &serde_json::Value) {
+    assert_close(what, &serde_json::json!([got]), &serde_json::json!([want]));
+}
+
 #[test]
-#[ignore = "known bug after the merges of 2026-12-15: infer --bag and infer on the same frames as PNG give different spectra on this 3-frame scene (one frame agrees); to be found before this is re-enabled"]
 fn infer_bag_equals_infer_on_the_frames_as_png() {
     let dir = tempfile::tempdir().unwrap();
     let imgs: Vec<Rgb8> = patches(3)
         .iter()
         .map(|p| rsnet::preprocess::load_image(p).unwrap())
         .collect();
-    let mut pngs = Vec::new();
+    let grey: Vec<Rgb8> = imgs.iter().map(grey_of).collect();
+    let jpegs: Vec<Vec<u8>> = imgs
+        .iter()
+        .map(|i| encode(i, image::ImageFormat::Jpeg))
+        .collect();
+    let jpeg_px: Vec<Rgb8> = jpegs
+        .iter()
+        .map(|j| {
+            let d = image::load_from_memory(j).unwrap().into_rgb8();
+            Rgb8::new(d.width() as usize, d.height() as usize, d.into_raw()).unwrap()
+        })
+        .collect();
+    // One topic per encoding, each carrying the three frames (odd frames with 3 bytes of row
+    // padding), their stamps interleaved in log time; what each topic's frames are as pixels.
+    let stamp = |i: usize| (100 + i as i32, 7 * i as u32);
     let mut msgs: Vec<Msg> = Vec::new();
-    for (i, img) in imgs.iter().enumerate() {
-        let p = dir.path().join(format!("f{i}.png"));
-        std::fs::write(&p, encode(img, image::ImageFormat::Png)).unwrap();
-        pngs.push(p);
-        let t = T0 + i as u64 * 50_000_000;
-        let stamp = (100 + i as i32, 7 * i as u32);
-        // Raw frames three ways (rgb8 padded, bgr8, rgba8) and the same frames as PNGs.
-        let enc = ["rgb8", "bgr8", "rgba8"][i];
-        msgs.push((
-            "/camera/image".into(),
-            IMAGE,
-            t,
-            image_msg(stamp, img, enc, 3 * (i % 2)),
-        ));
-        let png = encode(img, image::ImageFormat::Png);
-        msgs.push((
-            "/camera/compressed".into(),
-            COMPRESSED,
-            t + 1,
-            compressed_msg(stamp, "png", &png),
-        ));
+    // The three sets of pixels: the frames, their grey (mono8), their JPEG decoded.
+    let sets = [&imgs, &grey, &jpeg_px];
+    let mut topics: Vec<(String, usize)> = Vec::new();
+    let encodings = ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "png", "jpeg"];
+    for (k, enc) in encodings.iter().enumerate() {
+        let topic = format!("/camera/{enc}");
+        let set = match *enc {
+            "mono8" => 1,
+            "jpeg" => 2,
+            _ => 0,
+        };
+        for (i, img) in imgs.iter().enumerate() {
+            let t = T0 + i as u64 * 50_000_000 + k as u64;
+            let (ty, body) = match *enc {
+                "png" => (
+                    COMPRESSED,
+                    compressed_msg(stamp(i), "png", &encode(img, image::ImageFormat::Png)),
+                ),
+                "jpeg" => (
+                    COMPRESSED,
+                    compressed_msg(stamp(i), "rgb8; jpeg compressed bgr8", &jpegs[i]),
+                ),
+                raw => (IMAGE, image_msg(stamp(i), img, raw, 3 * (i % 2))),
+            };
+            msgs.push((topic.clone(), ty, t, body));
+        }
+        topics.push((topic, set));
     }
     msgs.push((
         "/camera/other".into(),
@@ -565,42 +613,110 @@ fn infer_bag_equals_infer_on_the_frames_as_png() {
         T0 + 1,
         image_msg((1, 1), &imgs[0], "rgb8", 0),
     ));
+    msgs.sort_by_key(|m| m.2);
     let mcap = dir.path().join("i.mcap");
-    write_mcap(&mcap, &msgs, None, true);
+    write_mcap(&mcap, &msgs, Some(4096), true);
     let db3 = dir.path().join("i.db3");
     write_db3(&db3, &msgs);
-    let mut args = vec!["infer", "--backend", "cpu"];
-    let png_strs: Vec<String> = pngs.iter().map(|p| p.display().to_string()).collect();
-    args.extend(png_strs.iter().map(String::as_str));
-    let want = json_lines(&rsnet(&args));
-    assert_eq!(want.len(), 3);
-    for (bag, topic) in [
-        (&mcap, "/camera/image"),
-        (&db3, "/camera/image"),
-        (&mcap, "/camera/compressed"),
-        (&db3, "/camera/compressed"),
-    ] {
-        let got = json_lines(&rsnet(&[
-            "infer",
-            "--backend",
-            "cpu",
-            "--bag",
-            bag.to_str().unwrap(),
-            "--topic",
-            topic,
-        ]));
-        assert_eq!(got.len(), 3, "{bag:?}");
-        for (i, (g, w)) in got.iter().zip(&want).enumerate() {
-            assert_eq!(g["topic"], topic);
-            assert_eq!(g["stamp"]["sec"], 100 + i as i64);
-            assert_eq!(g["stamp"]["nanosec"], 7 * i as i64);
-            assert_eq!(g["frame_id"], "camera");
-            assert_eq!(g["index"], i as i64);
-            assert!(g.get("image").is_none());
-            for key in [
-                "spectrum", "terrain", "friction", "ood", "trained", "backend",
-            ] {
-                assert_eq!(g[key], w[key], "{bag:?} frame {i}: {key}");
+
+    // The decoded frames are the pixels the PNGs hold (a failure here is in decoding).
+    for bag in [&mcap, &db3] {
+        for (topic, set) in &topics {
+            let want = sets[*set];
+            let opts = FrameOptions {
+                batch: 2,
+                ..Default::default()
+            };
+            let ev = collect(bag, topic, &opts);
+            let f = frames(&ev);
+            assert_eq!(f.len(), 3, "{bag:?} {topic}: {:?}", bad(&ev));
+            for (i, (f, w)) in f.iter().zip(want.iter()).enumerate() {
+                assert_eq!(f.index, i as u64);
+                assert_eq!(
+                    (f.header.stamp.sec, f.header.stamp.nanosec),
+                    stamp(i),
+                    "{bag:?} {topic}"
+                );
+                assert!(
+                    f.image.data == w.data,
+                    "{bag:?} {topic} frame {i}: pixels differ"
+                );
+            }
+        }
+    }
+
+    // `rsnet infer` on the frames saved as PNG, once per distinct set of pixels.
+    let mut png_runs: Vec<Vec<serde_json::Value>> = Vec::new();
+    for (set, want) in sets.iter().enumerate() {
+        let paths: Vec<String> = want
+            .iter()
+            .enumerate()
+            .map(|(i, img)| {
+                let p = dir.path().join(format!("set{set}_f{i}.png"));
+                std::fs::write(&p, encode(img, image::ImageFormat::Png)).unwrap();
+                p.display().to_string()
+            })
+            .collect();
+        let mut args = vec!["infer", "--backend", "cpu"];
+        args.extend(paths.iter().map(String::as_str));
+        let lines = json_lines(&rsnet(&args));
+        assert_eq!(lines.len(), 3);
+        png_runs.push(lines);
+    }
+    // `rsnet infer --bag` on every topic of both bags, in batches of 2 (the PNG runs had one
+    // batch of 3): the same numbers, frame by frame.
+    for bag in [&mcap, &db3] {
+        for (topic, set) in &topics {
+            let want = &png_runs[*set];
+            let got = json_lines(&rsnet(&[
+                "infer",
+                "--backend",
+                "cpu",
+                "--batch",
+                "2",
+                "--bag",
+                bag.to_str().unwrap(),
+                "--topic",
+                topic,
+            ]));
+            assert_eq!(got.len(), 3, "{bag:?} {topic}");
+            for (i, (g, w)) in got.iter().zip(want).enumerate() {
+                let what = format!("{} {topic} frame {i}", bag.display());
+                assert_eq!(g["topic"], topic.as_str());
+                assert_eq!(g["stamp"]["sec"], stamp(i).0 as i64);
+                assert_eq!(g["stamp"]["nanosec"], stamp(i).1 as i64);
+                assert_eq!(g["frame_id"], "camera");
+                assert_eq!(g["index"], i as i64);
+                assert!(g.get("image").is_none());
+                let spectrum = g["spectrum"].as_array().unwrap();
+                assert!(spectrum.len() > 1000, "{what}: {} bands", spectrum.len());
+                assert_close(&format!("{what}: spectrum"), &g["spectrum"], &w["spectrum"]);
+                for key in ["trained", "backend"] {
+                    assert_eq!(g[key], w[key], "{what}: {key}");
+                }
+                // The heads the weights have (the bundled default has all three).
+                for key in ["terrain", "friction", "ood"] {
+                    assert_eq!(g[key].is_null(), w[key].is_null(), "{what}: {key}");
+                }
+                if !w["terrain"].is_null() {
+                    let t = |v: &serde_json::Value| v["terrain"]["probabilities"].clone();
+                    let (gp, wp) = (t(g), t(w));
+                    let (gp, wp) = (gp.as_object().unwrap(), wp.as_object().unwrap());
+                    assert!(gp.keys().eq(wp.keys()), "{what}: classes");
+                    assert_eq!(g["terrain"]["label"], w["terrain"]["label"], "{what}");
+                    let vals = |m: &serde_json::Map<String, serde_json::Value>| {
+                        serde_json::Value::Array(m.values().cloned().collect())
+                    };
+                    assert_close(&format!("{what}: probabilities"), &vals(gp), &vals(wp));
+                }
+                if !w["friction"].is_null() {
+                    assert_num_close(&format!("{what}: friction"), &g["friction"], &w["friction"]);
+                }
+                if !w["ood"].is_null() {
+                    let (go, wo) = (&g["ood"], &w["ood"]);
+                    assert_num_close(&format!("{what}: ood"), &go["score"], &wo["score"]);
+                    assert_eq!(go["outlier"], wo["outlier"], "{what}: outlier");
+                }
             }
         }
     }
@@ -610,13 +726,13 @@ fn infer_bag_equals_infer_on_the_frames_as_png() {
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("rsnet: error: bag") && e.contains("/camera/image (sensor_msgs/msg/Image)"),
+        e.contains("rsnet: error: bag") && e.contains("/camera/rgb8 (sensor_msgs/msg/Image)"),
         "{e}"
     );
     let mut msgs2 = msgs.clone();
     msgs2.insert(
         1,
-        ("/camera/image".into(), IMAGE, T0 + 10, vec![0, 1, 0, 0, 1]),
+        ("/camera/rgb8".into(), IMAGE, T0 + 10, vec![0, 1, 0, 0, 1]),
     );
     let bad = dir.path().join("bad.db3");
     write_db3(&bad, &msgs2);
@@ -627,12 +743,12 @@ fn infer_bag_equals_infer_on_the_frames_as_png() {
         "--bag",
         bad.to_str().unwrap(),
         "--topic",
-        "/camera/image",
+        "/camera/rgb8",
     ]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("/camera/image message 1 ") && e.contains("skipped"),
+        e.contains("/camera/rgb8 message 1 ") && e.contains("skipped"),
         "{e}"
     );
     assert!(e.contains("1 messages could not be used"), "{e}");
