@@ -15,6 +15,7 @@ pub mod navigate;
 pub mod plan;
 pub mod quadruped;
 pub mod ros;
+pub mod ros2;
 
 /// RS-Net engine: spectra, terrain and friction from RGB patches; terrain-aware MPPI planning.
 #[derive(Parser, Debug)]
@@ -57,6 +58,9 @@ enum Command {
     /// Benchmarks (`network`, `planner`, `map`, `mpc`); the last line printed is JSON.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// A ROS 2 node: camera frames in; cost map, label image and (with odometry and a goal)
+    /// velocity commands out. Needs the `ros2` build feature.
+    Ros2(ros2::Args),
 }
 
 /// Parses the arguments, runs the subcommand, prints any error to stderr; returns the exit code.
@@ -74,6 +78,7 @@ pub fn main() -> i32 {
         Command::Quadruped(q) => quadruped::run(q),
         Command::QuadrupedMc(a) => quadruped::run_mc(a),
         Command::Bench(b) => bench::run(b),
+        Command::Ros2(a) => ros2::run(a),
     };
     match result {
         Ok(()) => 0,

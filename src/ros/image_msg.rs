@@ -86,10 +86,18 @@ pub fn decode_image(msg: &[u8]) -> R<ImageFrame> {
     let width = r.u32("width")?;
     let encoding = r.string("encoding")?;
     let _is_bigendian = r.u8("is_bigendian")?; // 8-bit encodings only: byte order is moot
-    let step = r.u32("step")? as u64;
+    let step = r.u32("step")?;
     let data = r.bytes("data")?;
+    let image = raw_to_rgb(width, height, &encoding, step, data)?;
+    Ok(ImageFrame { header, image })
+}
+
+/// The pixels of a `sensor_msgs/msg/Image` (its `width`, `height`, `encoding`, `step` and
+/// `data` fields) as RGB: what [`decode_image`] and the ROS 2 node both use.
+pub fn raw_to_rgb(width: u32, height: u32, encoding: &str, step: u32, data: &[u8]) -> R<Rgb8> {
+    let step = step as u64;
     check_size(width as u64, height as u64)?;
-    let (bpp, order): (u64, [usize; 3]) = match encoding.as_str() {
+    let (bpp, order): (u64, [usize; 3]) = match encoding {
         "rgb8" => (3, [0, 1, 2]),
         "bgr8" => (3, [2, 1, 0]),
         "rgba8" => (4, [0, 1, 2]),
@@ -123,8 +131,7 @@ pub fn decode_image(msg: &[u8]) -> R<ImageFrame> {
             rgb.extend_from_slice(&[px[order[0]], px[order[1]], px[order[2]]]);
         }
     }
-    let image = Rgb8::new(w, h, rgb).map_err(|e| CdrError(e.to_string()))?;
-    Ok(ImageFrame { header, image })
+    Rgb8::new(w, h, rgb).map_err(|e| CdrError(e.to_string()))
 }
 
 /// Decodes a `sensor_msgs/msg/CompressedImage` (JPEG or PNG).
@@ -133,16 +140,23 @@ pub fn decode_compressed(msg: &[u8]) -> R<ImageFrame> {
     let header = header(&mut r)?;
     let format = r.string("format")?;
     let data = r.bytes("data")?;
+    let image = compressed_to_rgb(&format, data)?;
+    Ok(ImageFrame { header, image })
+}
+
+/// The pixels of a `sensor_msgs/msg/CompressedImage` (its `format` and `data` fields) as
+/// RGB: what [`decode_compressed`] and the ROS 2 node both use.
+pub fn compressed_to_rgb(format: &str, data: &[u8]) -> R<Rgb8> {
     let fmt = image::guess_format(data).ok();
-    if !matches!(
-        fmt,
-        Some(image::ImageFormat::Jpeg | image::ImageFormat::Png)
-    ) {
-        return Err(CdrError(format!(
-            "unsupported compressed format {format:?}: the data is not JPEG or PNG"
-        )));
-    }
-    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(data), fmt.unwrap());
+    let fmt = match fmt {
+        Some(f @ (image::ImageFormat::Jpeg | image::ImageFormat::Png)) => f,
+        _ => {
+            return Err(CdrError(format!(
+                "unsupported compressed format {format:?}: the data is not JPEG or PNG"
+            )))
+        }
+    };
+    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(data), fmt);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);
@@ -154,9 +168,7 @@ pub fn decode_compressed(msg: &[u8]) -> R<ImageFrame> {
         .into_rgb8();
     let (w, h) = img.dimensions();
     check_size(w as u64, h as u64)?;
-    let image =
-        Rgb8::new(w as usize, h as usize, img.into_raw()).map_err(|e| CdrError(e.to_string()))?;
-    Ok(ImageFrame { header, image })
+    Rgb8::new(w as usize, h as usize, img.into_raw()).map_err(|e| CdrError(e.to_string()))
 }
 
 /// Decodes the intrinsics of a `sensor_msgs/msg/CameraInfo`.
@@ -171,6 +183,12 @@ pub fn decode_camera_info(msg: &[u8]) -> R<CameraIntrinsics> {
     for (i, v) in k.iter_mut().enumerate() {
         *v = r.f64(&format!("k[{i}]"))?;
     }
+    intrinsics(header, width, height, &k)
+}
+
+/// The intrinsics of a `sensor_msgs/msg/CameraInfo` from its `width`, `height` and camera
+/// matrix `k` (row-major 3×3), checked: what [`decode_camera_info`] and the ROS 2 node use.
+pub fn intrinsics(header: Header, width: u32, height: u32, k: &[f64; 9]) -> R<CameraIntrinsics> {
     if !(k[0] > 0.0 && k[4] > 0.0 && k.iter().all(|v| v.is_finite())) {
         return Err(CdrError(format!(
             "camera matrix k has no positive finite focal lengths: {k:?}"

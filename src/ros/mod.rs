@@ -1,6 +1,8 @@
 //! ROS interop without a ROS installation: frames from ROS 2 bags ([`bag`]: MCAP and sqlite3),
 //! CDR ([`cdr`]) and the image messages ([`image_msg`]), results written back as an MCAP bag
-//! ([`write`]), and the per-frame mapping `rsnet map --bag` runs ([`mapping`]).
+//! ([`write`]), the per-frame mapping `rsnet map --bag` runs ([`mapping`]), and (feature
+//! `ros2`) a ROS 2 node publishing the maps and velocity commands live (`node`, with its
+//! messages in `ros2_msgs`).
 //!
 //! [`run_frames`] is the pipeline `rsnet infer --bag` and `rsnet map --bag` share: a reader
 //! thread streams the topic's messages, keeps every N-th, decodes each batch in parallel
@@ -11,6 +13,10 @@ pub mod bag;
 pub mod cdr;
 pub mod image_msg;
 pub mod mapping;
+#[cfg(feature = "ros2")]
+pub mod node;
+#[cfg(feature = "ros2")]
+pub mod ros2_msgs;
 pub mod write;
 
 use crate::preprocess::Rgb8;

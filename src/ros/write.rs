@@ -81,13 +81,16 @@ pub fn encode_occupancy_grid(h: &Header, map_load_time: Stamp, map: &CostMap) ->
     for v in [x as f64, y as f64, 0.0, 0.0, 0.0, 0.0, 1.0] {
         w.f64(v);
     }
-    let cells: Vec<u8> = map
-        .data()
-        .iter()
-        .map(|&c| cost_to_occupancy(c) as u8)
-        .collect();
+    let cells: Vec<u8> = occupancy_cells(map).into_iter().map(|c| c as u8).collect();
     w.bytes(&cells);
     w.finish()
+}
+
+/// The `data` of the `nav_msgs/msg/OccupancyGrid` of `map`: its cells row-major from the
+/// origin cell (the message's order and the map's), each by [`cost_to_occupancy`]. What the
+/// written bag and the ROS 2 node both publish.
+pub fn occupancy_cells(map: &CostMap) -> Vec<i8> {
+    map.data().iter().map(|&c| cost_to_occupancy(c)).collect()
 }
 
 /// CDR of an `rgb8` `sensor_msgs/msg/Image`.

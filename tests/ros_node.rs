@@ -1,0 +1,385 @@
+//! The ROS 2 node (`rsnet ros2`, feature `ros2`) against a second node of the same client
+//! (ros2-client over RustDDS) in this test, on the machine's loopback in a DDS domain of its
+//! own: the test publishes camera frames, odometry and a goal, and receives the cost map, the
+//! label image and velocity commands. The grid must be `rsnet map`'s cost map of the same frame
+//! in the written bag's OccupancyGrid values, and the first command the planner's on that map.
+
+#![cfg(feature = "ros2")]
+
+use ros2_client::qos::{Durability, History, Reliability, WhenFull};
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile,
+    Subscription,
+};
+use rsnet::planner::{CostMap, CpuPlanner, Planner, PlannerConfig, State};
+use rsnet::preprocess::Rgb8;
+use rsnet::ros::ros2_msgs as msg;
+use std::io::BufRead;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const CAMERA: &str = "100,100,64,64,1.0,30";
+const GROUND: &str = "-1,4,-2,2,0.1";
+/// The perception arguments both `rsnet map` and the node get: a grid of four 64-px segments
+/// (one per patch of the frame), seen by a pinhole 1 m up, pitched 30° down.
+const PERCEPTION: [&str; 10] = [
+    "--backend",
+    "cpu",
+    "--segmenter",
+    "grid",
+    "--cell",
+    "64",
+    "--camera",
+    CAMERA,
+    "--ground",
+    GROUND,
+];
+
+/// A 128×128 frame of four validation patches (two terrains).
+fn frame() -> Rgb8 {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset/img");
+    let tiles: Vec<Rgb8> = [
+        "asphalt_0014.png",
+        "grass_0071.png",
+        "grass_0071.png",
+        "asphalt_0078.png",
+    ]
+    .iter()
+    .map(|f| rsnet::preprocess::load_image(&root.join(f)).unwrap())
+    .collect();
+    let mut data = vec![0u8; 128 * 128 * 3];
+    for (t, tile) in tiles.iter().enumerate() {
+        let (ox, oy) = ((t % 2) * 64, (t / 2) * 64);
+        for y in 0..64 {
+            for x in 0..64 {
+                let s = (y * tile.width + x) * 3;
+                let d = ((oy + y) * 128 + ox + x) * 3;
+                data[d..d + 3].copy_from_slice(&tile.data[s..s + 3]);
+            }
+        }
+    }
+    Rgb8::new(128, 128, data).unwrap()
+}
+
+fn qos(reliable: bool, durability: Durability) -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability(if reliable {
+            Reliability::Reliable {
+                when_full: WhenFull::Wait(Duration::from_millis(100)),
+            }
+        } else {
+            Reliability::BestEffort
+        })
+        .durability(durability)
+        .history(History::KeepLast { depth: 4 })
+}
+
+struct Peer {
+    node: ros2_client::Node,
+}
+
+impl Peer {
+    fn topic(
+        &self,
+        name: &str,
+        pkg: &str,
+        ty: &str,
+        q: &QosProfile,
+    ) -> ros2_client::dds::rustdds::Topic {
+        self.node
+            .create_topic(
+                &Name::parse(name).unwrap(),
+                MessageTypeName::new(pkg, ty),
+                q,
+            )
+            .unwrap()
+    }
+    fn publisher<M: serde::Serialize>(
+        &mut self,
+        name: &str,
+        pkg: &str,
+        ty: &str,
+        q: QosProfile,
+    ) -> Publisher<M> {
+        let t = self.topic(name, pkg, ty, &q);
+        self.node.create_publisher(&t, Some(q)).unwrap()
+    }
+    fn subscription<M: 'static + serde::de::DeserializeOwned>(
+        &mut self,
+        name: &str,
+        pkg: &str,
+        ty: &str,
+        q: QosProfile,
+    ) -> Subscription<M> {
+        let t = self.topic(name, pkg, ty, &q);
+        self.node.create_subscription(&t, Some(q)).unwrap()
+    }
+}
+
+fn take_all<M: 'static + serde::de::DeserializeOwned>(s: &Subscription<M>, into: &mut Vec<M>) {
+    while let Ok(Some((m, _))) = s.take() {
+        into.push(m);
+    }
+}
+
+#[test]
+fn node_publishes_the_map_of_each_frame_and_the_planners_commands() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = frame();
+    let png = dir.path().join("frame.png");
+    image::RgbImage::from_raw(128, 128, img.data.clone())
+        .unwrap()
+        .save(&png)
+        .unwrap();
+    // `rsnet map` of the same frame with the same perception arguments: the reference grid.
+    let ref_dir = dir.path().join("ref");
+    let o = Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .arg("map")
+        .args(PERCEPTION)
+        .arg("-o")
+        .arg(&ref_dir)
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ref_map = CostMap::load(ref_dir.join("costmap.yaml")).unwrap();
+
+    // A domain no other test run on this machine is likely to share.
+    let domain = 100 + (std::process::id() % 120) as u16;
+    let stderr_file = dir.path().join("node.stderr");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .arg("ros2")
+        .args(PERCEPTION)
+        .args([
+            "--image-topic",
+            "/test_cam/image_raw",
+            "--odom-topic",
+            "/odom",
+            "--goal-topic",
+            "/goal_pose",
+            "--samples",
+            "256",
+            "--horizon",
+            "40",
+            "--control-hz",
+            "20",
+            "--max-frames",
+            "3",
+            "--domain-id",
+        ])
+        .arg(domain.to_string())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&stderr_file).unwrap())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let lines = std::thread::spawn(move || {
+        std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(|l| l.ok())
+            .collect::<Vec<String>>()
+    });
+
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+    let node = ctx
+        .new_node(
+            NodeName::new("/", "rsnet_test_peer").unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
+        .unwrap();
+    let mut peer = Peer { node };
+    let image_pub: Publisher<msg::Image> = peer.publisher(
+        "/test_cam/image_raw",
+        "sensor_msgs",
+        "Image",
+        qos(false, Durability::Volatile),
+    );
+    let odom_pub: Publisher<msg::Odometry> = peer.publisher(
+        "/odom",
+        "nav_msgs",
+        "Odometry",
+        qos(false, Durability::Volatile),
+    );
+    let goal_pub: Publisher<msg::PoseStamped> = peer.publisher(
+        "/goal_pose",
+        "geometry_msgs",
+        "PoseStamped",
+        qos(true, Durability::TransientLocal),
+    );
+    let grid_sub: Subscription<msg::OccupancyGrid> = peer.subscription(
+        "/rsnet/costmap",
+        "nav_msgs",
+        "OccupancyGrid",
+        qos(true, Durability::TransientLocal),
+    );
+    let labels_sub: Subscription<msg::Image> = peer.subscription(
+        "/rsnet/labels",
+        "sensor_msgs",
+        "Image",
+        qos(true, Durability::Volatile),
+    );
+    let twist_sub: Subscription<msg::Twist> = peer.subscription(
+        "/cmd_vel",
+        "geometry_msgs",
+        "Twist",
+        qos(true, Durability::Volatile),
+    );
+    let spinner = peer.node.spinner().unwrap();
+    std::thread::spawn(move || pollster::block_on(spinner.spin()));
+
+    let header = |sec: i32, frame: &str| msg::Header {
+        stamp: msg::Time { sec, nanosec: 5 },
+        frame_id: frame.into(),
+    };
+    let odom = msg::Odometry {
+        header: header(0, "odom"),
+        child_frame_id: "base_link".into(),
+        pose: msg::PoseWithCovariance {
+            pose: msg::Pose::default(),
+            covariance: [0.0; 36],
+        },
+        twist: msg::TwistWithCovariance {
+            twist: msg::Twist::default(),
+            covariance: [0.0; 36],
+        },
+    };
+    let goal = msg::PoseStamped {
+        header: header(0, "odom"),
+        pose: msg::Pose {
+            position: msg::Point {
+                x: 2.0,
+                y: 0.5,
+                z: 0.0,
+            },
+            orientation: msg::Quaternion::default(),
+        },
+    };
+    let (mut grids, mut labels, mut twists) = (Vec::new(), Vec::new(), Vec::new());
+    let start = Instant::now();
+    let mut sent = 0i32;
+    let mut last_image = Instant::now() - Duration::from_secs(1);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > Duration::from_secs(150) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "the node did not finish in 150 s (DDS discovery on this machine's loopback?); \
+                 {} grids, {} commands received; its stderr:\n{}",
+                grids.len(),
+                twists.len(),
+                std::fs::read_to_string(&stderr_file).unwrap_or_default()
+            );
+        }
+        let _ = odom_pub.publish(odom.clone());
+        let _ = goal_pub.publish(goal.clone());
+        if last_image.elapsed() > Duration::from_millis(700) {
+            let m = msg::Image::rgb8(header(200 + sent, "camera"), 128, 128, img.data.clone());
+            let _ = image_pub.publish(m);
+            sent += 1;
+            last_image = Instant::now();
+        }
+        take_all(&grid_sub, &mut grids);
+        take_all(&labels_sub, &mut labels);
+        take_all(&twist_sub, &mut twists);
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // What was in flight when the node stopped.
+    std::thread::sleep(Duration::from_millis(500));
+    take_all(&grid_sub, &mut grids);
+    take_all(&labels_sub, &mut labels);
+    take_all(&twist_sub, &mut twists);
+    let stderr = std::fs::read_to_string(&stderr_file).unwrap();
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("3 frames processed"), "{stderr}");
+    let lines: Vec<serde_json::Value> = lines
+        .join()
+        .unwrap()
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let frames: Vec<&serde_json::Value> = lines.iter().filter(|l| l["event"] == "frame").collect();
+    let commands: Vec<&serde_json::Value> =
+        lines.iter().filter(|l| l["event"] == "command").collect();
+    assert_eq!(frames.len(), 3, "{lines:?}");
+    eprintln!(
+        "received {} grids, {} label images, {} commands; the node printed {} commands",
+        grids.len(),
+        labels.len(),
+        twists.len(),
+        commands.len()
+    );
+
+    // The grid: rsnet map's cost map of the frame, in the written bag's values.
+    assert!(!grids.is_empty(), "no OccupancyGrid received; {stderr}");
+    let want = rsnet::ros::write::occupancy_cells(&ref_map);
+    for g in &grids {
+        assert_eq!((g.info.width, g.info.height), (50, 40));
+        assert_eq!(g.info.resolution, 0.1);
+        assert_eq!(
+            (g.info.origin.position.x, g.info.origin.position.y),
+            (-1.0f32 as f64, -2.0f32 as f64)
+        );
+        assert_eq!(g.header.frame_id, "camera");
+        assert!((200..200 + sent).contains(&g.header.stamp.sec));
+        assert!(g.data == want, "the node's grid is not rsnet map's");
+    }
+    assert!(
+        want.iter().any(|&v| v >= 0),
+        "the reference map is all unknown"
+    );
+    // The label overlay: the frame's size, rgb8.
+    assert!(!labels.is_empty(), "no label image received");
+    for l in &labels {
+        assert_eq!((l.width, l.height, l.step), (128, 128, 384));
+        assert_eq!((l.encoding.as_str(), l.data.len()), ("rgb8", 128 * 128 * 3));
+    }
+
+    // Commands: finite, within the limits, each one the node printed.
+    assert!(!twists.is_empty(), "no Twist received; {stderr}");
+    assert!(!commands.is_empty());
+    let cfg = PlannerConfig {
+        samples: 256,
+        horizon: 40,
+        seed: 0,
+        ..PlannerConfig::default()
+    };
+    for t in &twists {
+        let (v, w) = (t.linear.x, t.angular.z);
+        assert!(v.is_finite() && w.is_finite(), "{t:?}");
+        assert!(v.abs() <= cfg.v_max as f64 + 1e-6 && w.abs() <= cfg.w_max as f64 + 1e-6);
+        assert_eq!(
+            (t.linear.y, t.linear.z, t.angular.x, t.angular.y),
+            (0.0, 0.0, 0.0, 0.0)
+        );
+        // the last one is the zero command the node leaves the robot with
+        let printed = commands.iter().any(|c| {
+            c["v"].as_f64() == Some(v as f32 as f64) && c["w"].as_f64() == Some(w as f32 as f64)
+        });
+        assert!(printed || (v, w) == (0.0, 0.0), "{t:?} was not printed");
+    }
+    // The first planning cycle is the planner's on rsnet map's grid from the odometry pose
+    // (the map's origin: the odometry has not moved) towards the goal, which lies on the grid.
+    let first = commands.iter().find(|c| c["cycle"] == 0).expect("cycle 0");
+    assert_eq!(first["goal_on_map"], true);
+    assert_eq!(first["state_in_map"]["x"], 0.0);
+    assert_eq!(first["state_in_map"]["theta"], 0.0);
+    let mut planner = CpuPlanner::new(cfg, &ref_map).unwrap();
+    let plan = planner
+        .plan(
+            State {
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            },
+            [2.0, 0.5],
+        )
+        .unwrap();
+    assert_eq!(first["v"].as_f64(), Some(plan.control.v as f64), "{first}");
+    assert_eq!(first["w"].as_f64(), Some(plan.control.w as f64), "{first}");
+}
