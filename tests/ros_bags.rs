@@ -754,3 +754,15 @@ fn infer_bag_equals_infer_on_the_frames_as_png() {
     assert!(e.contains("1 messages could not be used"), "{e}");
     assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 3);
 }
+
+#[test]
+#[cfg(not(feature = "ros2"))]
+fn ros2_without_the_feature_says_how_to_build_it() {
+    let o = rsnet(&["ros2", "--image-topic", "/camera/image_raw"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("rsnet: error:") && e.contains("--features ros2"),
+        "{e}"
+    );
+}

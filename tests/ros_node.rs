@@ -6,6 +6,8 @@
 
 #![cfg(feature = "ros2")]
 
+use ros2_client::dds::rustdds::no_key::SerializerAdapter;
+use ros2_client::dds::rustdds::serialization::CDRSerializerAdapter;
 use ros2_client::qos::{Durability, History, Reliability, WhenFull};
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile,
@@ -13,7 +15,12 @@ use ros2_client::{
 };
 use rsnet::planner::{CostMap, CpuPlanner, Planner, PlannerConfig, State};
 use rsnet::preprocess::Rgb8;
-use rsnet::ros::ros2_msgs as msg;
+use rsnet::ros::image_msg;
+use rsnet::ros::ros2_msgs::{
+    self as msg, CameraInfo, Header, Image, OccupancyGrid, Quaternion, Time,
+};
+use rsnet::ros::write::{encode_occupancy_grid, encode_rgb8_image};
+use serde::Serialize;
 use std::io::BufRead;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -382,4 +389,121 @@ fn node_publishes_the_map_of_each_frame_and_the_planners_commands() {
         .unwrap();
     assert_eq!(first["v"].as_f64(), Some(plan.control.v as f64), "{first}");
     assert_eq!(first["w"].as_f64(), Some(plan.control.w as f64), "{first}");
+}
+
+// The message structs against the bag writer's CDR, byte for byte.
+
+/// What ros2-client puts on the wire for `m` (after the 4-byte encapsulation header).
+fn wire<M: Serialize>(m: &M) -> Vec<u8> {
+    <CDRSerializerAdapter<M> as SerializerAdapter<M>>::to_bytes(m)
+        .unwrap()
+        .to_vec()
+}
+
+fn header() -> Header {
+    Header {
+        stamp: Time {
+            sec: 12,
+            nanosec: 345,
+        },
+        frame_id: "base_link".into(),
+    }
+}
+
+#[test]
+fn occupancy_grid_bytes_are_the_bag_writers() {
+    let mut map = CostMap::new(5, 3, 0.1, [-0.2, 1.5]).unwrap();
+    for (i, c) in map.data_mut().iter_mut().enumerate() {
+        *c = [0u8, 1, 100, 252, 253, 254, 255][i % 7];
+    }
+    let h = header();
+    let grid = OccupancyGrid::of_costmap(h.clone(), &map);
+    let bag = encode_occupancy_grid(
+        &(h.into()),
+        image_msg::Stamp {
+            sec: 12,
+            nanosec: 345,
+        },
+        &map,
+    );
+    // The bag's CDR carries the encapsulation header (CDR little-endian) first.
+    assert_eq!(&bag[..4], &[0, 1, 0, 0]);
+    assert_eq!(wire(&grid), bag[4..].to_vec());
+    assert_eq!(grid.data[..7], [0, 1, 39, 98, 99, 100, -1]);
+}
+
+#[test]
+fn image_bytes_are_the_bag_writers_and_decode_back() {
+    let rgb: Vec<u8> = (0..4 * 3 * 3).map(|i| (i * 7) as u8).collect();
+    let h = header();
+    let img = Image::rgb8(h.clone(), 4, 3, rgb.clone());
+    let bag = encode_rgb8_image(&(h.clone().into()), 4, 3, &rgb);
+    assert_eq!(wire(&img), bag[4..].to_vec());
+    assert_eq!(img.to_rgb().unwrap().data, rgb);
+    // The bag reader decodes what the node would publish.
+    let f = image_msg::decode_image(&bag).unwrap();
+    assert_eq!(f.image.data, rgb);
+}
+
+#[test]
+fn camera_info_layout_and_yaw() {
+    let mut info = CameraInfo {
+        header: header(),
+        height: 480,
+        width: 640,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.1, -0.2, 0.0, 0.0, 0.0],
+        k: [500.0, 0.0, 320.0, 0.0, 501.0, 240.0, 0.0, 0.0, 1.0],
+        ..Default::default()
+    };
+    info.r[0] = 1.0;
+    info.p[11] = 7.0;
+    // The bag reader's CameraInfo decoder reads the node's layout.
+    let mut bytes = vec![0, 1, 0, 0];
+    bytes.extend(wire(&info));
+    let k = image_msg::decode_camera_info(&bytes).unwrap();
+    assert_eq!(k, info.intrinsics().unwrap());
+    assert_eq!((k.fx, k.fy, k.cx, k.cy), (500.0, 501.0, 320.0, 240.0));
+    for yaw in [-3.0, -1.0, 0.0, 0.5, 2.9] {
+        assert!((Quaternion::from_yaw(yaw).yaw() - yaw).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn bad_node_arguments_are_clear_errors() {
+    let run = |args: &[&str], env: Option<(&str, &str)>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_rsnet"));
+        c.current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["ros2", "--backend", "cpu", "--max-frames", "1"])
+            .args(args);
+        if let Some((k, v)) = env {
+            c.env(k, v);
+        }
+        let o = c.output().unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (code, e) = run(&["--image-topic", "/cam", "--control-hz", "0"], None);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("rsnet: error:") && e.contains("control rate"),
+        "{e}"
+    );
+    let (code, e) = run(&["--image-topic", "/cam"], Some(("ROS_DOMAIN_ID", "seven")));
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("ROS_DOMAIN_ID is \"seven\""), "{e}");
+    let (code, e) = run(
+        &["--image-topic", "/cam//image"],
+        Some(("ROS_DOMAIN_ID", "231")),
+    );
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("rsnet: error: ROS 2: topic name \"/cam//image\""),
+        "{e}"
+    );
+    // A goal needs odometry (and the other way round): a usage error.
+    let (code, e) = run(&["--image-topic", "/cam", "--goal-topic", "/goal"], None);
+    assert_eq!(code, Some(2), "{e}");
 }

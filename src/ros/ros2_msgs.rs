@@ -1,7 +1,7 @@
 //! The ROS 2 messages the node ([`super::node`]) speaks, as serde structs: `ros2-client`
 //! serialises them to CDR field by field in declaration order, so each struct lists its
-//! message's fields exactly as the `.msg` file does (the unit tests check the bytes against
-//! the bag writer's hand-written CDR). Fixed-size arrays (`float64[9] k`) are CDR arrays
+//! message's fields exactly as the `.msg` file does (`tests/ros_node.rs` checks the bytes
+//! against the bag writer's hand-written CDR). Fixed-size arrays (`float64[9] k`) are CDR arrays
 //! without a length; `uint8[]` / `int8[]` are sequences (a `u32` count, then the bytes).
 
 use super::cdr::CdrError;
@@ -415,89 +415,5 @@ mod fixed {
             }
         }
         d.deserialize_tuple(N, V::<N>)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::ros::write::{encode_occupancy_grid, encode_rgb8_image};
-    use ros2_client::dds::rustdds::no_key::SerializerAdapter;
-    use ros2_client::dds::rustdds::serialization::CDRSerializerAdapter;
-
-    /// What ros2-client puts on the wire for `m` (after the 4-byte encapsulation header).
-    fn wire<M: Serialize>(m: &M) -> Vec<u8> {
-        <CDRSerializerAdapter<M> as SerializerAdapter<M>>::to_bytes(m)
-            .unwrap()
-            .to_vec()
-    }
-
-    fn header() -> Header {
-        Header {
-            stamp: Time {
-                sec: 12,
-                nanosec: 345,
-            },
-            frame_id: "base_link".into(),
-        }
-    }
-
-    #[test]
-    fn occupancy_grid_bytes_are_the_bag_writers() {
-        let mut map = CostMap::new(5, 3, 0.1, [-0.2, 1.5]).unwrap();
-        for (i, c) in map.data_mut().iter_mut().enumerate() {
-            *c = [0u8, 1, 100, 252, 253, 254, 255][i % 7];
-        }
-        let h = header();
-        let grid = OccupancyGrid::of_costmap(h.clone(), &map);
-        let bag = encode_occupancy_grid(
-            &(h.into()),
-            image_msg::Stamp {
-                sec: 12,
-                nanosec: 345,
-            },
-            &map,
-        );
-        // The bag's CDR carries the encapsulation header (CDR little-endian) first.
-        assert_eq!(&bag[..4], &[0, 1, 0, 0]);
-        assert_eq!(wire(&grid), bag[4..].to_vec());
-        assert_eq!(grid.data[..7], [0, 1, 39, 98, 99, 100, -1]);
-    }
-
-    #[test]
-    fn image_bytes_are_the_bag_writers_and_decode_back() {
-        let rgb: Vec<u8> = (0..4 * 3 * 3).map(|i| (i * 7) as u8).collect();
-        let h = header();
-        let img = Image::rgb8(h.clone(), 4, 3, rgb.clone());
-        let bag = encode_rgb8_image(&(h.clone().into()), 4, 3, &rgb);
-        assert_eq!(wire(&img), bag[4..].to_vec());
-        assert_eq!(img.to_rgb().unwrap().data, rgb);
-        // The bag reader decodes what the node would publish.
-        let f = image_msg::decode_image(&bag).unwrap();
-        assert_eq!(f.image.data, rgb);
-    }
-
-    #[test]
-    fn camera_info_layout_and_yaw() {
-        let mut info = CameraInfo {
-            header: header(),
-            height: 480,
-            width: 640,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.1, -0.2, 0.0, 0.0, 0.0],
-            k: [500.0, 0.0, 320.0, 0.0, 501.0, 240.0, 0.0, 0.0, 1.0],
-            ..Default::default()
-        };
-        info.r[0] = 1.0;
-        info.p[11] = 7.0;
-        // The bag reader's CameraInfo decoder reads the node's layout.
-        let mut bytes = vec![0, 1, 0, 0];
-        bytes.extend(wire(&info));
-        let k = image_msg::decode_camera_info(&bytes).unwrap();
-        assert_eq!(k, info.intrinsics().unwrap());
-        assert_eq!((k.fx, k.fy, k.cx, k.cy), (500.0, 501.0, 320.0, 240.0));
-        for yaw in [-3.0, -1.0, 0.0, 0.5, 2.9] {
-            assert!((Quaternion::from_yaw(yaw).yaw() - yaw).abs() < 1e-12);
-        }
     }
 }
