@@ -37,6 +37,11 @@ pub const BUILTIN_MU: &[(&str, f64, &str)] = &[
     ("carpet", 0.30, "EF-Net lookup carpet 0.3"),
     ("ice", 0.10, "EF-Net lookup ice 0.1"),
     (
+        "slick_plate",
+        0.10,
+        "assumption: the dataset's slick plate (data/README.md), EF-Net's ice value",
+    ),
+    (
         "oiled_plate",
         0.05,
         "assumption: lubricated metal, low end of 0.05-0.1",
