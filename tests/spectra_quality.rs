@@ -1,8 +1,9 @@
 //! The bundled default's spectra look like reflectance, through the Rust engine on the
 //! committed test subset: no band is 0 for every patch (an fc2 unit that never opens), on
 //! validation and held-out rows, and on the validation rows the curves are smooth — mean
-//! |s[b+1] − s[b]| at most 10× the measured targets' (1.5× on the subset with the final default; the earlier bundle's curves had
-//! a roughness of 0.0088 and 44 dead bands; python/train.py's module doc says why).
+//! |s[b+1] − s[b]| at most 10× the measured targets' (1.5× on the subset with the final
+//! default; the earlier bundle's curves had a roughness of 0.0088 and 44 dead bands;
+//! python/train.py's module doc says why).
 
 use rsnet::dataset::{predict, Dataset};
 use rsnet::engine::{BackendChoice, Engine};
