@@ -414,3 +414,89 @@ proptest! {
         assert_peak();
     }
 }
+
+/// An MCAP bag of three result frames as `rsnet map --write-bag` writes them (OccupancyGrid,
+/// rgb8 Image, String per frame), and one Image message's CDR bytes.
+fn result_bag() -> &'static (Vec<u8>, Vec<u8>) {
+    use rsnet::ros::image_msg::{Header, Stamp};
+    static B: std::sync::OnceLock<(Vec<u8>, Vec<u8>)> = std::sync::OnceLock::new();
+    B.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("r.mcap");
+        let mut map = rsnet::planner::CostMap::new(12, 8, 0.1, [0.0, -0.4]).unwrap();
+        map.fill_rect(0.2, -0.2, 0.5, 0.1, 200);
+        let rgb: Vec<u8> = (0..6 * 4 * 3).map(|i| (i * 7) as u8).collect();
+        let mut w = rsnet::ros::write::BagWriter::create(&path).unwrap();
+        let mut image = Vec::new();
+        for f in 0..3u32 {
+            let h = Header {
+                stamp: Stamp {
+                    sec: 100 + f as i32,
+                    nanosec: 5,
+                },
+                frame_id: "camera".into(),
+            };
+            w.write_frame(&h, 1_000 + f as u64, &map, (6, 4, &rgb), "{\"frame\":1}")
+                .unwrap();
+            image = rsnet::ros::write::encode_rgb8_image(&h, 6, 4, &rgb);
+        }
+        w.finish().unwrap();
+        (std::fs::read(&path).unwrap(), image)
+    })
+}
+
+/// Every message of every topic of `path`, decoded as an image where it is one.
+fn read_whole_bag(path: &std::path::Path) -> rsnet::Result<usize> {
+    let bag = rsnet::ros::bag::Bag::open(path)?;
+    let mut n = 0;
+    for t in bag.topics()? {
+        bag.read(&t.name, Default::default(), |ev| {
+            if let rsnet::ros::bag::BagEvent::Message(m) = ev {
+                n += 1;
+                let _ = rsnet::ros::image_msg::decode_image(&m.data);
+            }
+            true
+        })?;
+    }
+    Ok(n)
+}
+
+#[test]
+fn the_unmutated_bag_reads() {
+    let (bag, image) = result_bag();
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("r.mcap");
+    std::fs::write(&p, bag).unwrap();
+    assert_eq!(read_whole_bag(&p).unwrap(), 9);
+    let f = rsnet::ros::image_msg::decode_image(image).unwrap();
+    assert_eq!((f.image.width, f.image.height), (6, 4));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn mutated_bags_read_or_fail(edits in prop::collection::vec(edit(), 1..5)) {
+        let (bag, _) = result_bag();
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.mcap");
+        std::fs::write(&p, apply(bag.clone(), &edits)).unwrap();
+        if let Err(e) = read_whole_bag(&p) {
+            prop_assert!(e.to_string().contains("m.mcap"), "{e}");
+        }
+        assert_peak();
+    }
+
+    #[test]
+    fn mutated_image_messages_decode_or_fail(edits in prop::collection::vec(edit(), 1..5)) {
+        let (_, image) = result_bag();
+        let m = apply(image.clone(), &edits);
+        if let Ok(f) = rsnet::ros::image_msg::decode_image(&m) {
+            // What decodes is consistent: one RGB triple per pixel.
+            prop_assert_eq!(f.image.data.len(), f.image.width * f.image.height * 3);
+        }
+        let _ = rsnet::ros::image_msg::decode_compressed(&m);
+        let _ = rsnet::ros::image_msg::decode_camera_info(&m);
+        assert_peak();
+    }
+}

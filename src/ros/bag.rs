@@ -124,6 +124,9 @@ impl Bag {
             // Chunks are read in file order: let the kernel read ahead.
             #[cfg(unix)]
             let _ = map.advise(memmap2::Advice::Sequential);
+            // Every length inside a record is checked before the crate reserves it.
+            super::mcap_check::check_file(&map)
+                .map_err(|e| bag_err(&file, format!("MCAP: {e}")))?;
             let summary = mcap::Summary::read(&map)
                 .map_err(|e| bag_err(&file, format!("MCAP summary: {e}")))?;
             Storage::Mcap { map, summary }
@@ -313,14 +316,26 @@ impl Bag {
                         continue;
                     }
                     let mut messages = Vec::new();
-                    let res = s.stream_chunk(map, c).and_then(|it| {
-                        for m in it {
-                            let m = m?;
-                            if m.channel.id == ch.id && range.contains(m.log_time) {
-                                messages.push((m.log_time, m.data.into_owned()));
-                            }
-                        }
-                        Ok(())
+                    // Every length inside the chunk is checked before the crate reserves it;
+                    // a chunk that fails is lost like one that fails to parse.
+                    let res = super::mcap_check::check_chunk_at(
+                        map,
+                        c.chunk_start_offset,
+                        c.chunk_length,
+                        MAX_CHUNK,
+                    )
+                    .and_then(|()| {
+                        s.stream_chunk(map, c)
+                            .and_then(|it| {
+                                for m in it {
+                                    let m = m?;
+                                    if m.channel.id == ch.id && range.contains(m.log_time) {
+                                        messages.push((m.log_time, m.data.into_owned()));
+                                    }
+                                }
+                                Ok(())
+                            })
+                            .map_err(|e| e.to_string())
                     });
                     release(map, c);
                     if let Err(e) = res {
@@ -357,6 +372,9 @@ impl Bag {
                 Ok(())
             }
             Storage::Mcap { map, .. } => {
+                // Without a summary the crate reads chunks front to back: check them all first.
+                super::mcap_check::check_file_deep(map, MAX_CHUNK)
+                    .map_err(|e| bag_err(&self.path, format!("MCAP: {e}")))?;
                 let stream = mcap::MessageStream::new(map).map_err(|e| bag_err(&self.path, e))?;
                 let mut seen = false;
                 for m in stream {

@@ -13,6 +13,7 @@ pub mod bag;
 pub mod cdr;
 pub mod image_msg;
 pub mod mapping;
+mod mcap_check;
 #[cfg(feature = "ros2")]
 pub mod node;
 #[cfg(feature = "ros2")]
