@@ -196,7 +196,16 @@ fn check_chunk_inner(data: &[u8]) -> Result<(), String> {
     walk(data, true)
 }
 
-fn walk(mut data: &[u8], strict: bool) -> Result<(), String> {
+fn walk(data: &[u8], strict: bool) -> Result<(), String> {
+    walk_with(data, strict, &mut |_, _| Ok(()))
+}
+
+/// Walks `data`'s records, checking each body, then giving it to `also`.
+fn walk_with(
+    mut data: &[u8],
+    strict: bool,
+    also: &mut dyn FnMut(u8, &[u8]) -> Result<(), String>,
+) -> Result<(), String> {
     let mut at = 0u64;
     while data.len() >= 9 {
         let op = data[0];
@@ -211,7 +220,9 @@ fn walk(mut data: &[u8], strict: bool) -> Result<(), String> {
             return Ok(());
         }
         let body = &data[9..9 + len as usize];
-        check_body(op, body).map_err(|e| format!("{e} (record at byte {at})"))?;
+        check_body(op, body)
+            .and_then(|()| also(op, body))
+            .map_err(|e| format!("{e} (record at byte {at})"))?;
         data = &data[9 + len as usize..];
         at += 9 + len;
     }
@@ -254,27 +265,11 @@ pub(crate) fn check_file(file: &[u8]) -> Result<(), String> {
 /// crate reads front to back, chunks included). Chunks over `max_chunk` bytes are refused.
 pub(crate) fn check_file_deep(file: &[u8], max_chunk: u64) -> Result<(), String> {
     check_file(file)?;
-    let mut data = file.strip_prefix(MAGIC).unwrap_or(file);
-    while data.len() >= 9 {
-        let op = data[0];
-        let len = u64::from_le_bytes(data[1..9].try_into().expect("8"));
-        if len > (data.len() - 9) as u64 {
-            break;
-        }
-        let body = &data[9..9 + len as usize];
-        if op == 0x06 {
-            let c = chunk_body(body)?;
-            if c.uncompressed_size > max_chunk {
-                return Err(format!(
-                    "a chunk declares {} bytes, over the {max_chunk}-byte limit",
-                    c.uncompressed_size
-                ));
-            }
-            check_chunk_records(&c)?;
-        }
-        data = &data[9 + len as usize..];
-    }
-    Ok(())
+    let data = file.strip_prefix(MAGIC).unwrap_or(file);
+    walk_with(data, false, &mut |op, body| match op {
+        0x06 => check_chunk(&chunk_body(body)?, max_chunk),
+        _ => Ok(()),
+    })
 }
 
 /// The chunk record at `offset` (opcode, length and body, `length` bytes in all, as a chunk
@@ -304,15 +299,19 @@ pub(crate) fn check_chunk_at(
             "chunk record length {len} disagrees with its index ({length})"
         ));
     }
-    let c = chunk_body(&rec[9..])?;
-    // The crate sizes its buffer from the chunk record itself, not from the index.
+    check_chunk(&chunk_body(&rec[9..])?, max_chunk)
+}
+
+/// A chunk's declared size against `max_chunk` (the crate sizes its buffer from the chunk
+/// record itself, not from the index), then its records.
+fn check_chunk(c: &ChunkBody<'_>, max_chunk: u64) -> Result<(), String> {
     if c.uncompressed_size > max_chunk {
         return Err(format!(
-            "the chunk declares {} bytes, over the {max_chunk}-byte limit",
+            "a chunk declares {} bytes, over the {max_chunk}-byte limit",
             c.uncompressed_size
         ));
     }
-    check_chunk_records(&c)
+    check_chunk_records(c)
 }
 
 /// Decompresses a chunk's records (bounded by its declared size, which the caller has
