@@ -30,6 +30,7 @@ pub mod error;
 pub mod eval;
 pub mod finetune;
 pub mod gpu;
+pub mod gpu_loop;
 pub mod io;
 pub mod model;
 pub mod ood;

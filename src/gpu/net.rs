@@ -860,6 +860,92 @@ impl crate::backend::Network for GpuNet {
     }
 }
 
+/// A network pass recorded by [`GpuNet::record_resident`]: its outputs stay in `out` on the
+/// device, at `layout`, for the kernels recorded after it.
+#[derive(Clone, Debug)]
+pub(crate) struct ResidentPass {
+    /// The output buffer (spectra, probabilities, friction, x_f statistics).
+    pub out: wgpu::Buffer,
+    /// Where each output lies in it (the pass's `n` patches).
+    pub layout: OutputLayout,
+}
+
+impl GpuNet {
+    /// The robot loop's forward pass: uploads `input` (`batch × 3 × s × s`, normalised,
+    /// NCHW) and records the whole network for `batch` patches into `enc` as one compute
+    /// pass, without a readback: the outputs stay in the returned buffer for the kernels the
+    /// caller records next, in the same submission. One pass only, so `batch` must fit
+    /// [`GpuNet::max_chunk`] (an [`FailureKind::Unavailable`] failure otherwise).
+    pub(crate) fn record_resident(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        input: &[f32],
+        batch: usize,
+    ) -> Result<ResidentPass, GpuFailure> {
+        let s = self.shapes;
+        let hw = s.input * s.input;
+        assert_eq!(input.len(), batch * 3 * hw, "input length");
+        if batch == 0 || batch > self.chunk {
+            return Err(GpuFailure::new(
+                FailureKind::Unavailable,
+                format!(
+                    "{batch} crops do not fit one network pass on {} (at most {})",
+                    self.ctx.info.name, self.chunk
+                ),
+            ));
+        }
+        let mut nhwc = std::mem::take(&mut self.host_in);
+        nhwc.clear();
+        nhwc.resize(batch * hw * 4, 0.0);
+        for b in 0..batch {
+            let src = &input[b * 3 * hw..(b + 1) * 3 * hw];
+            let dst = &mut nhwc[b * hw * 4..(b + 1) * hw * 4];
+            for p in 0..hw {
+                dst[p * 4] = src[p];
+                dst[p * 4 + 1] = src[hw + p];
+                dst[p * 4 + 2] = src[2 * hw + p];
+            }
+        }
+        let ctx = self.ctx.clone();
+        let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
+        let out = scoped(&ctx, || {
+            self.ensure_plan(batch);
+            let plan = &self.plans[&batch];
+            ctx.queue
+                .write_buffer(&plan.input, 0, bytemuck::cast_slice(&nhwc));
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("rsnet network (resident)"),
+                    timestamp_writes: None,
+                });
+                record(&ctx.device, &mut self.pipes, &mut pass, &plan.dispatches);
+            }
+            plan.out.clone()
+        })?;
+        self.host_in = nhwc;
+        self.last = PassStats {
+            dispatches_per_pass: self.plans[&batch].dispatches.len(),
+            passes: 1,
+            kernel_ms: None,
+        };
+        Ok(ResidentPass {
+            out,
+            layout: OutputLayout {
+                n: batch,
+                k_terrain: kt,
+            },
+        })
+    }
+
+    /// Terrain classes of the head (0 without one) and whether there is a friction head.
+    pub(crate) fn heads(&self) -> (usize, bool) {
+        (
+            self.terrain.as_ref().map_or(0, |h| h[2].n),
+            self.friction.is_some(),
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -23,6 +23,14 @@ pub const MPPI_ROLLOUT_WGSL: &str = include_str!("../../shaders/mppi_rollout.wgs
 pub const MPPI_WEIGHTS_WGSL: &str = include_str!("../../shaders/mppi_weights.wgsl");
 /// MPPI weighted update and warm-start shift.
 pub const MPPI_UPDATE_WGSL: &str = include_str!("../../shaders/mppi_update.wgsl");
+/// The robot loop's OOD score per crop (relative Mahalanobis of the x_f statistics).
+pub const OOD_SCORE_WGSL: &str = include_str!("../../shaders/ood_score.wgsl");
+/// The robot loop's fusion of crop outputs per segment.
+pub const SEGMENT_FUSE_WGSL: &str = include_str!("../../shaders/segment_fuse.wgsl");
+/// The robot loop's traversal cost per segment.
+pub const SEGMENT_COST_WGSL: &str = include_str!("../../shaders/segment_cost.wgsl");
+/// The robot loop's painting of the planner's packed cost grid.
+pub const PAINT_GRID_WGSL: &str = include_str!("../../shaders/paint_grid.wgsl");
 
 /// One compiled pipeline: the kernel and its substituted tile constant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -49,6 +57,14 @@ pub enum PipeKey {
     MppiWeights,
     /// The planner's `mppi_update`.
     MppiUpdate,
+    /// The robot loop's `ood_score`.
+    OodScore,
+    /// The robot loop's `segment_fuse`.
+    SegmentFuse,
+    /// The robot loop's `segment_cost`.
+    SegmentCost,
+    /// The robot loop's `paint_grid`.
+    PaintGrid,
 }
 
 fn substitute(src: &str, decl: &str, value: u32) -> String {
@@ -77,6 +93,10 @@ impl PipeKey {
             PipeKey::MppiRollout => format!("{MPPI_COMMON_WGSL}\n{MPPI_ROLLOUT_WGSL}"),
             PipeKey::MppiWeights => format!("{MPPI_COMMON_WGSL}\n{MPPI_WEIGHTS_WGSL}"),
             PipeKey::MppiUpdate => format!("{MPPI_COMMON_WGSL}\n{MPPI_UPDATE_WGSL}"),
+            PipeKey::OodScore => OOD_SCORE_WGSL.to_string(),
+            PipeKey::SegmentFuse => SEGMENT_FUSE_WGSL.to_string(),
+            PipeKey::SegmentCost => SEGMENT_COST_WGSL.to_string(),
+            PipeKey::PaintGrid => PAINT_GRID_WGSL.to_string(),
         }
     }
 
@@ -91,6 +111,10 @@ impl PipeKey {
             PipeKey::MppiRollout => "mppi_rollout",
             PipeKey::MppiWeights => "mppi_weights",
             PipeKey::MppiUpdate => "mppi_update",
+            PipeKey::OodScore => "ood_score",
+            PipeKey::SegmentFuse => "segment_fuse",
+            PipeKey::SegmentCost => "segment_cost",
+            PipeKey::PaintGrid => "paint_grid",
         }
     }
 
@@ -99,6 +123,14 @@ impl PipeKey {
         PipeKey::MppiRollout,
         PipeKey::MppiWeights,
         PipeKey::MppiUpdate,
+    ];
+
+    /// The robot loop's pipelines (frame outputs → the planner's grid).
+    pub const ROBOT_LOOP: [PipeKey; 4] = [
+        PipeKey::OodScore,
+        PipeKey::SegmentFuse,
+        PipeKey::SegmentCost,
+        PipeKey::PaintGrid,
     ];
 
     /// Every pipeline the network backend may build.
@@ -118,10 +150,11 @@ impl PipeKey {
         v
     }
 
-    /// Every pipeline (network and planner): what the validation tests cover.
+    /// Every pipeline (network, planner, robot loop): what the validation tests cover.
     pub fn all() -> Vec<PipeKey> {
         let mut v = PipeKey::network();
         v.extend(PipeKey::MPPI);
+        v.extend(PipeKey::ROBOT_LOOP);
         v
     }
 }
@@ -207,6 +240,14 @@ impl PipeKey {
             // mppi_update.wgsl: s_acc is written by all invocations before the barrier; the
             // dispatch is exactly 2·T workgroups (row < 2T); best < K; T ≥ 1 (validated).
             PipeKey::MppiUpdate => true,
+            // The robot loop's kernels (ood_score, segment_fuse, segment_cost, paint_grid)
+            // run once per frame over a few hundred crops, segments or grid words: they keep
+            // wgpu's checks, which cost nothing measurable at that size, rather than carry a
+            // proof that every table index (segment ids, lookup pixels) is in bounds.
+            PipeKey::OodScore
+            | PipeKey::SegmentFuse
+            | PipeKey::SegmentCost
+            | PipeKey::PaintGrid => false,
         }
     }
 }
@@ -320,6 +361,10 @@ mod tests {
         validate("conv.wgsl", &format!("{ACTIVATION_WGSL}\n{CONV_WGSL}"));
         validate("fc.wgsl", &format!("{ACTIVATION_WGSL}\n{FC_WGSL}"));
         validate("mppi_common.wgsl", MPPI_COMMON_WGSL);
+        validate("ood_score.wgsl", OOD_SCORE_WGSL);
+        validate("segment_fuse.wgsl", SEGMENT_FUSE_WGSL);
+        validate("segment_cost.wgsl", SEGMENT_COST_WGSL);
+        validate("paint_grid.wgsl", PAINT_GRID_WGSL);
     }
 
     #[test]
@@ -343,6 +388,7 @@ mod tests {
         for (name, fields, size) in super::super::kernels::host_layouts()
             .into_iter()
             .chain(crate::planner::gpu::host_layouts())
+            .chain(crate::gpu_loop::kernels::host_layouts())
         {
             assert!(host.insert(name, (fields, size)).is_none(), "{name} twice");
         }
@@ -441,6 +487,10 @@ mod tests {
             "mppi_rollout.wgsl",
             "mppi_weights.wgsl",
             "mppi_update.wgsl",
+            "ood_score.wgsl",
+            "segment_fuse.wgsl",
+            "segment_cost.wgsl",
+            "paint_grid.wgsl",
         ];
         for e in std::fs::read_dir(dir).unwrap() {
             let name = e.unwrap().file_name().to_string_lossy().into_owned();

@@ -300,6 +300,37 @@ pub(crate) fn map_image_timed(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<(TerrainMaps, f64, f64)> {
     let t_infer = std::time::Instant::now();
+    check_map_inputs(image, &seg, opts)?;
+    let ood = OodStats::from_meta(&engine.weights().meta)?;
+    let labels = engine.weights().meta.labels.clone();
+    let mut segments = plan_crops(&seg, opts);
+    let todo = crop_list(&segments);
+    let mut outs = CropOutputs::default();
+    progress(0, todo.len());
+    for chunk in todo.chunks(opts.batch.max(1)) {
+        let imgs = chunk
+            .iter()
+            .map(|&(_, sq)| crop(image, sq))
+            .collect::<Result<Vec<_>>>()?;
+        let out = engine.run_images(&imgs)?;
+        outs.push(&out.raw, chunk, ood.as_ref())?;
+        progress(outs.friction.len(), todo.len());
+    }
+    let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
+    let t_fuse = std::time::Instant::now();
+    let spectra = fuse_segments(&mut segments, &outs, ood.as_ref());
+    let maps = TerrainMaps {
+        segmentation: seg,
+        segments,
+        spectra,
+        labels,
+        ood_threshold: ood.as_ref().map(|s| s.train_p99),
+    };
+    Ok((maps, infer_ms, t_fuse.elapsed().as_secs_f64() * 1e3))
+}
+
+/// The checks [`map_image`] makes before any work: mask and image agree, options ≥ 1.
+pub(crate) fn check_map_inputs(image: &Rgb8, seg: &Segmentation, opts: &MapOptions) -> Result<()> {
     if (seg.width(), seg.height()) != (image.width, image.height) {
         return Err(Error::Input(format!(
             "segment mask is {}×{} but the image is {}×{}",
@@ -315,8 +346,14 @@ pub(crate) fn map_image_timed(
             opts.patch_px, opts.crops, opts.max_segments
         )));
     }
-    let ood = OodStats::from_meta(&engine.weights().meta)?;
-    let labels = engine.weights().meta.labels.clone();
+    Ok(())
+}
+
+/// Every segment with its largest square and the crops it is to be classified with: up to
+/// `opts.crops` inside its square, none (and the reason in `skipped`) when the square is
+/// smaller than one crop or the segment is over the `max_segments` budget (smallest squares,
+/// then areas, go first). Nothing is classified yet.
+pub(crate) fn plan_crops(seg: &Segmentation, opts: &MapOptions) -> Vec<SegmentResult> {
     let areas = seg.areas();
     let mut segments: Vec<SegmentResult> = seg
         .largest_squares()
@@ -365,42 +402,78 @@ pub(crate) fn map_image_timed(
             opts.max_segments
         ));
     }
-    let todo: Vec<(usize, Square)> = segments
+    segments
+}
+
+/// The crops in the order the network runs them: segment by segment (ascending id), each
+/// segment's crops in order, with the segment's id.
+pub(crate) fn crop_list(segments: &[SegmentResult]) -> Vec<(usize, Square)> {
+    segments
         .iter()
         .flat_map(|s| s.crops.iter().map(move |&c| (s.id, c)))
-        .collect();
-    let b = crate::model::config::BANDS;
-    // per crop: spectrum, probabilities, friction, ood
-    let mut spec = Vec::with_capacity(todo.len() * b);
-    let mut probs: Vec<Option<Vec<f32>>> = Vec::with_capacity(todo.len());
-    let mut fric = Vec::with_capacity(todo.len());
-    let mut oods = Vec::with_capacity(todo.len());
-    progress(0, todo.len());
-    for chunk in todo.chunks(opts.batch.max(1)) {
-        let imgs = chunk
-            .iter()
-            .map(|&(_, sq)| crop(image, sq))
-            .collect::<Result<Vec<_>>>()?;
-        let out = engine.run_images(&imgs)?;
+        .collect()
+}
+
+/// The network's outputs per crop, in [`crop_list`] order, as fusion reads them.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct CropOutputs {
+    /// `BANDS` values per crop.
+    pub spectrum: Vec<f32>,
+    /// Class probabilities per crop (with a terrain head).
+    pub probabilities: Vec<Option<Vec<f32>>>,
+    /// μ per crop (with a friction head).
+    pub friction: Vec<Option<f32>>,
+    /// OOD score per crop (with OOD statistics).
+    pub ood: Vec<Option<f32>>,
+}
+
+impl CropOutputs {
+    /// Appends the outputs of one batch of `chunk` crops (a non-finite spectrum is an error
+    /// naming the segment; so are non-finite x_f statistics when scoring them).
+    pub fn push(
+        &mut self,
+        out: &crate::backend::Outputs,
+        chunk: &[(usize, Square)],
+        ood: Option<&OodStats>,
+    ) -> Result<()> {
+        let b = crate::model::config::BANDS;
+        let x = crate::model::config::XF_STATS;
+        let k = out
+            .terrain_probs
+            .as_ref()
+            .map_or(0, |p| p.len() / out.batch.max(1));
         for (i, &(id, _)) in chunk.iter().enumerate() {
-            let s = out.spectrum(i);
+            let s = &out.spectrum[i * b..(i + 1) * b];
             if s.iter().any(|v| !v.is_finite()) {
                 return Err(Error::Other(format!(
                     "segment {id}: the network produced a non-finite spectrum"
                 )));
             }
-            spec.extend_from_slice(s);
-            probs.push(out.terrain_probs(i).map(<[f32]>::to_vec));
-            fric.push(out.friction(i));
-            oods.push(match &ood {
-                Some(st) => Some(st.score(out.xf_stats(i))?),
+            self.spectrum.extend_from_slice(s);
+            self.probabilities.push(
+                out.terrain_probs
+                    .as_ref()
+                    .map(|p| p[i * k..(i + 1) * k].to_vec()),
+            );
+            self.friction.push(out.friction.as_ref().map(|f| f[i]));
+            self.ood.push(match ood {
+                Some(st) => Some(st.score(&out.xf_stats[i * x..(i + 1) * x])?),
                 None => None,
             });
         }
-        progress(fric.len(), todo.len());
+        Ok(())
     }
-    let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
-    let t_fuse = std::time::Instant::now();
+}
+
+/// Fuses each classified segment's crop outputs ([`crops::fuse`]) into its result, flags OOD
+/// outliers (fused score above the training p99), and returns the fused spectra in
+/// `spectrum_index` order.
+pub(crate) fn fuse_segments(
+    segments: &mut [SegmentResult],
+    outs: &CropOutputs,
+    ood: Option<&OodStats>,
+) -> Vec<f32> {
+    let b = crate::model::config::BANDS;
     let mut spectra = Vec::new();
     let mut at = 0usize;
     for s in segments.iter_mut() {
@@ -408,15 +481,15 @@ pub(crate) fn map_image_timed(
         if n == 0 {
             continue;
         }
-        let outs: Vec<crops::CropOutput> = (at..at + n)
+        let crop_outs: Vec<crops::CropOutput> = (at..at + n)
             .map(|j| crops::CropOutput {
-                spectrum: &spec[j * b..(j + 1) * b],
-                probabilities: probs[j].as_deref(),
-                friction: fric[j],
-                ood: oods[j],
+                spectrum: &outs.spectrum[j * b..(j + 1) * b],
+                probabilities: outs.probabilities[j].as_deref(),
+                friction: outs.friction[j],
+                ood: outs.ood[j],
             })
             .collect();
-        let f = crops::fuse(&outs);
+        let f = crops::fuse(&crop_outs);
         at += n;
         s.spectrum_index = Some(spectra.len() / b);
         spectra.extend_from_slice(&f.spectrum);
@@ -424,7 +497,7 @@ pub(crate) fn map_image_timed(
         s.probabilities = f.probabilities;
         s.friction = f.friction;
         s.ood = f.ood;
-        s.outlier = match (&ood, f.ood) {
+        s.outlier = match (ood, f.ood) {
             (Some(st), Some(score)) => f64::from(score) > st.train_p99,
             _ => false,
         };
@@ -435,14 +508,7 @@ pub(crate) fn map_image_timed(
             agreement: f.agreement,
         });
     }
-    let maps = TerrainMaps {
-        segmentation: seg,
-        segments,
-        spectra,
-        labels,
-        ood_threshold: ood.as_ref().map(|s| s.train_p99),
-    };
-    Ok((maps, infer_ms, t_fuse.elapsed().as_secs_f64() * 1e3))
+    spectra
 }
 
 /// Traversal cost of each terrain class, plus what unclassified pixels and OOD outliers cost.

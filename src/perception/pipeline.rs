@@ -18,7 +18,7 @@ use super::segments::Segmentation;
 use super::{map_image_timed, CostRules, MapOptions, TerrainMaps};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
-use crate::planner::costmap::{LETHAL, UNKNOWN};
+use crate::planner::costmap::{CostMap, LETHAL, UNKNOWN};
 use crate::preprocess::Rgb8;
 use std::time::Instant;
 
@@ -116,21 +116,47 @@ pub fn process_frame(
 ) -> Result<FrameResult> {
     let t_all = Instant::now();
     let t = Instant::now();
-    let seg = match &opts.segments {
+    let seg = segment_frame(image, &opts.segments)?;
+    let segment_ms = ms(t);
+    let (maps, infer_ms, fuse_ms) = map_image_timed(engine, image, seg, &opts.map, progress)?;
+    check_classified(&maps.segments, &opts.map)?;
+    let t = Instant::now();
+    let (w, h) = (image.width, image.height);
+    let lookup = GroundLookup::new(&opts.projection, w, h)?;
+    let cost = lookup.map(w, |x, y| opts.rules.cost(&maps, x, y));
+    let mut frame = finish_frame(maps, lookup, cost, opts)?;
+    frame.ms = StageMs {
+        segment: segment_ms,
+        infer: infer_ms,
+        fuse: fuse_ms,
+        project: ms(t),
+        total: ms(t_all),
+    };
+    Ok(frame)
+}
+
+/// The frame's segments from `source` (an error when there are none).
+pub(crate) fn segment_frame(image: &Rgb8, source: &Segments) -> Result<Segmentation> {
+    let seg = match source {
         Segments::Builtin(o) => segmenter::segment(image, o)?,
         Segments::Grid(cell) => Segmentation::grid(image.width, image.height, *cell)?,
         Segments::Given(s) => s.clone(),
     };
-    let segment_ms = ms(t);
     if seg.count() == 0 {
         return Err(Error::Input(
             "the image has no segments (the mask is all background)".into(),
         ));
     }
-    let (maps, infer_ms, fuse_ms) = map_image_timed(engine, image, seg, &opts.map, progress)?;
-    if maps.classified() == 0 {
-        let biggest = maps
-            .segments
+    Ok(seg)
+}
+
+/// An error when no segment could be classified (every square smaller than one crop).
+pub(crate) fn check_classified(
+    segments: &[super::SegmentResult],
+    opts: &super::MapOptions,
+) -> Result<()> {
+    if segments.iter().all(|s| s.crops.is_empty()) {
+        let biggest = segments
             .iter()
             .filter_map(|s| s.square)
             .map(|s| s.side)
@@ -138,14 +164,23 @@ pub fn process_frame(
             .unwrap_or(0);
         return Err(Error::Input(format!(
             "no usable segment: the largest square inside any of the {} segments is {biggest} px, smaller than one {} px crop",
-            maps.segments.len(),
-            opts.map.patch_px
+            segments.len(),
+            opts.patch_px
         )));
     }
-    let t = Instant::now();
-    let (w, h) = (image.width, image.height);
-    let lookup = GroundLookup::new(&opts.projection, w, h)?;
-    let cost = lookup.map(w, |x, y| opts.rules.cost(&maps, x, y));
+    Ok(())
+}
+
+/// The frame from its fused maps and its ground `cost` grid (read through `lookup`): the
+/// other layers, the point cloud painted in, the warnings. Its stage times are zero (the
+/// caller fills them in).
+pub(crate) fn finish_frame(
+    maps: TerrainMaps,
+    lookup: GroundLookup,
+    cost: CostMap,
+    opts: &FrameOptions,
+) -> Result<FrameResult> {
+    let w = maps.segmentation.width();
     let n = cost.width() * cost.height();
     let mut layers = GroundLayers {
         cost,
@@ -169,7 +204,6 @@ pub fn process_frame(
         None => None,
         Some(pts) => Some(paint_cloud(pts, &maps, opts, &mut layers)?),
     };
-    let project_ms = ms(t);
     let ood_fraction = maps.outlier_pixel_fraction();
     let mut warnings = Vec::new();
     if ood_fraction > MOSTLY_OOD {
@@ -183,13 +217,6 @@ pub fn process_frame(
             100.0 * grid_unknown
         ));
     }
-    let ms = StageMs {
-        segment: segment_ms,
-        infer: infer_ms,
-        fuse: fuse_ms,
-        project: project_ms,
-        total: ms(t_all),
-    };
     Ok(FrameResult {
         maps,
         layers,
@@ -197,7 +224,7 @@ pub fn process_frame(
         cloud,
         ood_fraction,
         warnings,
-        ms,
+        ms: StageMs::default(),
     })
 }
 

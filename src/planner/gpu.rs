@@ -53,6 +53,9 @@ pub struct GpuPlanner {
     uniforms: wgpu::Buffer,
     slot: usize,
     dispatches: Vec<Dispatch>,
+    /// Several cycles in one pass ([`GpuPlanner::record_cycles`]): their count, parameter
+    /// slots and dispatches (three per cycle), built on first use.
+    chain: Option<(usize, wgpu::Buffer, Vec<Dispatch>)>,
 }
 
 /// The planner's device buffers.
@@ -80,8 +83,13 @@ fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsage
 /// u8 cells packed four to a little-endian u32 word (as `cell_at` in the rollout unpacks).
 fn pack_map(map: &CostMap) -> Vec<u8> {
     let mut b = map.data().to_vec();
-    b.resize(map.data().len().div_ceil(4).max(4) * 4, 0);
+    b.resize(packed_len(map), 0);
     b
+}
+
+/// Bytes of `map` packed (whole words, at least one).
+pub(crate) fn packed_len(map: &CostMap) -> usize {
+    map.data().len().div_ceil(4).max(4) * 4
 }
 
 fn too_big(what: String) -> Error {
@@ -151,6 +159,43 @@ impl GpuPlanner {
         ctx: Arc<GpuContext>,
         cfg: PlannerConfig,
         map: &CostMap,
+        pipes: Pipelines,
+    ) -> Result<Self> {
+        GpuPlanner::build(ctx, cfg, map, None, pipes)
+    }
+
+    /// A planner that reads its cost map where other kernels write it: `map` holds
+    /// `geometry`'s cells as u8 four to a little-endian u32 word (row-major from the origin
+    /// cell, as [`CostMap::data`]), and is bound in place — nothing is uploaded, now or per
+    /// cycle. `geometry` gives the size, resolution and origin (its cells are not read).
+    /// The robot loop ([`crate::gpu_loop`]) paints the grid there in the same submission as
+    /// the cycles that read it.
+    pub fn with_device_map(
+        ctx: Arc<GpuContext>,
+        cfg: PlannerConfig,
+        geometry: &CostMap,
+        map: wgpu::Buffer,
+    ) -> Result<Self> {
+        let need = packed_len(geometry) as u64;
+        if map.size() < need {
+            return Err(Error::Gpu(GpuFailure::new(
+                FailureKind::Other,
+                format!(
+                    "the device map holds {} bytes, a {}×{} grid needs {need}",
+                    map.size(),
+                    geometry.width(),
+                    geometry.height()
+                ),
+            )));
+        }
+        GpuPlanner::build(ctx, cfg, geometry, Some(map), Pipelines::default())
+    }
+
+    fn build(
+        ctx: Arc<GpuContext>,
+        cfg: PlannerConfig,
+        map: &CostMap,
+        device_map: Option<wgpu::Buffer>,
         mut pipes: Pipelines,
     ) -> Result<Self> {
         cfg.validate()?;
@@ -170,11 +215,14 @@ impl GpuPlanner {
                 "samples {k} / horizon {t} exceed the device's {max_groups} workgroups per dispatch"
             )));
         }
-        let packed = pack_map(map);
-        if packed.len() as u64 > lim.max_storage_buffer_binding_size {
+        let packed = match device_map {
+            None => pack_map(map),
+            Some(_) => Vec::new(),
+        };
+        let map_bytes = packed_len(map);
+        if map_bytes as u64 > lim.max_storage_buffer_binding_size {
             return Err(too_big(format!(
-                "cost map of {} bytes exceeds the device's storage binding limit",
-                packed.len()
+                "cost map of {map_bytes} bytes exceeds the device's storage binding limit"
             )));
         }
         let built = scoped(&ctx, || {
@@ -183,7 +231,9 @@ impl GpuPlanner {
             let out_bytes = 4 * t * 4;
             let bufs = Buffers {
                 nominal: storage(dev, "mppi nominal", t * 2 * 4, none),
-                map: storage(dev, "mppi map", packed.len() as u64, none),
+                map: device_map
+                    .clone()
+                    .unwrap_or_else(|| storage(dev, "mppi map", map_bytes as u64, none)),
                 lut: storage(dev, "mppi lut", 512 * 4, none),
                 actions: storage(dev, "mppi actions", act_bytes, none),
                 costs: storage(dev, "mppi costs", k * 4, wgpu::BufferUsages::COPY_SRC),
@@ -199,11 +249,13 @@ impl GpuPlanner {
                 dev,
                 &ctx.queue,
                 &mut pipes,
-                ops(&bufs, &cfg, packed.len() as u64),
+                ops(&bufs, &cfg, map_bytes as u64),
             );
             ctx.queue
                 .write_buffer(&bufs.lut, 0, bytemuck::cast_slice(&cfg.cell_cost_table()));
-            ctx.queue.write_buffer(&bufs.map, 0, &packed);
+            if device_map.is_none() {
+                ctx.queue.write_buffer(&bufs.map, 0, &packed);
+            }
             (bufs, uniforms, dispatches)
         })?;
         let (bufs, uniforms, dispatches) = built;
@@ -218,6 +270,7 @@ impl GpuPlanner {
             bufs,
             uniforms,
             dispatches,
+            chain: None,
         })
     }
 
@@ -238,47 +291,94 @@ impl GpuPlanner {
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
-    /// One cycle on the device: the stats block and the `words` floats of `out`.
-    fn run_cycle(&mut self, p: &GpuParams, words: usize) -> Result<(MppiStats, Vec<f32>)> {
-        let ctx = &self.ctx;
-        let out_bytes = (words * 4) as u64;
-        scoped(ctx, || {
-            let mut slots = vec![0u8; self.slot * self.dispatches.len()];
-            for i in 0..self.dispatches.len() {
-                slots[i * self.slot..][..std::mem::size_of::<GpuParams>()]
-                    .copy_from_slice(bytemuck::bytes_of(p));
-            }
-            ctx.queue.write_buffer(&self.uniforms, 0, &slots);
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                kernels::record(&ctx.device, &mut self.pipes, &mut pass, &self.dispatches);
-            }
-            let rb = &self.bufs.readback;
-            enc.copy_buffer_to_buffer(&self.bufs.stats, 0, rb, 0, STATS_BYTES);
-            enc.copy_buffer_to_buffer(&self.bufs.out, 0, rb, STATS_BYTES, out_bytes);
-            ctx.queue.submit([enc.finish()]);
-        })?;
-        let bytes = read_mapped(ctx, &self.bufs.readback, STATS_BYTES + out_bytes)?;
-        let stats: MppiStats = bytemuck::pod_read_unaligned(&bytes[..STATS_BYTES as usize]);
-        Ok((
-            stats,
-            bytemuck::pod_collect_to_vec(&bytes[STATS_BYTES as usize..]),
-        ))
-    }
-}
-
-impl Planner for GpuPlanner {
-    fn plan(&mut self, state: State, goal: [f32; 2]) -> Result<Plan> {
-        check_inputs(&self.map, state, goal)?;
-        let p = self.host.params(&self.cfg, &self.map, state, goal);
-        let t_n = self.cfg.horizon;
-        let words = if self.cfg.best_trajectory {
-            4 * t_n
+    /// Floats of `out` a cycle reads back: the new sequence, and the best sample's actions
+    /// when [`PlannerConfig::best_trajectory`] is set.
+    fn out_words(&self) -> usize {
+        if self.cfg.best_trajectory {
+            4 * self.cfg.horizon
         } else {
-            2 * t_n
+            2 * self.cfg.horizon
+        }
+    }
+
+    /// Bytes [`GpuPlanner::record_cycles`] copies out: the stats block and the result.
+    pub(crate) fn result_bytes(&self) -> u64 {
+        STATS_BYTES + (self.out_words() * 4) as u64
+    }
+
+    /// Records `iters` cycles from `state` towards `goal` into `enc` (one compute pass,
+    /// three dispatches a cycle) and copies the last one's stats block and result into
+    /// `dst` at `offset` ([`GpuPlanner::result_bytes`] bytes). The cycles all start from
+    /// `state` with the same last command, each refining the sequence the one before left;
+    /// only the last applies [`PlannerConfig::shift`] — `iters` calls of
+    /// [`Planner::plan`] from one pose, without their readbacks. Call inside
+    /// [`scoped`]; [`GpuPlanner::finish_cycles`] reads the result once submitted.
+    pub(crate) fn record_cycles(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        state: State,
+        goal: [f32; 2],
+        iters: usize,
+        dst: &wgpu::Buffer,
+        offset: u64,
+    ) -> Result<()> {
+        check_inputs(&self.map, state, goal)?;
+        assert!(iters >= 1, "at least one cycle");
+        let ctx = self.ctx.clone();
+        let psize = std::mem::size_of::<GpuParams>();
+        if iters > 1 && self.chain.as_ref().is_none_or(|c| c.0 != iters) {
+            let map_bytes = self.bufs.map.size();
+            let mut specs = Vec::with_capacity(3 * iters);
+            for _ in 0..iters {
+                specs.extend(ops(&self.bufs, &self.cfg, map_bytes));
+            }
+            let (u, d) = kernels::build(&ctx.device, &ctx.queue, &mut self.pipes, specs);
+            self.chain = Some((iters, u, d));
+        }
+        let mut host = self.host.clone();
+        let mut slots = vec![0u8; self.slot * 3 * iters];
+        for i in 0..iters {
+            let mut p = host.params(&self.cfg, &self.map, state, goal);
+            if i + 1 < iters {
+                p.shift = 0;
+            }
+            for j in 0..3 {
+                slots[(3 * i + j) * self.slot..][..psize].copy_from_slice(bytemuck::bytes_of(&p));
+            }
+            host.cycle = host.cycle.wrapping_add(1);
+        }
+        let (uniforms, dispatches) = match &self.chain {
+            Some((n, u, d)) if *n == iters && iters > 1 => (u, d),
+            _ => (&self.uniforms, &self.dispatches),
         };
-        let (stats, out) = self.run_cycle(&p, words)?;
+        ctx.queue.write_buffer(uniforms, 0, &slots);
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("mppi cycles"),
+                timestamp_writes: None,
+            });
+            kernels::record(&ctx.device, &mut self.pipes, &mut pass, dispatches);
+        }
+        let out_bytes = (self.out_words() * 4) as u64;
+        enc.copy_buffer_to_buffer(&self.bufs.stats, 0, dst, offset, STATS_BYTES);
+        enc.copy_buffer_to_buffer(&self.bufs.out, 0, dst, offset + STATS_BYTES, out_bytes);
+        Ok(())
+    }
+
+    /// The plan of the `iters` cycles [`GpuPlanner::record_cycles`] recorded, from the
+    /// bytes it copied out; advances the host's mirror of the warm start as `iters` calls of
+    /// [`Planner::plan`] would have.
+    pub(crate) fn finish_cycles(
+        &mut self,
+        state: State,
+        bytes: &[u8],
+        iters: usize,
+    ) -> Result<Plan> {
+        let t_n = self.cfg.horizon;
+        let stats: MppiStats = bytemuck::pod_read_unaligned(&bytes[..STATS_BYTES as usize]);
+        let out: Vec<f32> = bytemuck::pod_collect_to_vec(
+            &bytes[STATS_BYTES as usize..self.result_bytes() as usize],
+        );
         let controls: Vec<Control> = (0..t_n)
             .map(|t| Control {
                 v: out[2 * t],
@@ -295,6 +395,9 @@ impl Planner for GpuPlanner {
                 .collect();
             integrate(state, &best, self.cfg.dt)
         });
+        // The cycles before the last refined the sequence in place (no shift): only the
+        // counter moved.
+        self.host.cycle = self.host.cycle.wrapping_add(iters as u32 - 1);
         let plan = Plan::new(
             state,
             controls,
@@ -307,6 +410,23 @@ impl Planner for GpuPlanner {
         // The GPU already holds the shifted nominal; keep the host mirror in step.
         self.host.shift(&plan.controls, self.cfg.shift);
         Ok(plan)
+    }
+}
+
+impl Planner for GpuPlanner {
+    fn plan(&mut self, state: State, goal: [f32; 2]) -> Result<Plan> {
+        check_inputs(&self.map, state, goal)?;
+        let ctx = self.ctx.clone();
+        let rb = self.bufs.readback.clone();
+        let bytes = self.result_bytes();
+        scoped(&ctx, || {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            self.record_cycles(&mut enc, state, goal, 1, &rb, 0)?;
+            ctx.queue.submit([enc.finish()]);
+            Ok::<(), Error>(())
+        })??;
+        let data = read_mapped(&ctx, &rb, bytes)?;
+        self.finish_cycles(state, &data, 1)
     }
 
     fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
