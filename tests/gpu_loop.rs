@@ -402,4 +402,26 @@ fn ood_kernel_equals_the_cpu_score() {
         st.k
     );
     assert!(worst <= 1e-4, "{worst}");
+    // The bundled weights' statistics (k = 86, six classes), on statistics spread around the
+    // training mean as real crops' are.
+    let w = rsnet::weights::load_default().unwrap();
+    let st = OodStats::from_meta(&w.meta).unwrap().unwrap();
+    let mut out = random_outputs(8, 4, 33);
+    for (i, v) in out.xf_stats.iter_mut().enumerate() {
+        let j = i % XF_STATS;
+        *v = (st.mean[j] + st.scale[j] * (3.0 * rng(34, i as u32) as f64 - 1.5)) as f32;
+    }
+    let got = ops::ood_scores(&ctx, &out, &st).unwrap();
+    let mut worst = 0f32;
+    for (i, g) in got.iter().enumerate() {
+        let want = st
+            .score(&out.xf_stats[i * XF_STATS..(i + 1) * XF_STATS])
+            .unwrap();
+        worst = worst.max((g - want).abs() / want.abs().max(1.0));
+    }
+    eprintln!(
+        "OOD score (bundled, k = {}): worst difference {worst:.2e} × max(1, |score|)",
+        st.k
+    );
+    assert!(worst <= 1e-4, "{worst}");
 }

@@ -126,7 +126,7 @@ pub struct PerceptionArgs {
     /// Point cloud (.pcd or .ply, robot frame) whose points take the label of the pixel they
     /// land on; ground points paint terrain cost, obstacle points lethal. Needs --camera.
     #[arg(long, value_name = "CLOUD", requires = "camera")]
-    points: Option<PathBuf>,
+    pub(crate) points: Option<PathBuf>,
     /// Points closer than this to the fitted ground plane are ground (m).
     #[arg(long, default_value_t = 0.1)]
     ground_distance: f32,
@@ -413,14 +413,25 @@ pub(crate) struct Session {
     trained: bool,
 }
 
-impl Session {
-    /// Opens the engine and derives the costs and crop options from its weights.
-    pub(crate) fn open(a: &PerceptionArgs, plan: Plan) -> Result<Session> {
-        let engine = a.engine.open()?;
-        let labels = engine.weights().meta.labels.clone().ok_or_else(|| {
+/// What a run's weights decide: class costs, labels, crop options.
+pub(crate) struct RunSetup {
+    pub rules: CostRules,
+    pub labels: Vec<String>,
+    pub map: MapOptions,
+    pub trained: bool,
+}
+
+impl RunSetup {
+    /// Derives the costs and crop options of `plan` from `w`.
+    pub(crate) fn new(
+        a: &PerceptionArgs,
+        plan: &Plan,
+        w: &crate::weights::Weights,
+    ) -> Result<RunSetup> {
+        let labels = w.meta.labels.clone().ok_or_else(|| {
             Error::Input(format!(
                 "weights {} have no terrain head (labels): a terrain map needs one",
-                engine.weights().origin
+                w.origin
             ))
         })?;
         outputs::check_id_limits(0, labels.len())?;
@@ -430,47 +441,80 @@ impl Session {
         }
         let patch_px = match a.patch_px {
             Some(p) => p as usize,
-            None => perception::patch_px(engine.weights())?,
+            None => perception::patch_px(w)?,
         };
-        let trained = engine.weights().meta.trained;
-        Ok(Session {
-            engine,
+        Ok(RunSetup {
             rules,
             labels,
-            plan,
             map: MapOptions {
                 patch_px,
                 crops: a.crops as usize,
                 max_segments: a.max_segments as usize,
                 batch: a.batch as usize,
             },
-            trained,
+            trained: w.meta.trained,
         })
+    }
+
+    /// The options of one frame of `plan` seen through `projection`.
+    pub(crate) fn frame_options(&self, plan: &Plan, projection: Projection) -> FrameOptions {
+        FrameOptions {
+            segments: plan.segments.clone(),
+            map: self.map.clone(),
+            rules: self.rules.clone(),
+            projection,
+            points: plan.points.clone(),
+            ground: plan.ground,
+        }
+    }
+
+    /// What the summary says about the run on `backend`, for the frame `image`.
+    pub(crate) fn run_info(&self, plan: &Plan, image: &str, backend: &str) -> RunInfo {
+        RunInfo {
+            image: image.to_string(),
+            backend: backend.to_string(),
+            trained: self.trained,
+            labels: self.labels.clone(),
+            segmenter: plan.segmenter.clone(),
+            patch_px: self.map.patch_px,
+            crops: self.map.crops,
+        }
+    }
+}
+
+impl Session {
+    /// Opens the engine and derives the costs and crop options from its weights.
+    pub(crate) fn open(a: &PerceptionArgs, plan: Plan) -> Result<Session> {
+        let engine = a.engine.open()?;
+        let setup = RunSetup::new(a, &plan, engine.weights())?;
+        Ok(Session {
+            engine,
+            rules: setup.rules,
+            labels: setup.labels,
+            plan,
+            map: setup.map,
+            trained: setup.trained,
+        })
+    }
+
+    fn setup(&self) -> RunSetup {
+        RunSetup {
+            rules: self.rules.clone(),
+            labels: self.labels.clone(),
+            map: self.map.clone(),
+            trained: self.trained,
+        }
     }
 
     /// The options of one frame seen through `projection`.
     pub(crate) fn frame_options(&self, projection: Projection) -> FrameOptions {
-        FrameOptions {
-            segments: self.plan.segments.clone(),
-            map: self.map.clone(),
-            rules: self.rules.clone(),
-            projection,
-            points: self.plan.points.clone(),
-            ground: self.plan.ground,
-        }
+        self.setup().frame_options(&self.plan, projection)
     }
 
     /// What the summary says about the run, for the frame `image`.
     pub(crate) fn run_info(&self, image: &str) -> RunInfo {
-        RunInfo {
-            image: image.to_string(),
-            backend: self.engine.backend().name().to_string(),
-            trained: self.trained,
-            labels: self.labels.clone(),
-            segmenter: self.plan.segmenter.clone(),
-            patch_px: self.map.patch_px,
-            crops: self.map.crops,
-        }
+        self.setup()
+            .run_info(&self.plan, image, self.engine.backend().name())
     }
 }
 

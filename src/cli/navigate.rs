@@ -1,14 +1,24 @@
 //! `rsnet navigate`: one camera frame → segments → fused patches → maps → ground grid →
 //! a Smooth-MPPI plan on it; writes everything `map` writes plus `plan.png`, `overlay.png`
 //! and `plan.json`, and prints a JSON summary last.
+//!
+//! With `--backend gpu` (or `auto` on a hardware adapter) the frame runs as the GPU robot
+//! loop ([`crate::gpu_loop`]): network, fusion, costs, the grid and the MPPI iterations in
+//! one submission, read back once (the grid and the crops' outputs with it, for the files).
+//! `--backend cpu`, `--precision bf16` and `--points` take the host path: perception, then
+//! the planner on the grid.
 
-use super::common::parse_floats;
-use super::map::{perceive, PerceptionArgs};
+use super::common::{choice, parse_floats};
+use super::map::{perceive, PerceptionArgs, Plan as PerceptionPlan, RunSetup};
+use crate::backend::{self, Backend, BackendChoice};
 use crate::error::{Error, Result};
+use crate::gpu_loop::{LoopOptions, RobotLoop};
 use crate::perception::ground::Projection;
+use crate::perception::pipeline::FrameResult;
 use crate::perception::render;
-use crate::planner::{self, MapFormat, PlannerConfig, State};
-use serde_json::json;
+use crate::planner::{self, CostMap, MapFormat, Plan, PlannerConfig, State};
+use crate::preprocess::{load_image, Rgb8};
+use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -40,6 +50,125 @@ pub struct Args {
     seed: u32,
 }
 
+/// A frame perceived and planned on, by either path.
+struct Navigated {
+    image: Rgb8,
+    frame: FrameResult,
+    projection: Projection,
+    summary: Value,
+    plan: Plan,
+    planner: String,
+    /// Stage milliseconds for the summary.
+    ms: Value,
+    /// Bytes read back from the device for the frame (GPU loop only).
+    readback_bytes: Option<u64>,
+}
+
+fn on_grid(map: &CostMap, start: State, goal: [f32; 2]) -> Result<()> {
+    let e = map.extent();
+    for (what, x, y) in [("--start", start.x, start.y), ("--goal", goal[0], goal[1])] {
+        if !map.contains(x, y) {
+            return Err(Error::Input(format!(
+                "{what} ({x}, {y}) is off the ground grid (x in [{}, {}), y in [{}, {}) m; see --ground)",
+                e[0], e[1], e[2], e[3]
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The host path: perception (files written), then the planner on the grid.
+fn host_path(a: &Args, start: State, goal: [f32; 2], cfg: &PlannerConfig) -> Result<Navigated> {
+    let per = perceive(&a.p, &a.image, MapFormat::Costmap2dPng)?;
+    let map = &per.frame.layers.cost;
+    on_grid(map, start, goal)?;
+    let t_plan = Instant::now();
+    let mut planner = planner::new_planner(a.p.engine.backend, cfg.clone(), map)?;
+    let mut plan = planner.plan(start, goal)?;
+    for _ in 1..a.iters {
+        plan = planner.plan(start, goal)?;
+    }
+    let plan_ms = t_plan.elapsed().as_secs_f64() * 1e3;
+    let ms = per.frame.ms;
+    Ok(Navigated {
+        ms: json!({"segment": ms.segment, "infer": ms.infer, "fuse": ms.fuse,
+                   "project": ms.project, "plan": plan_ms}),
+        planner: planner.backend(),
+        image: per.image,
+        frame: per.frame,
+        projection: per.projection,
+        summary: per.summary,
+        plan,
+        readback_bytes: None,
+    })
+}
+
+/// The GPU robot loop, or `None` when `auto` finds no hardware adapter (the host path then
+/// runs on the CPU).
+fn gpu_path(
+    a: &Args,
+    start: State,
+    goal: [f32; 2],
+    cfg: &PlannerConfig,
+) -> Result<Option<Navigated>> {
+    let plan = PerceptionPlan::new(&a.p)?;
+    let image = load_image(&a.image)?;
+    let name = a.image.display().to_string();
+    let proj = plan.projection(&image, &name, None)?;
+    let b = choice(a.p.engine.backend);
+    let ctx = backend::gpu_context(b);
+    if b == BackendChoice::Auto && ctx.is_err() {
+        return Ok(None);
+    }
+    let weights = a.p.engine.weights.load()?;
+    let setup = RunSetup::new(&a.p, &plan, &weights)?;
+    let opts = LoopOptions {
+        frame: setup.frame_options(&plan, proj.clone()),
+        planner: cfg.clone(),
+        iters: a.iters as usize,
+    };
+    let mut robot = RobotLoop::on(&weights, b, ctx, opts, (image.width, image.height))?;
+    if robot.backend() == Backend::Cpu {
+        // Auto: the adapter could not run the loop (the note says why); the host path runs.
+        if let Some(n) = robot.note() {
+            eprintln!("rsnet: robot loop: {n}");
+        }
+        return Ok(None);
+    }
+    match robot.note() {
+        Some(n) => eprintln!("rsnet: backend gpu robot loop ({n})"),
+        None => eprintln!("rsnet: backend gpu robot loop"),
+    }
+    on_grid(robot.grid(), start, goal)?;
+    let out = robot.step(&image, start, goal, true)?;
+    if let Some(n) = &out.note {
+        eprintln!("rsnet: {n}");
+    }
+    let frame = out.frame.expect("saving was asked for");
+    for w in &frame.warnings {
+        eprintln!("rsnet: warning: {w}");
+    }
+    let info = setup.run_info(&plan, &name, out.backend.name());
+    let summary = crate::ros::mapping::write_frame_outputs(
+        &a.p.out,
+        &image,
+        &frame,
+        &setup.rules,
+        &info,
+        MapFormat::Costmap2dPng,
+    )?;
+    Ok(Some(Navigated {
+        ms: json!({"segment": out.ms.segment, "record": out.ms.host, "device": out.ms.device}),
+        planner: robot.planner_backend(),
+        image,
+        frame,
+        projection: proj,
+        summary,
+        plan: out.plan,
+        readback_bytes: Some(out.readback_bytes),
+    }))
+}
+
 /// Runs `rsnet navigate`.
 pub fn run(a: Args) -> Result<()> {
     let t_all = Instant::now();
@@ -56,17 +185,6 @@ pub fn run(a: Args) -> Result<()> {
         theta: s[2],
     };
     let goal = [g[0], g[1]];
-    let per = perceive(&a.p, &a.image, MapFormat::Costmap2dPng)?;
-    let map = &per.frame.layers.cost;
-    let e = map.extent();
-    for (what, x, y) in [("--start", start.x, start.y), ("--goal", goal[0], goal[1])] {
-        if !map.contains(x, y) {
-            return Err(Error::Input(format!(
-                "{what} ({x}, {y}) is off the ground grid (x in [{}, {}), y in [{}, {}) m; see --ground)",
-                e[0], e[1], e[2], e[3]
-            )));
-        }
-    }
     let cfg = PlannerConfig {
         samples: a.samples,
         horizon: a.horizon,
@@ -75,13 +193,17 @@ pub fn run(a: Args) -> Result<()> {
         shift: false,
         ..PlannerConfig::default()
     };
-    let t_plan = Instant::now();
-    let mut planner = planner::new_planner(a.p.engine.backend, cfg.clone(), map)?;
-    let mut plan = planner.plan(start, goal)?;
-    for _ in 1..a.iters {
-        plan = planner.plan(start, goal)?;
-    }
-    let plan_ms = t_plan.elapsed().as_secs_f64() * 1e3;
+    let gpu_loop = choice(a.p.engine.backend) != BackendChoice::Cpu
+        && a.p.engine.precision == super::common::PrecisionArg::F32
+        && a.p.points.is_none();
+    let nav = match gpu_loop {
+        true => match gpu_path(&a, start, goal, &cfg)? {
+            Some(n) => n,
+            None => host_path(&a, start, goal, &cfg)?,
+        },
+        false => host_path(&a, start, goal, &cfg)?,
+    };
+    let (map, plan) = (&nav.frame.layers.cost, &nav.plan);
     let out = &a.p.out;
     render::plan_png(
         &out.join("plan.png"),
@@ -91,13 +213,13 @@ pub fn run(a: Args) -> Result<()> {
         start,
         goal,
     )?;
-    let Projection::Camera { camera, .. } = &per.projection else {
+    let Projection::Camera { camera, .. } = &nav.projection else {
         unreachable!("navigate checked --camera")
     };
     render::overlay_png(
         &out.join("overlay.png"),
-        &per.image,
-        &per.frame.maps,
+        &nav.image,
+        &nav.frame.maps,
         camera,
         &plan.trajectory,
         goal,
@@ -107,24 +229,26 @@ pub fn run(a: Args) -> Result<()> {
         "controls": plan.controls, "trajectory": plan.trajectory,
     });
     crate::io::write_atomic(&out.join("plan.json"), plan_doc.to_string().as_bytes())?;
-    let ms = per.frame.ms;
     let end = plan.trajectory.last().copied().unwrap_or(start);
+    let mut ms = nav.ms.clone();
+    ms["total"] = json!(t_all.elapsed().as_secs_f64() * 1e3);
     let summary = json!({
         "image": a.image.display().to_string(),
-        "backend": per.summary["backend"],
-        "planner": planner.backend(),
-        "segments": per.summary["segments"],
-        "classified": per.summary["classified"],
-        "crops": per.summary["crops"],
-        "ood_fraction": per.frame.ood_fraction,
-        "warnings": per.frame.warnings,
+        "backend": nav.summary["backend"],
+        "planner": nav.planner,
+        "gpu_loop": nav.readback_bytes.is_some(),
+        "readback_bytes": nav.readback_bytes,
+        "segments": nav.summary["segments"],
+        "classified": nav.summary["classified"],
+        "crops": nav.summary["crops"],
+        "ood_fraction": nav.frame.ood_fraction,
+        "warnings": nav.frame.warnings,
         "start": start,
         "goal": goal,
         "trajectory_end": end,
         "distance_to_goal_m": ((end.x - goal[0]).hypot(end.y - goal[1]) * 1000.0).round() / 1000.0,
         "min_cost": plan.min_cost,
-        "ms": {"segment": ms.segment, "infer": ms.infer, "fuse": ms.fuse, "project": ms.project,
-               "plan": plan_ms, "total": t_all.elapsed().as_secs_f64() * 1e3},
+        "ms": ms,
         "files": {"plan_png": out.join("plan.png").display().to_string(),
                   "overlay_png": out.join("overlay.png").display().to_string(),
                   "plan_json": out.join("plan.json").display().to_string(),

@@ -12,11 +12,6 @@ use bytemuck::{Pod, Zeroable};
 
 /// Invocations per workgroup of every loop kernel (`@workgroup_size(64)`).
 const WG: usize = 64;
-/// The largest projection dimension `ood_score.wgsl` holds (`MAX_K`).
-pub const MAX_OOD_K: usize = 128;
-/// The most x_f statistics `ood_score.wgsl` holds (`MAX_XF`).
-const MAX_XF: usize = 320;
-const _: () = assert!(XF_STATS <= MAX_XF);
 /// Words per fused segment record beyond the class probabilities: μ, OOD score, label,
 /// crops (`segment_fuse.wgsl`).
 pub const FUSED_EXTRA: usize = 4;
@@ -27,6 +22,7 @@ pub const OUTLIER_AS_CLASS: u32 = 256;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct OodParams {
+    phase: u32,
     crops: u32,
     k: u32,
     classes: u32,
@@ -38,7 +34,6 @@ pub(crate) struct OodParams {
     cinv_off: u32,
     bmean_off: u32,
     binv_off: u32,
-    _pad: u32,
 }
 
 /// `FuseParams` in `segment_fuse.wgsl`.
@@ -104,13 +99,9 @@ pub struct PackedOod {
 }
 
 impl PackedOod {
-    /// Packs `st`; `None` when its projection is larger than the kernel holds
-    /// ([`MAX_OOD_K`]).
-    pub fn new(st: &OodStats) -> Option<PackedOod> {
+    /// Packs `st`.
+    pub fn new(st: &OodStats) -> PackedOod {
         let k = st.k;
-        if k > MAX_OOD_K {
-            return None;
-        }
         let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
         let mut data = f(&st.mean);
         let mut offsets = [0usize; 6];
@@ -136,12 +127,12 @@ impl PackedOod {
             5,
             st.background_cov_inv.iter().flat_map(|r| f(r)).collect(),
         );
-        Some(PackedOod {
+        PackedOod {
             data,
             k,
             classes: st.class_means.len(),
             offsets,
-        })
+        }
     }
 }
 
@@ -156,35 +147,48 @@ pub fn ood_above(p99: f64) -> f32 {
     }
 }
 
-/// `ood_score` over `crops` crops of a pass laid out as `at`, with the statistics `ood`:
-/// bindings network outputs, model, scores.
-pub(crate) fn ood_math(at: OutputLayout, crops: usize, ood: &PackedOod) -> OpMath {
-    assert!(crops <= at.n && ood.k <= MAX_OOD_K && ood.classes >= 1);
+/// `ood_score`'s three dispatches (projection, quadratic forms, score) over `crops` crops
+/// of a pass laid out as `at`, with the statistics `ood`: bindings network outputs, model,
+/// scores, projections (`crops × k` floats of scratch), forms (`crops × (C + 1)`).
+pub(crate) fn ood_math(at: OutputLayout, crops: usize, ood: &PackedOod) -> [OpMath; 3] {
+    assert!(crops <= at.n && ood.k >= 1 && ood.classes >= 1);
     let o = ood.offsets;
-    let p = OodParams {
-        crops: u(crops),
-        k: u(ood.k),
-        classes: u(ood.classes),
-        xf: u(XF_STATS),
-        stats_base: u(at.stats()),
-        scale_off: u(o[0]),
-        comp_off: u(o[1]),
-        cmean_off: u(o[2]),
-        cinv_off: u(o[3]),
-        bmean_off: u(o[4]),
-        binv_off: u(o[5]),
-        _pad: 0,
-    };
-    OpMath {
-        key: PipeKey::OodScore,
-        params: bytemuck::bytes_of(&p).to_vec(),
-        extents: vec![
-            4 * at.total() as u64,
-            4 * ood.data.len() as u64,
-            4 * crops as u64,
-        ],
-        groups: groups(crops),
-    }
+    let per = ood.classes + 1;
+    let extents = vec![
+        4 * at.total() as u64,
+        4 * ood.data.len() as u64,
+        4 * crops as u64,
+        4 * (crops * ood.k) as u64,
+        4 * (crops * per) as u64,
+    ];
+    [crops * ood.k, crops * per, crops]
+        .into_iter()
+        .enumerate()
+        .map(|(phase, items)| {
+            let p = OodParams {
+                phase: phase as u32,
+                crops: u(crops),
+                k: u(ood.k),
+                classes: u(ood.classes),
+                xf: u(XF_STATS),
+                stats_base: u(at.stats()),
+                scale_off: u(o[0]),
+                comp_off: u(o[1]),
+                cmean_off: u(o[2]),
+                cinv_off: u(o[3]),
+                bmean_off: u(o[4]),
+                binv_off: u(o[5]),
+            };
+            OpMath {
+                key: PipeKey::OodScore,
+                params: bytemuck::bytes_of(&p).to_vec(),
+                extents: extents.clone(),
+                groups: groups(items),
+            }
+        })
+        .collect::<Vec<_>>()
+        .try_into()
+        .expect("three phases")
 }
 
 /// Words of one fused segment record with `classes` terrain classes.
@@ -300,6 +304,7 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
         host_layout!(
             "OodParams",
             OodParams {
+                phase,
                 crops,
                 k,
                 classes,
@@ -310,8 +315,7 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
                 cmean_off,
                 cinv_off,
                 bmean_off,
-                binv_off,
-                _pad
+                binv_off
             }
         ),
         host_layout!(

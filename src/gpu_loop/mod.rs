@@ -171,19 +171,7 @@ impl GpuRobotLoop {
         }
         opts.planner.validate()?;
         let ood = OodStats::from_meta(&weights.meta)?;
-        let packed_ood = match &ood {
-            None => None,
-            Some(st) => Some(PackedOod::new(st).ok_or_else(|| {
-                Error::Gpu(GpuFailure::new(
-                    FailureKind::Unavailable,
-                    format!(
-                        "the OOD statistics project onto {} components; the GPU kernel holds at most {}",
-                        st.k,
-                        kernels::MAX_OOD_K
-                    ),
-                ))
-            })?),
-        };
+        let packed_ood = ood.as_ref().map(PackedOod::new);
         let lookup = GroundLookup::new(&fo.projection, image_size.0, image_size.1)?;
         let net = GpuNet::new(ctx.clone(), &Folded::new(&weights.params))?;
         let (classes, has_friction) = net.heads();
@@ -360,6 +348,15 @@ impl GpuRobotLoop {
                 wgpu::BufferUsages::empty(),
             );
             let scores = u32_storage(&ctx, "loop ood scores", n, wgpu::BufferUsages::empty());
+            let k_ood = self.packed_ood.as_ref().map_or(0, |p| p.k);
+            let proj = u32_storage(
+                &ctx,
+                "loop ood projections",
+                n * k_ood,
+                wgpu::BufferUsages::empty(),
+            );
+            let per = self.packed_ood.as_ref().map_or(0, |p| p.classes + 1);
+            let forms = u32_storage(&ctx, "loop ood forms", n * per, wgpu::BufferUsages::empty());
             let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("rsnet robot loop"),
             });
@@ -368,11 +365,15 @@ impl GpuRobotLoop {
             let at = pass.layout;
             let mut ops = Vec::new();
             if let (Some(p), Some(b)) = (&self.packed_ood, &self.ood_buf) {
-                ops.push(kernels::ood_math(at, n, p).bind(vec![
-                    pass.out.clone(),
-                    b.clone(),
-                    scores.clone(),
-                ]));
+                for m in kernels::ood_math(at, n, p) {
+                    ops.push(m.bind(vec![
+                        pass.out.clone(),
+                        b.clone(),
+                        scores.clone(),
+                        proj.clone(),
+                        forms.clone(),
+                    ]));
+                }
             }
             let has_ood = self.packed_ood.is_some();
             ops.push(
@@ -544,6 +545,7 @@ fn ms(t: Instant) -> f64 {
 /// readback each on the GPU). What runs on the CPU, and what the GPU loop is measured
 /// against.
 pub struct HostLoop {
+    grid: CostMap,
     engine: Engine,
     planner: Box<dyn Planner>,
     opts: FrameOptions,
@@ -566,6 +568,7 @@ impl HostLoop {
         let engine = Engine::new(weights.clone(), choice)?;
         let planner = planner::new_planner(choice, opts.planner, &lookup.grid)?;
         Ok(HostLoop {
+            grid: lookup.grid,
             classes: weights.meta.labels.as_ref().map_or(0, Vec::len),
             engine,
             planner,
@@ -714,6 +717,15 @@ impl RobotLoop {
     /// Which adapter runs the loop, or why it runs on the CPU (or went back to it).
     pub fn note(&self) -> Option<&str> {
         self.note.as_deref()
+    }
+
+    /// The ground grid's geometry (its cells are not this frame's).
+    pub fn grid(&self) -> &CostMap {
+        match (&self.gpu, &self.host) {
+            (Some(g), _) => &g.lookup.grid,
+            (None, Some(h)) => &h.grid,
+            (None, None) => unreachable!("a RobotLoop always holds one loop"),
+        }
     }
 
     /// Where the next frame runs.

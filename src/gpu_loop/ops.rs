@@ -11,7 +11,7 @@ use crate::gpu::pipelines::Pipelines;
 use crate::gpu::GpuContext;
 use crate::model::config::{BANDS, XF_STATS};
 use crate::ood::OodStats;
-use crate::{Error, Result};
+use crate::Result;
 
 /// One segment's fused record as `segment_fuse` writes it.
 #[derive(Clone, Debug, PartialEq)]
@@ -78,13 +78,25 @@ fn network_buffer(ctx: &GpuContext, out: &Outputs) -> (wgpu::Buffer, OutputLayou
 
 /// `ood_score` on the x_f statistics of `out`'s patches.
 pub fn ood_scores(ctx: &GpuContext, out: &Outputs, st: &OodStats) -> Result<Vec<f32>> {
-    let packed = PackedOod::new(st)
-        .ok_or_else(|| Error::Input(format!("k = {} is over the kernel's limit", st.k)))?;
+    let packed = PackedOod::new(st);
     let (net, at) = network_buffer(ctx, out);
     let model = buffer(ctx, bytemuck::cast_slice(&packed.data));
     let scores = buffer(ctx, &vec![0; out.batch]);
-    let op = kernels::ood_math(at, out.batch, &packed).bind(vec![net, model, scores.clone()]);
-    let w = run(ctx, vec![op], &scores, out.batch)?;
+    let proj = buffer(ctx, &vec![0; out.batch * packed.k]);
+    let forms = buffer(ctx, &vec![0; out.batch * (packed.classes + 1)]);
+    let ops = kernels::ood_math(at, out.batch, &packed)
+        .into_iter()
+        .map(|m| {
+            m.bind(vec![
+                net.clone(),
+                model.clone(),
+                scores.clone(),
+                proj.clone(),
+                forms.clone(),
+            ])
+        })
+        .collect();
+    let w = run(ctx, ops, &scores, out.batch)?;
     Ok(bytemuck::cast_slice(&w).to_vec())
 }
 
