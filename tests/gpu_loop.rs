@@ -425,3 +425,57 @@ fn ood_kernel_equals_the_cpu_score() {
     );
     assert!(worst <= 1e-4, "{worst}");
 }
+
+#[test]
+fn a_lost_device_is_an_error_under_gpu_and_the_cpu_path_under_auto() {
+    use rsnet::gpu::{FailureKind, GpuContext};
+    use rsnet::gpu_loop::RobotLoop;
+    if common::gpu().is_none() {
+        return;
+    }
+    // A private device (this test breaks it).
+    let ctx = std::sync::Arc::new(GpuContext::new().unwrap());
+    let image = synthetic_frame(320, 192).unwrap();
+    let w = weights();
+    let opts = options(&w);
+    let (start, goal) = (
+        State {
+            x: 0.5,
+            y: 0.0,
+            theta: 0.0,
+        },
+        [4.0, 0.5],
+    );
+    let size = (320, 192);
+    let mut forced =
+        RobotLoop::on(&w, BackendChoice::Gpu, Ok(ctx.clone()), opts.clone(), size).unwrap();
+    let mut auto =
+        RobotLoop::on(&w, BackendChoice::Auto, Ok(ctx.clone()), opts.clone(), size).unwrap();
+    let mut cpu = HostLoop::new(&w, BackendChoice::Cpu, opts.clone(), size).unwrap();
+    assert_eq!(auto.backend(), rsnet::Backend::Gpu);
+    let first = auto.step(&image, start, goal, false).unwrap();
+    assert!(first.note.is_none());
+    cpu.step(&image, start, goal).unwrap();
+    ctx.device.destroy();
+    let err = forced
+        .step(&image, start, goal, false)
+        .expect_err("a lost device must not plan");
+    assert_eq!(err.gpu_kind(), Some(FailureKind::DeviceLost), "{err}");
+    let redone = auto.step(&image, start, goal, false).unwrap();
+    let note = redone.note.clone().expect("the fallback says so");
+    eprintln!("auto after destroy: {note}");
+    assert!(
+        note.contains("device lost") && note.contains("CPU"),
+        "{note}"
+    );
+    assert_eq!(auto.backend(), rsnet::Backend::Cpu);
+    // The CPU took over the warm start: the second frame the CPU path plans.
+    let want = cpu.step(&image, start, goal).unwrap();
+    assert_eq!(want.plan.cycle, redone.plan.cycle);
+    for (a, b) in want.plan.controls.iter().zip(&redone.plan.controls) {
+        assert!(
+            (a.v - b.v).abs() <= 1e-3 && (a.w - b.w).abs() <= 1e-3,
+            "{a:?} {b:?}"
+        );
+    }
+}

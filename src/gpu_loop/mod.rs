@@ -769,13 +769,18 @@ impl RobotLoop {
         let Some(fb) = backend::runtime_fallback(self.choice, &failure, "frame", true) else {
             return Err(Error::Gpu(failure));
         };
-        // The planner's warm start on the device may be torn: the CPU takes over for good.
-        self.gpu = None;
+        // The device may be torn: the CPU takes over for good, from the host's copy of the
+        // planner's warm start before this frame.
+        let g = self.gpu.take().expect("checked above");
         let (w, opts, size) = self
             .fallback
             .take()
             .expect("Auto keeps what the CPU path needs");
-        self.host = Some(HostLoop::new(&w, BackendChoice::Cpu, opts, size)?);
+        let mut host = HostLoop::new(&w, BackendChoice::Cpu, opts, size)?;
+        host.planner = Box::new(crate::planner::gpu::cpu_taking_over(
+            &g.planner, &host.grid,
+        )?);
+        self.host = Some(host);
         self.note = Some(fb.note.clone());
         let mut out = self
             .host

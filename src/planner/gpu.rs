@@ -476,6 +476,14 @@ impl Planner for GpuPlanner {
     }
 }
 
+/// A CPU planner on `map` that takes over `g`'s warm start (what `Auto` does when the GPU
+/// fails: the robot sees no jump).
+pub(crate) fn cpu_taking_over(g: &GpuPlanner, map: &CostMap) -> Result<super::CpuPlanner> {
+    let mut cpu = super::CpuPlanner::new(g.cfg.clone(), map)?;
+    cpu.host = g.host.clone();
+    Ok(cpu)
+}
+
 /// Test hook: runs the weights and update kernels alone on given rollout costs (`K`) and
 /// actions (`[(ch·T + t)·K + k]`, `2·T·K`), returning the stats block and `out` (the new
 /// sequence and the best sample's actions, `4T`). Lets a test check the best-sample index
