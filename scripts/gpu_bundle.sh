@@ -14,7 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BUNDLE="${1:-target/gpu-bundle}"
 # The GPU test binaries the device check runs.
-TESTS=(gpu_context gpu_kernels gpu_network gpu_fallback planner_gpu)
+TESTS=(gpu_context gpu_kernels gpu_network gpu_fallback planner_gpu gpu_loop)
 
 command -v strip >/dev/null || { echo "gpu_bundle: needs strip (binutils)" >&2; exit 1; }
 t0=$(date +%s)

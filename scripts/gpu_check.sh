@@ -132,6 +132,7 @@ if [ $proceed = 1 ]; then
     RSNET_GPU_CHECKED_SHADERS=1 step planner_gpu_checked "$BENCH_TIMEOUT" \
         "$RSNET" bench planner --backend gpu --iters "$PLAN_ITERS"
     step planner_cpu "$BENCH_TIMEOUT" "$RSNET" bench planner --backend cpu --iters "$PLAN_ITERS"
+    step navigate_loop "$BENCH_TIMEOUT" "$RSNET" bench navigate --frames "$ITERS"
 
     # --- 5. PyTorch CUDA beside it ----------------------------------------------------------
     if timeout 60 python3 -c "import torch, sys; sys.exit(0 if torch.cuda.is_available() else 3)" \

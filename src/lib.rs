@@ -47,6 +47,7 @@ pub mod weights;
 pub use backend::{Backend, BackendChoice, Network, Outputs};
 pub use engine::{BatchOutputs, Engine};
 pub use error::{Error, Result};
+pub use gpu_loop::{LoopOptions, RobotLoop};
 pub use planner::{new_planner, Control, CostMap, Plan, Planner, PlannerConfig, State};
 pub use preprocess::Rgb8;
 pub use weights::Weights;

@@ -479,3 +479,89 @@ fn a_lost_device_is_an_error_under_gpu_and_the_cpu_path_under_auto() {
         );
     }
 }
+
+/// `rsnet navigate --backend gpu` runs the loop and writes the files `--backend cpu` writes,
+/// with the same cost map byte for byte (the bundled weights, one 64-px crop a segment).
+#[test]
+fn navigate_on_the_gpu_writes_the_cpu_paths_cost_map() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let img = synthetic_frame(320, 192).unwrap();
+    let ip = dir.path().join("frame.png");
+    image::RgbImage::from_raw(320, 192, img.data.clone())
+        .unwrap()
+        .save(&ip)
+        .unwrap();
+    let run = |backend: &str| {
+        let out = dir.path().join(backend);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
+            .current_dir(root)
+            .args([
+                "navigate",
+                ip.to_str().unwrap(),
+                "--camera",
+                "250,250,160,96,1.0,30",
+                "--ground",
+                "6,2,0.05",
+                "--goal",
+                "4,0",
+                "--start",
+                "0.5,0,0",
+                "--segmenter",
+                "grid",
+                "--cell",
+                "96",
+                "--crops",
+                "1",
+                "--iters",
+                "2",
+                "--samples",
+                "128",
+                "--horizon",
+                "40",
+                "--backend",
+                backend,
+                "-o",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let last = String::from_utf8(o.stdout).unwrap();
+        let s: serde_json::Value = serde_json::from_str(last.lines().last().unwrap()).unwrap();
+        (out, s)
+    };
+    let (gpu_dir, g) = run("gpu");
+    let (cpu_dir, c) = run("cpu");
+    assert_eq!(g["gpu_loop"], true, "{g}");
+    assert_eq!(c["gpu_loop"], false, "{c}");
+    // stats block + 4·T floats (navigate keeps the best sample) + the grid, the crops'
+    // outputs and the status word: one readback.
+    assert!(
+        g["readback_bytes"].as_u64().unwrap() > 16 + 4 * 40 * 4,
+        "{g}"
+    );
+    for f in [
+        "costmap.png",
+        "layer_cost.npy",
+        "label_ids.png",
+        "segment_ids.png",
+    ] {
+        assert_eq!(
+            std::fs::read(gpu_dir.join(f)).unwrap(),
+            std::fs::read(cpu_dir.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    for f in ["plan.png", "overlay.png", "plan.json", "segments.json"] {
+        assert!(gpu_dir.join(f).is_file(), "{f}");
+    }
+    let (gc, cc) = (&g["control"], &c["control"]);
+    for k in ["v", "w"] {
+        let d = (gc[k].as_f64().unwrap() - cc[k].as_f64().unwrap()).abs();
+        assert!(d <= 1e-3, "control {k}: gpu {gc} cpu {cc}");
+    }
+}

@@ -258,3 +258,159 @@ pub fn run(a: Args) -> Result<()> {
     println!("{summary}");
     Ok(())
 }
+
+/// Arguments of `rsnet bench navigate`.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Which weights.
+    #[command(flatten)]
+    weights: super::common::WeightsArgs,
+    /// Frame width (pixels).
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    /// Frame height (pixels).
+    #[arg(long, default_value_t = 384)]
+    height: usize,
+    /// Segment budget (a grid of cells is cut so about this many are classified).
+    #[arg(long, default_value_t = 32)]
+    segments: usize,
+    /// Crops per segment.
+    #[arg(long, default_value_t = crate::perception::crops::DEFAULT_CROPS)]
+    crops: usize,
+    /// MPPI iterations per frame.
+    #[arg(long, default_value_t = 5)]
+    iters: usize,
+    /// Samples K.
+    #[arg(long, default_value_t = 1024)]
+    samples: usize,
+    /// Horizon T.
+    #[arg(long, default_value_t = 100)]
+    horizon: usize,
+    /// Timed frames per path (after one warm-up frame each).
+    #[arg(long, default_value_t = 3)]
+    frames: usize,
+}
+
+/// Runs `rsnet bench navigate`: the same synthetic frame through the GPU robot loop (one
+/// submission, one readback of the plan) and through the host round-trip path on the same
+/// GPU (network outputs read back, fusion and grid on the CPU, the grid uploaded, a
+/// readback per MPPI iteration); median milliseconds per frame and bytes read back.
+pub fn bench(a: BenchArgs) -> Result<()> {
+    use crate::gpu_loop::{GpuRobotLoop, HostLoop};
+    use crate::perception::camera::Camera;
+    use crate::perception::ground::GroundRect;
+    use crate::perception::pipeline::{synthetic_frame, FrameOptions, Segments};
+    use crate::perception::{CostRules, MapOptions};
+    if a.frames == 0 || a.segments == 0 || a.crops == 0 || a.iters == 0 {
+        return Err(Error::Input(
+            "--frames, --segments, --crops and --iters must be ≥ 1".into(),
+        ));
+    }
+    let image = synthetic_frame(a.width, a.height)?;
+    let weights = a.weights.load()?;
+    let labels = weights.meta.labels.clone().unwrap_or_default();
+    let patch_px = crate::perception::patch_px(&weights)?;
+    // Square cells about the size that gives `segments` of them, each holding the crops.
+    let cell = ((a.width * a.height) as f64 / a.segments as f64)
+        .sqrt()
+        .floor()
+        .max(patch_px as f64) as usize;
+    let camera = Camera::pinhole(
+        0.7 * a.width as f64,
+        0.7 * a.width as f64,
+        a.width as f64 / 2.0,
+        a.height as f64 / 2.0,
+        (a.width, a.height),
+        1.2,
+        25f64.to_radians(),
+    )?;
+    let opts = LoopOptions {
+        frame: FrameOptions {
+            segments: Segments::Grid(cell),
+            map: MapOptions {
+                patch_px,
+                crops: a.crops,
+                max_segments: a.segments,
+                batch: crate::gpu::net::CHUNK_CAP,
+            },
+            rules: CostRules::for_labels(&labels, &[])?,
+            projection: Projection::Camera {
+                camera: Box::new(camera),
+                grid: GroundRect::ahead(8.0, 4.0, 0.05),
+            },
+            points: None,
+            ground: Default::default(),
+        },
+        planner: PlannerConfig {
+            samples: a.samples,
+            horizon: a.horizon,
+            shift: false,
+            ..PlannerConfig::default()
+        },
+        iters: a.iters,
+    };
+    let ctx = crate::gpu::GpuContext::shared()?;
+    let size = (a.width, a.height);
+    let (start, goal) = (
+        State {
+            x: 1.0,
+            y: 0.0,
+            theta: 0.0,
+        },
+        [6.0, 0.0],
+    );
+    eprintln!(
+        "rsnet bench navigate: {}×{} synthetic frame in {cell} px cells, ≤ {} segments × ≤ {} crops of {patch_px} px, K {} T {} × {} MPPI iterations, on {}",
+        a.width,
+        a.height,
+        a.segments,
+        a.crops,
+        a.samples,
+        a.horizon,
+        a.iters,
+        ctx.describe()
+    );
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut gpu = GpuRobotLoop::new(&weights, ctx.clone(), opts.clone(), size)?;
+    let (mut g_ms, mut g_bytes, mut g_dev) = (Vec::new(), 0, Vec::new());
+    let mut crops = 0;
+    for i in 0..=a.frames {
+        let o = gpu.step(&image, start, goal, false)?;
+        if i > 0 {
+            g_ms.push(o.ms.total);
+            g_dev.push(o.ms.device);
+            g_bytes = o.readback_bytes;
+        }
+    }
+    drop(gpu);
+    let mut host = HostLoop::new(&weights, BackendChoice::Gpu, opts, size)?;
+    let (mut h_ms, mut h_bytes) = (Vec::new(), 0);
+    for i in 0..=a.frames {
+        let o = host.step(&image, start, goal)?;
+        crops = o
+            .frame
+            .as_ref()
+            .map_or(0, |f| f.maps.segments.iter().map(|s| s.crops.len()).sum());
+        if i > 0 {
+            h_ms.push(o.ms.total);
+            h_bytes = o.readback_bytes;
+        }
+    }
+    let out = json!({
+        "what": "navigate",
+        "device": ctx.describe(),
+        "width": a.width, "height": a.height,
+        "crops": crops,
+        "samples": a.samples, "horizon": a.horizon, "iters": a.iters,
+        "frames": a.frames,
+        "gpu_loop": {"ms_per_frame": median(g_ms), "device_ms": median(g_dev),
+                     "readback_bytes": g_bytes, "submissions": 1},
+        "host_round_trip": {"ms_per_frame": median(h_ms), "readback_bytes": h_bytes,
+                            "submissions": 1 + a.iters},
+    });
+    println!("{out}");
+    Ok(())
+}

@@ -1,6 +1,7 @@
 //! The GPU runtime (device, pipelines, parameter slots and bind groups, error scopes,
 //! classified failures, the timed readback) shared by the network backend and the MPPI
-//! planner (`crate::planner::gpu`), and the WGSL network backend.
+//! planner (`crate::planner::gpu`) — and by the robot loop (`crate::gpu_loop`), which chains
+//! them in one submission — and the WGSL network backend.
 //!
 //! - [`context`]: adapter/device selection on any wgpu backend, limits checked and explained.
 //! - [`net`]: the forward pass ([`GpuNet`]): one submission and one readback per pass.

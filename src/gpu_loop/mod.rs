@@ -43,7 +43,7 @@ use crate::gpu::failure::{read_mapped, scoped, staging};
 use crate::gpu::kernels::{self as gk, storage};
 use crate::gpu::net::OutputLayout;
 use crate::gpu::pipelines::{PipeKey, Pipelines};
-use crate::gpu::{FailureKind, GpuContext, GpuFailure, GpuNet};
+use crate::gpu::{GpuContext, GpuNet};
 use crate::model::config::{BANDS, XF_STATS};
 use crate::model::fold::Folded;
 use crate::ood::OodStats;
