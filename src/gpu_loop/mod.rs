@@ -453,14 +453,17 @@ impl GpuRobotLoop {
                 .try_into()
                 .expect("4 bytes"),
         );
+        // The cycles ran on the device whatever the status: the host's mirror of the warm
+        // start follows them first, so the next frame starts where the device is.
+        let plan = self
+            .planner
+            .finish_cycles(start, &bytes[..plan_bytes as usize], self.iters);
         if status > 0 {
             return Err(Error::Other(format!(
                 "{status} segment(s): the network produced a non-finite spectrum or feature statistics"
             )));
         }
-        let plan = self
-            .planner
-            .finish_cycles(start, &bytes[..plan_bytes as usize], self.iters)?;
+        let plan = plan?;
         let frame = if save {
             let mut grid = self.lookup.grid.clone();
             let g = &bytes[grid_at as usize..][..grid.data().len()];
