@@ -15,7 +15,7 @@
 use crate::backend::{self, Network, NoteSink, Outputs};
 use crate::cpu::{CpuNet, CpuNetwork, Precision, Taps, Workspace};
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuNet, PassStats};
+use crate::gpu::{GpuContext, GpuNet, GpuNetOptions, PassStats};
 use crate::model::config::BANDS;
 use crate::model::fold::Folded;
 use crate::preprocess::{to_input, Rgb8};
@@ -104,9 +104,20 @@ impl Engine {
         choice: BackendChoice,
         ctx: Result<Arc<GpuContext>>,
     ) -> Result<Engine> {
+        Engine::with_gpu_context_options(weights, choice, ctx, GpuNetOptions::default())
+    }
+
+    /// As [`Engine::with_gpu_context`], building the GPU network with `opts` (memory
+    /// budget, tile set, shader checks).
+    pub fn with_gpu_context_options(
+        weights: Weights,
+        choice: BackendChoice,
+        ctx: Result<Arc<GpuContext>>,
+        opts: GpuNetOptions,
+    ) -> Result<Engine> {
         let folded = Folded::new(&weights.params);
         let sel = backend::select(choice, ctx, "the network", |ctx| {
-            GpuNet::new(ctx, &folded).map_err(Error::from)
+            GpuNet::with_options(ctx, &folded, opts).map_err(Error::from)
         })?;
         let cpu = sel.gpu.is_none().then(|| CpuNetwork::new(&folded));
         Ok(Engine {
@@ -134,8 +145,24 @@ impl Engine {
         choice: BackendChoice,
         precision: Precision,
     ) -> Result<Engine> {
+        Engine::with_options(weights, choice, precision, GpuNetOptions::default())
+    }
+
+    /// As [`Engine::with_precision`], building the GPU network (when one runs) with `gpu`
+    /// (its memory budget — the CLI's `--gpu-memory-mb` — tile set and shader checks).
+    pub fn with_options(
+        weights: Weights,
+        choice: BackendChoice,
+        precision: Precision,
+        gpu: GpuNetOptions,
+    ) -> Result<Engine> {
         if precision == Precision::F32 {
-            return Engine::new(weights, choice);
+            return Engine::with_gpu_context_options(
+                weights,
+                choice,
+                backend::gpu_context(choice),
+                gpu,
+            );
         }
         if choice == BackendChoice::Gpu {
             return Err(Error::Input(format!(

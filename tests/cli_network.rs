@@ -398,3 +398,97 @@ fn crc32(data: &[u8]) -> u32 {
     }
     !c
 }
+
+/// Whether `rsnet --backend gpu` can run here (an adapter, lavapipe included); without one
+/// the GPU CLI tests skip, unless `RSNET_REQUIRE_GPU=1`.
+fn gpu_available() -> bool {
+    let ok = rsnet::gpu::GpuContext::shared().is_ok();
+    if !ok && std::env::var("RSNET_REQUIRE_GPU").as_deref() == Ok("1") {
+        panic!("RSNET_REQUIRE_GPU=1 but no GPU adapter");
+    }
+    ok
+}
+
+#[test]
+fn gpu_memory_mb_caps_the_patches_per_pass() {
+    // Out of range: a usage error naming the flag, before anything runs.
+    for bad in ["0", "99999999999", "x"] {
+        let (code, stdout, stderr) = run(rsnet().args([
+            "bench",
+            "network",
+            "--backend",
+            "cpu",
+            "--gpu-memory-mb",
+            bad,
+        ]));
+        assert_eq!(code, 2, "{bad}: {stderr}");
+        assert!(
+            stdout.is_empty() && stderr.contains("--gpu-memory-mb"),
+            "{bad}: {stderr}"
+        );
+    }
+    if !gpu_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let w = tiny_engine_file(dir.path());
+    let bench = |mb: &str, env: Option<&str>| {
+        let mut c = rsnet();
+        c.args([
+            "bench",
+            "network",
+            "--backend",
+            "gpu",
+            "--batch",
+            "6",
+            "--iters",
+            "1",
+        ])
+        .arg("--weights")
+        .arg(&w);
+        if !mb.is_empty() {
+            c.args(["--gpu-memory-mb", mb]);
+        }
+        if let Some(e) = env {
+            c.env("RSNET_GPU_MEMORY_MB", e);
+        }
+        run(&mut c)
+    };
+    // 1 MiB cannot hold the weights: a runtime error saying what they need.
+    let (code, _, stderr) = bench("1", None);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(
+        stderr.contains("rsnet: error:") && stderr.contains("budget"),
+        "{stderr}"
+    );
+    let need: u64 = stderr
+        .split("need ")
+        .nth(1)
+        .and_then(|t| t.split(" MiB").next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no 'need N MiB' in {stderr}"));
+    let json = |stdout: &str| -> serde_json::Value {
+        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+    };
+    // Unbounded (a budget of 1 TiB): one pass of 6.
+    let (code, stdout, stderr) = bench("1048576", None);
+    assert_eq!(code, 0, "{stderr}");
+    let whole = json(&stdout);
+    assert_eq!(whole["backend"], "gpu");
+    assert_eq!(whole["passes_per_batch"], 1, "{whole}");
+    // The weights and one patch, rounded up to MiB (+1): few patches a pass, several passes;
+    // the flag wins over a generous environment variable.
+    let tight = (need + 1).to_string();
+    let (code, stdout, stderr) = bench(&tight, Some("1048576"));
+    assert_eq!(code, 0, "{stderr}");
+    let capped = json(&stdout);
+    let per_pass = capped["max_patches_per_pass"].as_u64().unwrap();
+    let passes = capped["passes_per_batch"].as_u64().unwrap();
+    eprintln!("--gpu-memory-mb {tight}: {per_pass} patches a pass, {passes} passes");
+    assert!(per_pass < 6 && passes > 1, "{capped}");
+    assert_eq!(passes, 6u64.div_ceil(per_pass), "{capped}");
+    // The environment alone applies when the flag is absent.
+    let (code, stdout, stderr) = bench("", Some(&tight));
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(json(&stdout)["passes_per_batch"], passes, "{stdout}");
+}

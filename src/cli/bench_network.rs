@@ -1,6 +1,6 @@
 //! `rsnet bench network`: throughput of the spectral network; the last line is JSON.
 
-use super::common::{open_engine_with, EngineArgs};
+use super::common::EngineArgs;
 use crate::cpu::profile::{self, Family, Profile};
 use crate::cpu::{Bf16Kernel, Precision};
 use crate::engine::{BackendChoice, Engine};
@@ -38,8 +38,7 @@ pub fn run(a: Args) -> Result<()> {
     let w = a.engine.weights.load()?;
     let shapes = w.params.shapes();
     let profile_weights = a.profile.then(|| w.clone());
-    let precision: Precision = a.engine.precision.into();
-    let mut engine = open_engine_with(w, a.engine.backend, precision)?;
+    let mut engine = a.engine.open_weights(w)?;
     let b = a.batch as usize;
     let s = engine.input_size();
     // A deterministic non-constant input (values do not change the work done).
@@ -63,6 +62,7 @@ pub fn run(a: Args) -> Result<()> {
     kernel.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     let stats = engine.gpu_stats();
+    let max_chunk = engine.gpu_net().map(|g| g.max_chunk());
     let profiles = match profile_weights {
         Some(w) => profile_families(w, &input, b, a.iters)?,
         None => serde_json::Value::Null,
@@ -83,6 +83,8 @@ pub fn run(a: Args) -> Result<()> {
         // median GPU time of the passes from timestamp queries (null without them).
         "dispatches_per_pass": stats.map(|s| s.dispatches_per_pass),
         "passes_per_batch": stats.map(|s| s.passes),
+        // GPU only: the most patches one pass holds (binding limits, memory budget).
+        "max_patches_per_pass": max_chunk,
         "kernel_ms": kernel.get(kernel.len() / 2),
         "kernel_patches_per_s": kernel.get(kernel.len() / 2).map(|ms| b as f64 / (ms / 1e3)),
         "precision": engine.precision().name(),

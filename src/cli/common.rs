@@ -88,7 +88,17 @@ pub fn open_engine_with(
     b: super::BackendArg,
     precision: crate::cpu::Precision,
 ) -> Result<Engine> {
-    let mut e = Engine::with_precision(w, choice(b), precision)?;
+    open_engine_gpu(w, b, precision, GpuArgs::default())
+}
+
+/// [`open_engine_with`] with the GPU flags (`--gpu-memory-mb`).
+pub fn open_engine_gpu(
+    w: Weights,
+    b: super::BackendArg,
+    precision: crate::cpu::Precision,
+    gpu: GpuArgs,
+) -> Result<Engine> {
+    let mut e = Engine::with_options(w, choice(b), precision, gpu.options())?;
     match e.note() {
         Some(n) => eprintln!("rsnet: backend {} ({n})", e.backend().name()),
         None => eprintln!("rsnet: backend {}", e.backend().name()),
@@ -127,6 +137,45 @@ pub struct EngineArgs {
     /// BF16; CPU only).
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     pub precision: PrecisionArg,
+    #[command(flatten)]
+    /// GPU network options.
+    pub gpu: GpuArgs,
+}
+
+/// The most `--gpu-memory-mb` accepts: 16 TiB, beyond any card, so a typo of extra digits
+/// is an error rather than "no budget".
+pub const MAX_GPU_MEMORY_MB: u64 = 16 << 20;
+
+/// `--gpu-memory-mb`: the one definition, flattened into every subcommand that runs the
+/// network (through [`EngineArgs`], and `finetune`).
+#[derive(clap::Args, Debug, Clone, Copy, Default)]
+pub struct GpuArgs {
+    /// GPU memory in MiB the network may use for its weights and one pass: the patches per
+    /// pass are capped so both fit (a batch runs in more passes). Overrides
+    /// RSNET_GPU_MEMORY_MB. Default: half the host's available memory on an integrated or
+    /// CPU adapter, only the adapter's binding limits on a discrete card. Ignored on the CPU.
+    #[arg(long = "gpu-memory-mb", value_name = "MiB", value_parser = parse_gpu_memory_mb)]
+    pub gpu_memory_mb: Option<u64>,
+}
+
+impl GpuArgs {
+    /// The GPU network's options these flags ask for (the rest from the environment).
+    pub fn options(&self) -> crate::gpu::GpuNetOptions {
+        crate::gpu::GpuNetOptions {
+            memory_budget: self.gpu_memory_mb.map(|mb| mb << 20),
+            ..Default::default()
+        }
+    }
+}
+
+/// A whole number of MiB in 1..=[`MAX_GPU_MEMORY_MB`].
+fn parse_gpu_memory_mb(s: &str) -> std::result::Result<u64, String> {
+    match s.trim().parse::<u64>() {
+        Ok(mb) if (1..=MAX_GPU_MEMORY_MB).contains(&mb) => Ok(mb),
+        _ => Err(format!(
+            "--gpu-memory-mb must be a whole number of MiB from 1 to {MAX_GPU_MEMORY_MB} (16 TiB)"
+        )),
+    }
 }
 
 /// `--precision`.
@@ -151,7 +200,12 @@ impl From<PrecisionArg> for crate::cpu::Precision {
 impl EngineArgs {
     /// Loads the weights and opens the engine, telling stderr what runs.
     pub fn open(&self) -> Result<Engine> {
-        open_engine_with(self.weights.load()?, self.backend, self.precision.into())
+        self.open_weights(self.weights.load()?)
+    }
+
+    /// Opens the engine on weights already loaded, telling stderr what runs.
+    pub fn open_weights(&self, w: Weights) -> Result<Engine> {
+        open_engine_gpu(w, self.backend, self.precision.into(), self.gpu)
     }
 }
 
@@ -194,6 +248,26 @@ pub fn json_f32(x: f32) -> serde_json::Value {
 #[cfg(test)]
 mod tests {
     use super::json_f32;
+
+    #[test]
+    fn gpu_memory_mb_takes_whole_mib_in_range() {
+        use super::parse_gpu_memory_mb as p;
+        assert_eq!(p("512"), Ok(512));
+        assert_eq!(p("1"), Ok(1));
+        assert_eq!(p("16777216"), Ok(16 << 20));
+        for bad in [
+            "0",
+            "-5",
+            "16777217",
+            "99999999999999999999",
+            "1.5",
+            "lots",
+            "",
+        ] {
+            let e = p(bad).unwrap_err();
+            assert!(e.contains("--gpu-memory-mb"), "{bad}: {e}");
+        }
+    }
 
     #[test]
     fn json_f32_prints_the_f32_digits() {

@@ -5,7 +5,7 @@
 //! dataset has held-out rows, the OOD score's AUROC — optionally on patches seen at another
 //! scale (`--rescale`). The same figures as `python/evaluate.py`.
 
-use super::common::{open_engine_with, EngineArgs};
+use super::common::EngineArgs;
 use crate::dataset::{check_scale, Dataset};
 use crate::error::{Error, Result};
 use crate::eval::{evaluate, EvalOptions};
@@ -50,7 +50,7 @@ pub fn run(a: Args) -> Result<()> {
     check_scale(a.rescale).map_err(|e| Error::Input(format!("--rescale: {e}")))?;
     let ds = Dataset::open(&a.data)?;
     let weights = a.engine.weights.load()?;
-    let mut engine = open_engine_with(weights, a.engine.backend, a.engine.precision.into())?;
+    let mut engine = a.engine.open_weights(weights)?;
     let opts = EvalOptions {
         splits: a.split.clone(),
         batch: a.batch as usize,

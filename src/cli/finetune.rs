@@ -50,6 +50,8 @@ pub struct Args {
     /// Backend for the frozen network: auto, cpu or gpu.
     #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
     backend: BackendArg,
+    #[command(flatten)]
+    gpu: super::common::GpuArgs,
     /// Most epochs.
     #[arg(long, default_value_t = 200)]
     epochs: usize,
@@ -111,7 +113,8 @@ pub fn run(a: Args) -> Result<()> {
         sel.split_note,
         sel.labels.join(",")
     );
-    let mut engine = super::common::open_engine(weights, a.backend)?;
+    let mut engine =
+        super::common::open_engine_gpu(weights, a.backend, crate::cpu::Precision::F32, a.gpu)?;
     let spectra_bar = super::common::progress_bar(
         (sel.train.len() + sel.val.len()) as u64,
         "spectra",

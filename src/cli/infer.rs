@@ -2,7 +2,7 @@
 //! human line each on a terminal, one JSON line each when piped, with `--json`, or into
 //! `--output FILE.jsonl`.
 
-use super::common::{open_engine_with, EngineArgs};
+use super::common::EngineArgs;
 use crate::engine::BatchOutputs;
 use crate::error::{Error, Result};
 use crate::model::config::wavelength_nm;
@@ -76,7 +76,7 @@ pub fn run(a: Args) -> Result<()> {
         return super::ros::infer_bag(&a.engine, a.batch, a.plot.as_deref(), &a.bag);
     }
     let weights = a.engine.weights.load()?;
-    let mut engine = open_engine_with(weights, a.engine.backend, a.engine.precision.into())?;
+    let mut engine = a.engine.open_weights(weights)?;
     if let Some(d) = &a.plot {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }

@@ -131,7 +131,7 @@ impl std::fmt::Display for ChunkError {
             ChunkError::Budget { needed, budget } => write!(
                 f,
                 "the weights and one patch need {} MiB of GPU memory, more than the budget of \
-                 {} MiB (RSNET_GPU_MEMORY_MB or the library's memory_budget)",
+                 {} MiB (--gpu-memory-mb, RSNET_GPU_MEMORY_MB or GpuNetOptions::memory_budget)",
                 needed.div_ceil(1 << 20),
                 budget >> 20
             ),
