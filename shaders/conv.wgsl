@@ -7,7 +7,13 @@
 // fully connected layers at batch > 4 (a 1x1 conv on a 1x1 image: m = patch, k = feature).
 // A workgroup computes a TM x TN output tile; per step of TK it stages A (gathered from the
 // input: im2col never exists in memory) and B (weights, packed [k_pad][n_pad] at load) in
-// workgroup memory, then each of the 256 invocations accumulates a 4 x 4 register tile.
+// workgroup memory, then each of the WG invocations accumulates a 4 x 4 register tile.
+//
+// Split-K: when a GEMM has too few tiles to fill the device, the host splits its k steps
+// into `splits` slices of `steps_per_split`; workgroup column wid.x = tile_n + n_tiles *
+// split runs one slice and (MODE_PARTIAL) stores its raw sums into slice `split` of a
+// scratch buffer (split_stride floats apart); splitk.wgsl then adds the slices, the bias
+// and the activation. Unsplit, split is 0 and the epilogue is fused here.
 //
 // Fused into the A loads (never a separate pass):
 //   MODE_PRE:   per-input-channel scale/shift + ReLU (the BN before a dense layer's conv1 and
@@ -20,17 +26,19 @@
 // Loads are vec4 over input channels: the host keeps every channel count, offset and
 // stride a multiple of 4 (the 3-channel input is padded to 4 at upload).
 //
-// TN (32, 64 or 128) is substituted by the host per pipeline; TM follows (256 threads,
-// 4 x 4 each). The line below is the default used when this file is validated alone.
+// TN (32, 64 or 128) and WG (256, or 128 for the small-board tiles) are substituted by the
+// host per pipeline; TM follows (WG threads, 4 x 4 each). The lines below are the defaults
+// used when this file is validated alone.
 const TN: u32 = 64u;
-const TK: u32 = 16u;
 const WG: u32 = 256u;
+const TK: u32 = 16u;
 const NT: u32 = TN / 4u;     // invocations along n (each 4 columns)
 const MT: u32 = WG / NT;     // invocations along m (each 4 rows, MT apart)
 const TM: u32 = MT * 4u;     // pixels per tile
 
 const MODE_PRE: u32 = 1u;
 const MODE_POOL2: u32 = 2u;
+const MODE_PARTIAL: u32 = 4u;
 
 struct ConvParams {
     m_total: u32,        // batch * ho * wo
@@ -57,6 +65,10 @@ struct ConvParams {
     out_img_stride: u32, // output image stride (>= hw_out * ldo)
     out_base: u32,       // output element offset
     act: u32,
+    n_tiles: u32,        // column tiles (workgroup columns per k slice)
+    steps_per_split: u32,// k steps of one slice (k_steps when unsplit)
+    split_stride: u32,   // floats between two slices' partial sums (MODE_PARTIAL)
+    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: ConvParams;
@@ -66,8 +78,9 @@ struct ConvParams {
 @group(0) @binding(4) var<storage, read> pre: array<vec4<f32>>;   // [scale: cin4][shift: cin4]
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
 
-// Sized to the pipeline's tile (TN 64: 4 + 4 KiB; TN 32 or 128: 8 + 2 or 2 + 8 KiB), not to
-// the largest one: less workgroup memory, more workgroups resident per core.
+// Sized to the pipeline's tile (256 threads: TN 64: 4 + 4 KiB; TN 32 or 128: 8 + 2 or
+// 2 + 8 KiB; 128 threads: 2 + 4 or 4 + 2 KiB), not to the largest one: less workgroup
+// memory, more workgroups resident per core.
 var<workgroup> As: array<f32, TK * TM>;       // [TK][TM]
 var<workgroup> Bs: array<vec4<f32>, TK * NT>; // [TK][NT]
 
@@ -115,11 +128,12 @@ fn load_a(m: u32, k: u32) -> vec4<f32> {
     return v;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn conv_gemm(@builtin(local_invocation_index) lid: u32,
              @builtin(workgroup_id) wid: vec3<u32>,
              @builtin(num_workgroups) nwg: vec3<u32>) {
-    let tile_n = wid.x;
+    let tile_n = wid.x % p.n_tiles;
+    let split = wid.x / p.n_tiles;
     let tile_m = wid.y + wid.z * nwg.y;
     // Whole workgroups past the end leave together (workgroup_id is uniform).
     if (tile_m >= p.m_tiles) {
@@ -135,7 +149,9 @@ fn conv_gemm(@builtin(local_invocation_index) lid: u32,
     var acc1 = vec4<f32>(0.0);
     var acc2 = vec4<f32>(0.0);
     var acc3 = vec4<f32>(0.0);
-    for (var step = 0u; step < p.k_steps; step++) {
+    let s0 = split * p.steps_per_split;
+    let s1 = min(s0 + p.steps_per_split, p.k_steps);
+    for (var step = s0; step < s1; step++) {
         let k0 = step * TK;
         // A: TM pixels x TK k as TM * 4 vec4 slots; stored transposed [k][m].
         for (var s = lid; s < TM * 4u; s += WG) {
@@ -165,20 +181,22 @@ fn conv_gemm(@builtin(local_invocation_index) lid: u32,
         workgroupBarrier();
     }
     let n0 = tile_n * TN + tx * 4u;
-    store_row(m0 + ty, n0, acc0);
-    store_row(m0 + ty + MT, n0, acc1);
-    store_row(m0 + ty + 2u * MT, n0, acc2);
-    store_row(m0 + ty + 3u * MT, n0, acc3);
+    let base = p.out_base + split * p.split_stride;
+    store_row(base, m0 + ty, n0, acc0);
+    store_row(base, m0 + ty + MT, n0, acc1);
+    store_row(base, m0 + ty + 2u * MT, n0, acc2);
+    store_row(base, m0 + ty + 3u * MT, n0, acc3);
 }
 
-// One output pixel's four channels n0..n0+3 (bias, activation), those that exist.
-fn store_row(m: u32, n0: u32, v: vec4<f32>) {
+// One output pixel's four channels n0..n0+3 (bias, activation; raw in MODE_PARTIAL), those
+// that exist.
+fn store_row(base: u32, m: u32, n0: u32, v: vec4<f32>) {
     if (m >= p.m_total) {
         return;
     }
     let img = m / p.hw_out;
     let r = m % p.hw_out;
-    let o = p.out_base + img * p.out_img_stride + r * p.ldo + p.co0;
+    let o = base + img * p.out_img_stride + r * p.ldo + p.co0;
     store_one(o, n0, v.x);
     store_one(o, n0 + 1u, v.y);
     store_one(o, n0 + 2u, v.z);
@@ -187,6 +205,10 @@ fn store_row(m: u32, n0: u32, v: vec4<f32>) {
 
 fn store_one(o: u32, n: u32, v: f32) {
     if (n < p.n_out) {
-        y[o + n] = apply_act(v + bias[n], p.act);
+        if ((p.mode & MODE_PARTIAL) != 0u) {
+            y[o + n] = v;
+        } else {
+            y[o + n] = apply_act(v + bias[n], p.act);
+        }
     }
 }

@@ -2,11 +2,13 @@
 // the tiled GEMM in conv.wgsl (a 1x1 conv on 1x1 images).
 //
 // Weights are packed [k_pad][n_pad] (k-major, columns contiguous), the same packing the GEMM
-// uses. A workgroup owns 4 * CT output columns; its 256 invocations are CT column groups
-// (one vec4 of columns each) times KS = 256 / CT slices of k; the slices' partial sums are
-// reduced in workgroup memory. Bias and activation are fused into the final write.
+// uses. A workgroup owns 4 * CT output columns; its WG invocations are CT column groups
+// (one vec4 of columns each) times KS = WG / CT slices of k; the slices' partial sums are
+// reduced in workgroup memory (ROWS * WG vec4s: 16 KiB at 256 threads, 8 KiB at 128). Bias
+// and activation are fused into the final write.
 //
-// CT is substituted by the host per pipeline; the line below is the default.
+// CT and WG (256, or 128 for the small-board tiles) are substituted by the host per
+// pipeline; the lines below are the defaults.
 const CT: u32 = 4u;
 const WG: u32 = 256u;
 const KS: u32 = WG / CT;
@@ -29,7 +31,7 @@ struct FcParams {
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;
 
-var<workgroup> red: array<vec4<f32>, 1024>;   // [ROWS][WG]
+var<workgroup> red: array<vec4<f32>, ROWS * WG>;   // [ROWS][WG]
 
 // acc + xv.x * w0 + xv.y * w1 + xv.z * w2 + xv.w * w3, in that order.
 fn row_fma(xv: vec4<f32>, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>,
@@ -40,7 +42,7 @@ fn row_fma(xv: vec4<f32>, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<
     return fma(vec4<f32>(xv.w), w3, a);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn fc_gemv(@builtin(local_invocation_index) lid: u32,
            @builtin(workgroup_id) wid: vec3<u32>) {
     let ct = lid % CT;

@@ -9,10 +9,11 @@
 @group(0) @binding(4) var<storage, read_write> nominal: array<f32>; // [t*2 + ch]
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
 
+// 256, or 128 on an adapter with the small-board tiles (substituted by the host).
 const WG: u32 = 256u;
-var<workgroup> s_acc: array<f32, 256>;
+var<workgroup> s_acc: array<f32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn mppi_update(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     // One workgroup per row; the dispatch is exactly 2T workgroups, so `row` is uniform.
     let T = P.horizon;

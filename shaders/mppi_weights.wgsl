@@ -7,10 +7,11 @@
 @group(0) @binding(2) var<storage, read_write> weights: array<f32>;
 @group(0) @binding(3) var<storage, read_write> stats: Stats;
 
+// 256, or 128 on an adapter with the small-board tiles (substituted by the host).
 const WG: u32 = 256u;
-var<workgroup> s_min: array<f32, 256>;
-var<workgroup> s_idx: array<u32, 256>;
-var<workgroup> s_sum: array<f32, 256>;
+var<workgroup> s_min: array<f32, WG>;
+var<workgroup> s_idx: array<u32, WG>;
+var<workgroup> s_sum: array<f32, WG>;
 
 // Whether c is a number below +max: decided on its bits, because a compiler in fast-math
 // mode (Metal's default) may assume no NaN and fold `c < m` for a NaN c either way.
@@ -18,7 +19,7 @@ fn below_max(c: f32) -> bool {
     return (bitcast<u32>(c) & 0x7fffffffu) < 0x7f7fffffu;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn mppi_weights(@builtin(local_invocation_index) li: u32) {
     var m = 3.4028235e38;
     var mi = 0xffffffffu;

@@ -21,14 +21,17 @@ struct PoolParams {
     _pad2: u32,
 }
 
+// Invocations per workgroup: 256, or 128 for the small-board tiles (substituted by the host).
+const WG: u32 = 256u;
+
 @group(0) @binding(0) var<uniform> p: PoolParams;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> y: array<vec4<f32>>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn max_pool_3x3_s2(@builtin(global_invocation_id) gid: vec3<u32>,
                    @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 256u;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i >= p.total) {
         return;
     }

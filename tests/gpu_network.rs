@@ -14,6 +14,7 @@
 mod common;
 
 use rsnet::cpu::{CpuNet, Outputs, Workspace};
+use rsnet::gpu::tiling::TileSet;
 use rsnet::gpu::{GpuNet, GpuNetOptions, ShaderChecks};
 use rsnet::model::fold::Folded;
 use rsnet::model::{HeadSpec, Params};
@@ -187,6 +188,67 @@ fn trusted_and_checked_shaders_both_match_the_cpu() {
     let (e, m) = max_err(&outs[0].spectrum, &outs[1].spectrum);
     eprintln!("trusted vs checked: spectrum max err {e:.3e} of {m:.4}");
     assert!(e <= 1e-5 * m, "trusted and checked spectra differ by {e}");
+}
+
+#[test]
+fn small_tiles_and_split_k_match_the_cpu() {
+    // The 128-invocation / 8 KiB tiles (what a board below 256 invocations or 16 KiB gets),
+    // forced here; split-K with the discrete-card target (264 workgroups), which splits
+    // every 3×3 conv, reduce1/2 and the batch-5 FC GEMMs at 64²; and both together. Each
+    // equals the CPU at batch 1 (GEMV heads) and 5 (GEMM heads) within the network
+    // tolerances, and the split passes record more dispatches with more workgroups.
+    let Some(ctx) = common::gpu() else { return };
+    let p = Params::seeded(4242, 64, HEADS).unwrap();
+    let f = Folded::new(&p);
+    let cpu = CpuNet::new(&f);
+    let mut ws = Workspace::default();
+    let mut plain = std::collections::HashMap::new();
+    for (tiles, target) in [
+        (TileSet::Standard, 1),
+        (TileSet::Small, 1),
+        (TileSet::Standard, 264),
+        (TileSet::Small, 264),
+    ] {
+        let opts = GpuNetOptions {
+            tiles: Some(tiles),
+            target_workgroups: Some(target),
+            ..GpuNetOptions::default()
+        };
+        let mut g = GpuNet::with_options(ctx.clone(), &f, opts).unwrap();
+        assert_eq!(g.tiling().set, tiles);
+        for b in [1, 5] {
+            let x = input(b, 64, 100 + b as u32);
+            let o = g.forward(&x, b).unwrap();
+            let st = g.last_stats();
+            let what = format!("{} tiles, target {target}, batch {b}", tiles.name());
+            eprintln!(
+                "{what}: {} dispatches, {} workgroups (median {}, min {})",
+                st.dispatches_per_pass,
+                st.workgroups_per_pass,
+                st.median_workgroups,
+                st.min_workgroups
+            );
+            compare(&what, &o, &cpu.forward(&mut ws, &x, b, None));
+            if target == 1 {
+                plain.insert((tiles, b), st);
+            } else {
+                let base = plain[&(tiles, b)];
+                assert!(
+                    st.dispatches_per_pass > base.dispatches_per_pass
+                        && st.workgroups_per_pass > base.workgroups_per_pass
+                        && st.median_workgroups > base.median_workgroups,
+                    "{what}: {st:?} vs unsplit {base:?}"
+                );
+            }
+        }
+    }
+    // The small tiles have half the rows a tile: more workgroups than the standard ones.
+    let (s, l) = (plain[&(TileSet::Standard, 5)], plain[&(TileSet::Small, 5)]);
+    assert!(
+        l.workgroups_per_pass > s.workgroups_per_pass,
+        "{l:?} vs {s:?}"
+    );
+    assert_eq!(l.dispatches_per_pass, s.dispatches_per_pass);
 }
 
 #[test]

@@ -17,12 +17,6 @@ fn unavailable(msg: String) -> Error {
     Error::Gpu(GpuFailure::new(FailureKind::Unavailable, msg))
 }
 
-/// Limits below which the kernels cannot run (checked against the adapter).
-const MIN_STORAGE_BINDING: u64 = 16 << 20;
-pub(crate) const MIN_WORKGROUP_STORAGE: u32 = 16 << 10;
-const MIN_STORAGE_BUFFERS_PER_STAGE: u32 = 8;
-const MIN_INVOCATIONS_PER_WORKGROUP: u32 = 256;
-
 /// A wgpu device and queue with what the kernels need to know about them.
 pub struct GpuContext {
     /// The logical device.
@@ -35,6 +29,9 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// The optional features that were enabled (timestamp queries, f16).
     pub features: wgpu::Features,
+    /// The tile set the adapter's limits hold ([`super::tiling::tile_set_for`]): the
+    /// standard one, or the small one on an adapter below 256 invocations or 16 KiB.
+    pub tiles: super::tiling::TileSet,
     /// Device memory the network may use for its weights and one pass, when bounded
     /// ([`super::tiling::default_budget`]: `RSNET_GPU_MEMORY_MB`, or half the host's
     /// available memory on an adapter that shares it); it caps the patches per pass.
@@ -93,7 +90,7 @@ impl GpuContext {
         };
         let info = adapter.get_info();
         let offered = adapter.limits();
-        kernel_fit(&offered).map_err(|short| {
+        let tiles = kernel_fit(&offered).map_err(|short| {
             Error::Gpu(GpuFailure::short_limit(
                 format!("adapter {} offers {short}", info.name),
                 short,
@@ -145,6 +142,7 @@ impl GpuContext {
             info,
             limits: offered,
             features,
+            tiles,
             memory_budget,
             lost,
             hung: AtomicBool::new(false),
@@ -336,43 +334,12 @@ impl std::fmt::Display for ShortLimit {
     }
 }
 
-/// Whether the kernels run within `l`: the first limit that is short, if any. The
-/// kernels have one shape (256-invocation workgroups; the GEMV reduction holds 16 KiB of
-/// workgroup memory, the conv tiles 8–10 KiB), so an adapter below that — a board offering
-/// 128 invocations or 8 KiB — is told which limit is short rather than given kernels that
-/// do not compile or run wrong.
-pub fn kernel_fit(l: &wgpu::Limits) -> std::result::Result<(), ShortLimit> {
-    let checks = [
-        (
-            "max_storage_buffer_binding_size",
-            l.max_storage_buffer_binding_size,
-            MIN_STORAGE_BINDING,
-        ),
-        (
-            "max_compute_workgroup_storage_size",
-            l.max_compute_workgroup_storage_size as u64,
-            MIN_WORKGROUP_STORAGE as u64,
-        ),
-        (
-            "max_storage_buffers_per_shader_stage",
-            l.max_storage_buffers_per_shader_stage as u64,
-            MIN_STORAGE_BUFFERS_PER_STAGE as u64,
-        ),
-        (
-            "max_compute_invocations_per_workgroup",
-            l.max_compute_invocations_per_workgroup as u64,
-            MIN_INVOCATIONS_PER_WORKGROUP as u64,
-        ),
-        (
-            "max_compute_workgroup_size_x",
-            l.max_compute_workgroup_size_x as u64,
-            MIN_INVOCATIONS_PER_WORKGROUP as u64,
-        ),
-    ];
-    match checks.into_iter().find(|&(_, have, need)| have < need) {
-        Some((limit, have, need)) => Err(ShortLimit { limit, have, need }),
-        None => Ok(()),
-    }
+/// Whether the kernels run within `l`: the tile set they run with (the standard one, or
+/// the 128-invocation / 8 KiB one where only that fits: [`super::tiling::tile_set_for`]),
+/// else the first limit that is short for even the small tiles — so an adapter below them
+/// is told which limit is short rather than given kernels that do not compile or run wrong.
+pub fn kernel_fit(l: &wgpu::Limits) -> std::result::Result<super::tiling::TileSet, ShortLimit> {
+    super::tiling::tile_set_for(l, None)
 }
 
 #[cfg(test)]
@@ -381,38 +348,48 @@ mod tests {
 
     #[test]
     fn kernel_fit_names_the_limit_that_is_short() {
+        use super::super::tiling::TileSet;
         // WebGPU's defaults (what a Raspberry Pi 5's V3D offers for compute: 16 KiB of
-        // workgroup memory, 256 invocations) are enough.
-        assert_eq!(kernel_fit(&wgpu::Limits::default()), Ok(()));
-        let small = |f: fn(&mut wgpu::Limits)| {
+        // workgroup memory, 256 invocations) hold the standard tiles; 128 invocations or
+        // 8 KiB the small ones.
+        assert_eq!(kernel_fit(&wgpu::Limits::default()), Ok(TileSet::Standard));
+        let with = |f: fn(&mut wgpu::Limits)| {
             let mut l = wgpu::Limits::default();
             f(&mut l);
-            kernel_fit(&l).unwrap_err()
+            kernel_fit(&l)
         };
-        let s = small(|l| l.max_compute_invocations_per_workgroup = 128);
+        assert_eq!(
+            with(|l| l.max_compute_invocations_per_workgroup = 128),
+            Ok(TileSet::Small)
+        );
+        assert_eq!(
+            with(|l| l.max_compute_workgroup_storage_size = 8 << 10),
+            Ok(TileSet::Small)
+        );
+        let s = with(|l| l.max_compute_invocations_per_workgroup = 64).unwrap_err();
         assert_eq!(
             (s.limit, s.have, s.need),
-            ("max_compute_invocations_per_workgroup", 128, 256)
+            ("max_compute_invocations_per_workgroup", 64, 128)
         );
-        let s = small(|l| l.max_compute_workgroup_storage_size = 8 << 10);
+        let s = with(|l| l.max_compute_workgroup_storage_size = 4 << 10).unwrap_err();
         assert_eq!(
             (s.limit, s.have, s.need),
-            ("max_compute_workgroup_storage_size", 8192, 16384)
+            ("max_compute_workgroup_storage_size", 4096, 8192)
         );
-        let s = small(|l| l.max_compute_workgroup_size_x = 128);
+        let s = with(|l| l.max_compute_workgroup_size_x = 64).unwrap_err();
         assert_eq!(s.limit, "max_compute_workgroup_size_x");
-        let s = small(|l| l.max_storage_buffer_binding_size = 1 << 20);
+        let s = with(|l| l.max_storage_buffer_binding_size = 1 << 20).unwrap_err();
         assert_eq!(s.limit, "max_storage_buffer_binding_size");
         // WebGL2-class limits (no compute at all) are refused on the first short limit.
         assert!(kernel_fit(&wgpu::Limits::downlevel_webgl2_defaults()).is_err());
         // The error an adapter like that gets: Unavailable, with the limit attached.
-        let s = small(|l| l.max_compute_invocations_per_workgroup = 128);
+        let s = with(|l| l.max_compute_invocations_per_workgroup = 64).unwrap_err();
         let e = GpuFailure::short_limit(format!("adapter test offers {s}"), s);
         assert_eq!(e.kind, FailureKind::Unavailable);
         assert_eq!(e.short_limit, Some(s));
         assert!(
             e.to_string().contains(
-                "max_compute_invocations_per_workgroup = 128, the kernels need at least 256"
+                "max_compute_invocations_per_workgroup = 64, the kernels need at least 128"
             ),
             "{e}"
         );

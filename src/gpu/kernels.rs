@@ -4,7 +4,9 @@
 
 use super::pack::PackedGemm;
 use super::pipelines::{PipeKey, Pipelines};
-use super::tiling::{conv_tm, conv_tn, gemv_ct, round_up, split_groups, GEMV_MAX_ROWS, TK, WG};
+use super::tiling::{
+    gemm_tiling, gemv_ct, round_up, split_groups, GemmTiling, Tiling, GEMV_MAX_ROWS, TK,
+};
 use bytemuck::{Pod, Zeroable};
 
 /// The activation an epilogue applies.
@@ -46,6 +48,28 @@ pub struct ConvParams {
     out_img_stride: u32,
     out_base: u32,
     act: u32,
+    n_tiles: u32,
+    steps_per_split: u32,
+    split_stride: u32,
+    _pad: u32,
+}
+
+/// `splitk.wgsl`'s `SplitParams`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub(crate) struct SplitParams {
+    total: u32,
+    n_out: u32,
+    splits: u32,
+    hw_out: u32,
+    ldo: u32,
+    co0: u32,
+    out_img_stride: u32,
+    out_base: u32,
+    act: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 #[repr(C)]
@@ -115,6 +139,8 @@ pub fn uniform_slot(device: &wgpu::Device) -> usize {
 pub const MODE_PRE: u32 = 1;
 /// Conv kernel mode bit: 2×2 average pool on the loads (1×1 convs).
 pub const MODE_POOL2: u32 = 2;
+/// Conv kernel mode bit: store raw partial sums of one k slice (split-K), no epilogue.
+pub const MODE_PARTIAL: u32 = 4;
 
 /// A packed GEMM operand resident on the device (uploaded once).
 pub struct GpuGemm {
@@ -314,8 +340,20 @@ fn f32s(floats: usize) -> u64 {
 }
 
 /// The dispatch maths of a conv (or batched FC GEMM) with operand shape `g` over `c`:
-/// the tile width and pipeline, the parameter block and the workgroup grid.
+/// the tile width and pipeline, the parameter block and the workgroup grid (standard tiles,
+/// never split: [`conv_maths`] with [`Tiling::default`]).
 pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
+    let mut v = conv_maths(g, c, Tiling::default());
+    debug_assert_eq!(v.len(), 1);
+    v.remove(0)
+}
+
+/// The dispatch maths of a conv under tiling `t` ([`gemm_tiling`]): one op (the GEMM with
+/// its epilogue), or, when the GEMM is split over k, two — the GEMM storing each slice's
+/// raw sums into a scratch binding (`MODE_PARTIAL`; its y binding is the scratch, of
+/// `splits · m_total · n_out` floats), then [`splitk_math`] adding the slices with the
+/// epilogue into the real output.
+pub fn conv_maths(g: GemmDims, c: &ConvGeom, t: Tiling) -> Vec<OpMath> {
     for v in [c.ldi, c.seg0_len, c.seg0_off, c.seg1_off, c.cin_pad] {
         assert_eq!(
             v % 4,
@@ -342,27 +380,34 @@ pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
         );
     }
     assert!(
-        g.k <= g.k_pad && g.k_pad % TK == 0 && g.n <= g.n_pad,
+        c.mode & MODE_PARTIAL == 0,
+        "MODE_PARTIAL is the split's own"
+    );
+    assert!(
+        g.k <= g.k_pad && g.k_pad % TK == 0 && g.n <= g.n_pad && g.n > 0,
         "operand {g:?}"
     );
     let m_total = c.batch * c.ho * c.wo;
-    let tn = conv_tn(g.n, m_total);
+    let k_steps = u(g.k_pad / TK);
+    let gt: GemmTiling = gemm_tiling(m_total, g.n, k_steps, t);
+    let tn = gt.tn;
     // Column tiles stay inside the padded weight rows (n_pad is a multiple of every TN).
     assert!(
-        g.n.div_ceil(tn as usize) * tn as usize <= g.n_pad,
+        gt.n_tiles as usize * tn as usize <= g.n_pad,
         "operand {g:?}"
     );
-    let m_tiles = m_total.div_ceil(conv_tm(tn) as usize);
+    let split = gt.splits > 1;
+    let hw = c.ho * c.wo;
     let p = ConvParams {
         m_total: u(m_total),
-        m_tiles: u(m_tiles),
-        hw_out: u(c.ho * c.wo),
+        m_tiles: gt.m_tiles,
+        hw_out: u(hw),
         wo: u(c.wo),
         hi: u(c.hi),
         wi: u(c.wi),
         cin4: u(c.cin_pad / 4),
         k_total: u(g.k),
-        k_steps: u(g.k_pad / TK),
+        k_steps,
         ldi4: u(c.ldi / 4),
         seg0_len4: u(c.seg0_len / 4),
         seg0_off4: u(c.seg0_off / 4),
@@ -370,34 +415,76 @@ pub fn conv_math(g: GemmDims, c: &ConvGeom) -> OpMath {
         kw: u(c.kw),
         stride: u(c.stride),
         pad: u(c.pad),
-        mode: c.mode,
+        mode: c.mode | if split { MODE_PARTIAL } else { 0 },
         n_out: u(g.n),
         n_pad4: u(g.n_pad / 4),
+        // Split: slice-major dense partial sums [split][m][n].
+        ldo: u(if split { g.n } else { c.ldo }),
+        co0: u(if split { 0 } else { c.co0 }),
+        out_img_stride: u(if split { hw * g.n } else { c.out_img_stride }),
+        out_base: u(if split { 0 } else { c.out_base }),
+        act: if split { Act::None } else { c.act } as u32,
+        n_tiles: gt.n_tiles,
+        steps_per_split: gt.steps_per_split,
+        split_stride: u(if split { m_total * g.n } else { 0 }),
+        _pad: 0,
+    };
+    let (gy, gz) = split_groups(gt.m_tiles);
+    let y_end = c.out_base + (c.batch - 1) * c.out_img_stride + (hw - 1) * c.ldo + c.co0 + g.n;
+    let x_bytes = f32s(c.batch * c.hi * c.wi * c.ldi);
+    let pre_bytes = if c.mode & MODE_PRE != 0 {
+        f32s(2 * c.cin_pad)
+    } else {
+        0
+    };
+    let gemm = OpMath {
+        key: PipeKey::Conv { tn, tiles: t.set },
+        params: bytemuck::bytes_of(&p).to_vec(),
+        // x, w, bias, pre (only read with MODE_PRE: scales then shifts), y (the scratch
+        // when split).
+        extents: vec![
+            x_bytes,
+            f32s(g.k_pad * g.n_pad),
+            f32s(g.n),
+            pre_bytes,
+            if split {
+                f32s(gt.splits as usize * m_total * g.n)
+            } else {
+                f32s(y_end)
+            },
+        ],
+        groups: [gt.n_tiles * gt.splits, gy, gz],
+    };
+    if !split {
+        return vec![gemm];
+    }
+    vec![gemm, splitk_math(g.n, m_total, gt.splits, c, y_end)]
+}
+
+/// The split-K reduction's maths: `splits` slices of `m_total × n_out` partial sums, bias
+/// and activation, into the conv's output geometry `c` (last element `y_end − 1`).
+fn splitk_math(n_out: usize, m_total: usize, splits: u32, c: &ConvGeom, y_end: usize) -> OpMath {
+    let total = m_total * n_out;
+    let p = SplitParams {
+        total: u(total),
+        n_out: u(n_out),
+        splits,
+        hw_out: u(c.ho * c.wo),
         ldo: u(c.ldo),
         co0: u(c.co0),
         out_img_stride: u(c.out_img_stride),
         out_base: u(c.out_base),
         act: c.act as u32,
+        ..SplitParams::default()
     };
-    let (gy, gz) = split_groups(u(m_tiles));
-    let y_end =
-        c.out_base + (c.batch - 1) * c.out_img_stride + (c.ho * c.wo - 1) * c.ldo + c.co0 + g.n;
+    let groups = u(total.div_ceil(64)).max(1);
+    let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
     OpMath {
-        key: PipeKey::Conv { tn },
+        key: PipeKey::SplitKReduce,
         params: bytemuck::bytes_of(&p).to_vec(),
-        // x, w, bias, pre (only read with MODE_PRE: scales then shifts), y.
-        extents: vec![
-            f32s(c.batch * c.hi * c.wi * c.ldi),
-            f32s(g.k_pad * g.n_pad),
-            f32s(g.n),
-            if c.mode & MODE_PRE != 0 {
-                f32s(2 * c.cin_pad)
-            } else {
-                0
-            },
-            f32s(y_end),
-        ],
-        groups: [u(g.n.div_ceil(tn as usize)), gy, gz],
+        // partial sums, bias, y.
+        extents: vec![f32s(splits as usize * total), f32s(n_out), f32s(y_end)],
+        groups: [gx, groups.div_ceil(gx), 1],
     }
 }
 
@@ -417,6 +504,48 @@ pub fn conv_op(
         pre.clone(),
         y.clone(),
     ])
+}
+
+/// A conv under tiling `t` ([`conv_maths`]) bound to its buffers: one op, or the partial
+/// GEMM into `scratch` and the reduction into `y` (`scratch` holds
+/// [`super::tiling::splitk_scratch_floats`] floats).
+pub fn conv_ops(
+    g: &GpuGemm,
+    pre: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    c: &ConvGeom,
+    t: Tiling,
+    scratch: &wgpu::Buffer,
+) -> Vec<OpSpec> {
+    bind_gemm(conv_maths(g.dims(), c, t), g, pre, x, y, scratch)
+}
+
+/// Binds a GEMM's maths ([`conv_maths`]): x, w, bias, pre, y — or the scratch for y and a
+/// reduction of scratch, bias into y.
+fn bind_gemm(
+    maths: Vec<OpMath>,
+    g: &GpuGemm,
+    pre: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    scratch: &wgpu::Buffer,
+) -> Vec<OpSpec> {
+    let split = maths.len() > 1;
+    let mut it = maths.into_iter();
+    let gemm = it.next().expect("a GEMM");
+    let out = if split { scratch } else { y };
+    let mut v = vec![gemm.bind(vec![
+        x.clone(),
+        g.w.clone(),
+        g.bias.clone(),
+        pre.clone(),
+        out.clone(),
+    ])];
+    if let Some(red) = it.next() {
+        v.push(red.bind(vec![scratch.clone(), g.bias.clone(), y.clone()]));
+    }
+    v
 }
 
 /// Which kernel a fully connected layer runs on.
@@ -447,6 +576,27 @@ pub fn gemv_math(
     out_base: usize,
     act: Act,
 ) -> OpMath {
+    gemv_math_for(
+        g,
+        rows,
+        ldi,
+        ldo,
+        out_base,
+        act,
+        super::tiling::TileSet::Standard,
+    )
+}
+
+/// [`gemv_math`] with the tile set `tiles` (its workgroup size).
+pub fn gemv_math_for(
+    g: GemmDims,
+    rows: usize,
+    ldi: usize,
+    ldo: usize,
+    out_base: usize,
+    act: Act,
+    tiles: super::tiling::TileSet,
+) -> OpMath {
     assert!((1..=GEMV_MAX_ROWS).contains(&rows), "GEMV rows {rows}");
     assert!(ldi.is_multiple_of(4) && ldi >= g.k && g.k_pad >= round_up(g.k, 4));
     let ct = gemv_ct(g.n);
@@ -463,7 +613,7 @@ pub fn gemv_math(
         act: act as u32,
     };
     OpMath {
-        key: PipeKey::Gemv { ct },
+        key: PipeKey::Gemv { ct, tiles },
         params: bytemuck::bytes_of(&p).to_vec(),
         // x, w, bias, y.
         extents: vec![
@@ -487,9 +637,25 @@ pub fn fc_math(
     act: Act,
     path: FcPath,
 ) -> OpMath {
+    fc_maths(g, rows, ldi, ldo, out_base, act, path, Tiling::default()).remove(0)
+}
+
+/// [`fc_math`] under tiling `t`: the GEMV, or the GEMM of [`conv_maths`] (two ops when
+/// split over k).
+#[allow(clippy::too_many_arguments)]
+pub fn fc_maths(
+    g: GemmDims,
+    rows: usize,
+    ldi: usize,
+    ldo: usize,
+    out_base: usize,
+    act: Act,
+    path: FcPath,
+    t: Tiling,
+) -> Vec<OpMath> {
     match path {
-        FcPath::Gemv => gemv_math(g, rows, ldi, ldo, out_base, act),
-        FcPath::Gemm => conv_math(
+        FcPath::Gemv => vec![gemv_math_for(g, rows, ldi, ldo, out_base, act, t.set)],
+        FcPath::Gemm => conv_maths(
             g,
             &ConvGeom {
                 batch: rows,
@@ -512,7 +678,36 @@ pub fn fc_math(
                 mode: 0,
                 act,
             },
+            t,
         ),
+    }
+}
+
+/// [`fc_op`] under tiling `t` ([`fc_maths`]), the split GEMM's partial sums in `scratch`.
+#[allow(clippy::too_many_arguments)]
+pub fn fc_ops(
+    g: &GpuGemm,
+    dummy: &wgpu::Buffer,
+    x: &wgpu::Buffer,
+    ldi: usize,
+    y: &wgpu::Buffer,
+    ldo: usize,
+    out_base: usize,
+    rows: usize,
+    act: Act,
+    path: FcPath,
+    t: Tiling,
+    scratch: &wgpu::Buffer,
+) -> Vec<OpSpec> {
+    let m = fc_maths(g.dims(), rows, ldi, ldo, out_base, act, path, t);
+    match path {
+        FcPath::Gemv => {
+            let (w, b) = (g.w.clone(), g.bias.clone());
+            m.into_iter()
+                .map(|m| m.bind(vec![x.clone(), w.clone(), b.clone(), y.clone()]))
+                .collect()
+        }
+        FcPath::Gemm => bind_gemm(m, g, dummy, x, y, scratch),
     }
 }
 
@@ -560,6 +755,11 @@ pub struct PoolGeom {
 
 /// The max pool's maths: output side `(h − 1)/2 + 1`, one invocation per output vec4.
 pub fn pool_math(g: &PoolGeom) -> OpMath {
+    pool_math_for(g, super::tiling::TileSet::Standard)
+}
+
+/// [`pool_math`] with the tile set `tiles` (its workgroup size).
+pub fn pool_math_for(g: &PoolGeom, tiles: super::tiling::TileSet) -> OpMath {
     assert!(
         g.c > 0
             && g.c.is_multiple_of(4)
@@ -589,10 +789,10 @@ pub fn pool_math(g: &PoolGeom) -> OpMath {
         _pad1: 0,
         _pad2: 0,
     };
-    let groups = u(total.div_ceil(WG as usize)).max(1);
+    let groups = u(total.div_ceil(tiles.invocations() as usize)).max(1);
     let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
     OpMath {
-        key: PipeKey::MaxPool,
+        key: PipeKey::MaxPool { tiles },
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![
             f32s(g.batch * g.hi * g.wi * g.ldi),
@@ -615,16 +815,30 @@ pub fn max_pool_op(
     ldo: usize,
     co0: usize,
 ) -> OpSpec {
-    pool_math(&PoolGeom {
-        batch,
-        hi,
-        wi,
-        c,
-        ldi,
-        ldo,
-        co0,
-    })
-    .bind(vec![x.clone(), y.clone()])
+    max_pool_op_for(
+        x,
+        y,
+        &PoolGeom {
+            batch,
+            hi,
+            wi,
+            c,
+            ldi,
+            ldo,
+            co0,
+        },
+        super::tiling::TileSet::Standard,
+    )
+}
+
+/// [`max_pool_op`] with the tile set `tiles`.
+pub fn max_pool_op_for(
+    x: &wgpu::Buffer,
+    y: &wgpu::Buffer,
+    g: &PoolGeom,
+    tiles: super::tiling::TileSet,
+) -> OpSpec {
+    pool_math_for(g, tiles).bind(vec![x.clone(), y.clone()])
 }
 
 /// The softmax's maths: `rows` rows of `k` values at `base + r·stride`, one invocation a
@@ -849,6 +1063,27 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
                 out_img_stride,
                 out_base,
                 act,
+                n_tiles,
+                steps_per_split,
+                split_stride,
+                _pad,
+            }
+        ),
+        host_layout!(
+            "SplitParams",
+            SplitParams {
+                total,
+                n_out,
+                splits,
+                hw_out,
+                ldo,
+                co0,
+                out_img_stride,
+                out_base,
+                act,
+                _pad0,
+                _pad1,
+                _pad2,
             }
         ),
         host_layout!(
@@ -908,6 +1143,7 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
 
 #[cfg(test)]
 mod tests {
+    use super::super::tiling::{conv_tm, conv_tn, TileSet, WG};
     use super::*;
 
     fn stem_geom(batch: usize) -> ConvGeom {
@@ -945,7 +1181,7 @@ mod tests {
         };
         for batch in [1, 16] {
             let m = conv_math(g, &stem_geom(batch));
-            let PipeKey::Conv { tn } = m.key else {
+            let PipeKey::Conv { tn, .. } = m.key else {
                 panic!("{:?}", m.key)
             };
             assert_eq!(tn, conv_tn(64, batch * 112 * 112));
@@ -1014,6 +1250,89 @@ mod tests {
     }
 
     #[test]
+    fn a_split_conv_is_a_partial_gemm_and_a_reduction_into_the_real_output() {
+        // Block 2's 3×3 conv at 224², batch 1, on a card wanting 264 workgroups: the 7
+        // tiles split 15 ways (5 k steps each) into scratch, then the reduction writes the
+        // 32 channels into slice 480.. of the 512-channel block.
+        let c = ConvGeom {
+            batch: 1,
+            hi: 28,
+            wi: 28,
+            ldi: 128,
+            seg0_len: 128,
+            cin_pad: 128,
+            kw: 3,
+            pad: 1,
+            ho: 28,
+            wo: 28,
+            stride: 1,
+            ldo: 512,
+            co0: 480,
+            out_img_stride: 28 * 28 * 512,
+            mode: 0,
+            act: Act::None,
+            ..stem_geom(1)
+        };
+        let g = GemmDims {
+            k: 1152,
+            k_pad: 1152,
+            n: 32,
+            n_pad: 128,
+        };
+        let t = Tiling {
+            set: TileSet::Standard,
+            target_workgroups: 264,
+        };
+        let v = conv_maths(g, &c, t);
+        assert_eq!(v.len(), 2);
+        let p: ConvParams = bytemuck::pod_read_unaligned(&v[0].params);
+        assert_eq!(p.mode, MODE_PARTIAL);
+        assert_eq!((p.n_tiles, p.steps_per_split, p.k_steps), (1, 5, 72));
+        assert_eq!(
+            (p.ldo, p.co0, p.out_base, p.split_stride),
+            (32, 0, 0, 784 * 32)
+        );
+        assert_eq!(v[0].groups, [15, 7, 1]);
+        assert_eq!(v[0].extents[4], 15 * 784 * 32 * 4);
+        assert!(v[0].extents[4] as usize <= 4 * super::super::tiling::splitk_scratch_floats(t));
+        assert_eq!(v[1].key, PipeKey::SplitKReduce);
+        let r: SplitParams = bytemuck::pod_read_unaligned(&v[1].params);
+        assert_eq!(
+            (r.total, r.n_out, r.splits, r.ldo, r.co0),
+            (784 * 32, 32, 15, 512, 480)
+        );
+        assert_eq!(v[1].extents[2], ((783 * 512 + 480 + 32) * 4) as u64);
+        assert_eq!(v[1].groups, [392, 1, 1]);
+        // Unsplit (the default tiling): one op, the epilogue fused, the same grid as before.
+        let one = conv_maths(g, &c, Tiling::default());
+        assert_eq!(one.len(), 1);
+        assert_eq!(one[0], conv_math(g, &c));
+        let p: ConvParams = bytemuck::pod_read_unaligned(&one[0].params);
+        assert_eq!(
+            (p.mode, p.n_tiles, p.steps_per_split, p.split_stride),
+            (0, 1, 72, 0)
+        );
+        assert_eq!(one[0].groups, [1, 7, 1]);
+        // Small tiles: half the rows a tile, twice the row tiles.
+        let small = conv_maths(
+            g,
+            &c,
+            Tiling {
+                set: TileSet::Small,
+                target_workgroups: 1,
+            },
+        );
+        assert_eq!(
+            small[0].key,
+            PipeKey::Conv {
+                tn: 32,
+                tiles: TileSet::Small
+            }
+        );
+        assert_eq!(small[0].groups, [1, 13, 1]);
+    }
+
+    #[test]
     #[should_panic(expected = "segments outside the pixel stride")]
     fn conv_math_rejects_channels_past_the_pixel_stride() {
         let g = GemmDims {
@@ -1045,7 +1364,13 @@ mod tests {
         };
         let m = gemv_math(g, 3, 1552, 1552, 0, Act::Relu);
         let ct = gemv_ct(1550);
-        assert_eq!(m.key, PipeKey::Gemv { ct });
+        assert_eq!(
+            m.key,
+            PipeKey::Gemv {
+                ct,
+                tiles: TileSet::Standard
+            }
+        );
         assert_eq!(m.groups, [1550usize.div_ceil(4 * ct as usize) as u32, 1, 1]);
         let p: FcParams = bytemuck::pod_read_unaligned(&m.params);
         assert_eq!((p.rows, p.k4, p.ldi4, p.n_pad4), (3, 388, 388, 416));

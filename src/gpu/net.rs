@@ -10,14 +10,19 @@
 //! conv and the transition's average pool are applied in the conv's loads; biases,
 //! ReLU and GELU in the epilogues. Schedule (dispatches per pass): stem conv, max pool,
 //! 2 per dense layer (conv1, conv2) × 18, transition, reduce1, reduce2, fc1, fc2
-//! = 43, plus 3 per head and 1 softmax for the terrain head (50 with both heads).
+//! = 43, plus 3 per head and 1 softmax for the terrain head (50 with both heads), plus
+//! one reduction for each GEMM split over k to fill the device (`tiling::gemm_tiling`).
+//! The kernels come in the adapter's tile set (`tiling::tile_set_for`).
 
 use super::context::GpuContext;
 use super::failure::{read_mapped, scoped, staging, FailureKind, GpuFailure};
 use super::kernels::*;
 use super::pack::*;
 use super::pipelines::{Pipelines, ShaderChecks};
-use super::tiling::{balanced_chunk, chunk_size, chunks, round_up, ChunkLimits, PassBytes};
+use super::tiling::{
+    balanced_chunk, chunk_size, chunks, round_up, splitk_scratch_floats, ChunkLimits, PassBytes,
+    TileSet, Tiling,
+};
 use crate::cpu::Outputs;
 use crate::model::config::*;
 use crate::model::fold::Folded;
@@ -45,6 +50,12 @@ pub struct PassStats {
     pub passes: usize,
     /// GPU time of the passes from timestamp queries (ms), when the adapter has them.
     pub kernel_ms: Option<f64>,
+    /// Workgroups of all dispatches of one pass.
+    pub workgroups_per_pass: u64,
+    /// Workgroups of the pass's smallest dispatch (what occupancy work raises).
+    pub min_workgroups: u64,
+    /// Median workgroups per dispatch of one pass.
+    pub median_workgroups: u64,
 }
 
 struct Plan {
@@ -79,6 +90,11 @@ pub struct GpuNet {
     plans: HashMap<usize, Plan>,
     chunk: usize,
     last: PassStats,
+    /// Tile set and split-K target of every GEMM.
+    tiling: Tiling,
+    /// Partial sums of the GEMMs split over k (`splitk_scratch_floats`; 4 floats when
+    /// nothing is split).
+    splitk: wgpu::Buffer,
     /// Host staging of the channels-last input, reused across passes.
     host_in: Vec<f32>,
 }
@@ -243,6 +259,52 @@ pub struct GpuNetOptions {
     /// ([`GpuContext::memory_budget`]: `RSNET_GPU_MEMORY_MB`, or half the host's available
     /// memory on an adapter that shares it).
     pub memory_budget: Option<u64>,
+    /// The kernels' tile set; `None`: `RSNET_GPU_TILES` (`standard`, `small`) when set, else
+    /// the adapter's ([`GpuContext::tiles`]). Forcing the standard tiles on an adapter
+    /// below them is an `Unavailable` error naming the short limit.
+    pub tiles: Option<TileSet>,
+    /// Workgroups a dispatch should have to fill the device; GEMMs with fewer tiles are
+    /// split over k (`tiling::gemm_tiling`). `None`: `RSNET_GPU_TARGET_WORKGROUPS`, else
+    /// by device type (`tiling::default_target_workgroups`: 264 on a discrete card, 1 — no
+    /// split — on a CPU driver).
+    pub target_workgroups: Option<u32>,
+}
+
+/// The tiling `opts` and the environment ask for on `ctx`.
+fn tiling_for(ctx: &GpuContext, opts: &GpuNetOptions) -> Result<Tiling, GpuFailure> {
+    let bad_env = |e: String| GpuFailure::new(FailureKind::Unavailable, e);
+    let forced = match opts.tiles {
+        Some(t) => Some(t),
+        None => match std::env::var("RSNET_GPU_TILES") {
+            Ok(v) => TileSet::parse(&v).map_err(bad_env)?,
+            Err(_) => None,
+        },
+    };
+    let set = match forced {
+        None => ctx.tiles,
+        Some(t) => super::tiling::tile_set_for(&ctx.limits, Some(t)).map_err(|short| {
+            GpuFailure::short_limit(
+                format!(
+                    "the {} tiles were asked for, but adapter {} offers {short}",
+                    t.name(),
+                    ctx.info.name
+                ),
+                short,
+            )
+        })?,
+    };
+    let target_workgroups = match opts.target_workgroups {
+        Some(n) => n.max(1),
+        None => super::tiling::default_target_workgroups(
+            ctx.info.device_type,
+            std::env::var("RSNET_GPU_TARGET_WORKGROUPS").ok().as_deref(),
+        )
+        .map_err(bad_env)?,
+    };
+    Ok(Tiling {
+        set,
+        target_workgroups,
+    })
 }
 
 impl GpuNet {
@@ -259,6 +321,7 @@ impl GpuNet {
         opts: GpuNetOptions,
     ) -> Result<GpuNet, GpuFailure> {
         let s = f.shapes;
+        let tiling = tiling_for(&ctx, &opts)?;
         let net = scoped(&ctx, || {
             let (d, q) = (&ctx.device, &ctx.queue);
             let dense = |layers: &[crate::model::fold::FoldedDense], b: &str| {
@@ -299,6 +362,13 @@ impl GpuNet {
                 plans: HashMap::new(),
                 chunk: 1,
                 last: PassStats::default(),
+                tiling,
+                splitk: storage(
+                    d,
+                    "splitk partial sums",
+                    splitk_scratch_floats(tiling),
+                    wgpu::BufferUsages::empty(),
+                ),
                 host_in: Vec::new(),
                 ctx: ctx.clone(),
             };
@@ -337,7 +407,8 @@ impl GpuNet {
         }
         // Compile every pipeline now, so the first pass does not pay for it.
         scoped(&ctx, || {
-            for k in super::pipelines::PipeKey::network() {
+            let split = net.tiling.target_workgroups > 1;
+            for k in super::pipelines::PipeKey::network(net.tiling.set, split) {
                 net.pipes.get(&ctx.device, k);
             }
         })?;
@@ -352,6 +423,11 @@ impl GpuNet {
     /// How the network's shader modules were compiled.
     pub fn shader_checks(&self) -> ShaderChecks {
         self.pipes.checks()
+    }
+
+    /// The tile set and split-K target the GEMMs are tiled with.
+    pub fn tiling(&self) -> Tiling {
+        self.tiling
     }
 
     /// Patches per pass (from the binding limits and the memory budget; see
@@ -387,9 +463,11 @@ impl GpuNet {
                 .sum::<u64>()
             + self.trans_pre.size()
             + heads(&self.terrain)
-            + heads(&self.friction);
-        // 64 parameter slots of 256 bytes (a pass records 51 dispatches) and the timestamps.
-        let params = 64 * 256 + 64;
+            + heads(&self.friction)
+            + self.splitk.size();
+        // 128 parameter slots of 256 bytes (a pass records 51 dispatches, and a reduction
+        // per split GEMM: at most 2 × 51) and the timestamps.
+        let params = 128 * 256 + 64;
         PassBytes {
             largest_per_patch: pp.largest() as u64 * 4,
             total_per_patch: pp.total() as u64 * 4,
@@ -437,6 +515,17 @@ impl GpuNet {
             stats.passes += 1;
             stats.dispatches_per_pass = stats.dispatches_per_pass.max(d);
             stats.kernel_ms = ms.map(|m| stats.kernel_ms.unwrap_or(0.0) + m);
+        }
+        if let Some(plan) = self.plans.get(&m) {
+            let mut g: Vec<u64> = plan
+                .dispatches
+                .iter()
+                .map(|d| d.groups.iter().map(|&x| x as u64).product())
+                .collect();
+            g.sort_unstable();
+            stats.workgroups_per_pass = g.iter().sum();
+            stats.min_workgroups = g.first().copied().unwrap_or(0);
+            stats.median_workgroups = g.get(g.len() / 2).copied().unwrap_or(0);
         }
         self.last = stats;
         Ok(out)
@@ -543,7 +632,7 @@ impl GpuNet {
         let mut ops = Vec::new();
         // Stem: 7×7 s2 p3 (norm0 folded) + ReLU into scratch, then the max pool into
         // channels 0..64 of block 1.
-        ops.push(conv_op(
+        ops.extend(conv_ops(
             &self.stem,
             &self.dummy,
             b.input,
@@ -564,9 +653,22 @@ impl GpuNet {
                 mode: 0,
                 ..dense_geom(n, s.input, 4, 4)
             },
+            self.tiling,
+            &self.splitk,
         ));
-        ops.push(max_pool_op(
-            b.scratch, b.block1, n, s.conv0, s.conv0, STEM_CH, STEM_CH, BLOCK1_CH, 0,
+        ops.push(max_pool_op_for(
+            b.scratch,
+            b.block1,
+            &PoolGeom {
+                batch: n,
+                hi: s.conv0,
+                wi: s.conv0,
+                c: STEM_CH,
+                ldi: STEM_CH,
+                ldo: BLOCK1_CH,
+                co0: 0,
+            },
+            self.tiling.set,
         ));
         let dense_block = |ops: &mut Vec<OpSpec>,
                            layers: &[GpuDense],
@@ -574,14 +676,16 @@ impl GpuNet {
                            side: usize,
                            ldb: usize| {
             for l in layers {
-                ops.push(conv_op(
+                ops.extend(conv_ops(
                     &l.conv1,
                     &l.pre,
                     blk,
                     b.scratch,
                     &dense_geom(n, side, ldb, l.cin),
+                    self.tiling,
+                    &self.splitk,
                 ));
-                ops.push(conv_op(
+                ops.extend(conv_ops(
                     &l.conv2,
                     &self.dummy,
                     b.scratch,
@@ -599,12 +703,14 @@ impl GpuNet {
                         act: Act::None,
                         ..dense_geom(n, side, BOTTLENECK, BOTTLENECK)
                     },
+                    self.tiling,
+                    &self.splitk,
                 ));
             }
         };
         dense_block(&mut ops, &self.block1, b.block1, s.stem, BLOCK1_CH);
         // Transition: BN+ReLU and the 2×2 average pool in the loads, 1×1 conv into block 2.
-        ops.push(conv_op(
+        ops.extend(conv_ops(
             &self.trans,
             &self.trans_pre,
             b.block1,
@@ -618,6 +724,8 @@ impl GpuNet {
                 act: Act::None,
                 ..dense_geom(n, s.stem, BLOCK1_CH, BLOCK1_CH)
             },
+            self.tiling,
+            &self.splitk,
         ));
         dense_block(&mut ops, &self.block2, b.block2, s.x8, BLOCK2_CH);
         ops.push(channel_stats_op(
@@ -632,7 +740,7 @@ impl GpuNet {
             at.stats(),
         ));
         // reduce1 reads x_f in place: channels 0..128 and the last 32 of block 2.
-        ops.push(conv_op(
+        ops.extend(conv_ops(
             &self.reduce1,
             &self.dummy,
             b.block2,
@@ -649,9 +757,11 @@ impl GpuNet {
                 mode: 0,
                 ..dense_geom(n, s.x8, BLOCK2_CH, FUSE_CH)
             },
+            self.tiling,
+            &self.splitk,
         ));
         // reduce2 writes each patch's features channels-last in one padded row of fc1's input.
-        ops.push(conv_op(
+        ops.extend(conv_ops(
             &self.reduce2,
             &self.dummy,
             b.r1,
@@ -667,6 +777,8 @@ impl GpuNet {
                 mode: 0,
                 ..dense_geom(n, s.reduce1, REDUCE1_CH, REDUCE1_CH)
             },
+            self.tiling,
+            &self.splitk,
         ));
         ops
     }
@@ -677,7 +789,7 @@ impl GpuNet {
         let mut ops = Vec::new();
         let path = fc_path(n);
         let dm = &self.dummy;
-        ops.push(fc_op(
+        ops.extend(fc_ops(
             &self.fc1,
             dm,
             b.feats,
@@ -688,8 +800,10 @@ impl GpuNet {
             n,
             Act::Relu,
             path,
+            self.tiling,
+            &self.splitk,
         ));
-        ops.push(fc_op(
+        ops.extend(fc_ops(
             &self.fc2,
             dm,
             b.h1,
@@ -700,6 +814,8 @@ impl GpuNet {
             n,
             Act::Relu,
             path,
+            self.tiling,
+            &self.splitk,
         ));
         ops
     }
@@ -712,7 +828,7 @@ impl GpuNet {
         let mut ops = Vec::new();
         let head = |ops: &mut Vec<OpSpec>, h: &[GpuGemm; 3], base: usize| {
             let [wa, wb] = HEAD_HIDDEN;
-            ops.push(fc_op(
+            ops.extend(fc_ops(
                 &h[0],
                 dm,
                 b.out,
@@ -723,8 +839,10 @@ impl GpuNet {
                 n,
                 Act::Gelu,
                 path,
+                self.tiling,
+                &self.splitk,
             ));
-            ops.push(fc_op(
+            ops.extend(fc_ops(
                 &h[1],
                 dm,
                 b.head_a,
@@ -735,8 +853,10 @@ impl GpuNet {
                 n,
                 Act::Gelu,
                 path,
+                self.tiling,
+                &self.splitk,
             ));
-            ops.push(fc_op(
+            ops.extend(fc_ops(
                 &h[2],
                 dm,
                 b.head_b,
@@ -747,6 +867,8 @@ impl GpuNet {
                 n,
                 Act::None,
                 path,
+                self.tiling,
+                &self.splitk,
             ));
         };
         if let Some(h) = &self.terrain {

@@ -1,6 +1,7 @@
 //! WGSL sources, their per-pipeline variants, and the pipeline cache (each pipeline is
 //! compiled once per device and reused by every pass).
 
+use super::tiling::TileSet;
 use std::collections::HashMap;
 
 /// GELU/ReLU/erf helpers, prepended to the kernels that use them.
@@ -15,6 +16,8 @@ pub const POOL_WGSL: &str = include_str!("../../shaders/pool.wgsl");
 pub const SOFTMAX_WGSL: &str = include_str!("../../shaders/softmax.wgsl");
 /// Per-channel mean and standard deviation of x_f (OOD features).
 pub const STATS_WGSL: &str = include_str!("../../shaders/stats.wgsl");
+/// Split-K's second half: the partial sums added, bias and activation applied.
+pub const SPLITK_WGSL: &str = include_str!("../../shaders/splitk.wgsl");
 /// The planner's uniform and stats blocks, prepended to each MPPI kernel.
 pub const MPPI_COMMON_WGSL: &str = include_str!("../../shaders/mppi_common.wgsl");
 /// MPPI rollouts (one invocation per sample) with the named cost terms.
@@ -24,21 +27,31 @@ pub const MPPI_WEIGHTS_WGSL: &str = include_str!("../../shaders/mppi_weights.wgs
 /// MPPI weighted update and warm-start shift.
 pub const MPPI_UPDATE_WGSL: &str = include_str!("../../shaders/mppi_update.wgsl");
 
-/// One compiled pipeline: the kernel and its substituted tile constant.
+/// One compiled pipeline: the kernel and its substituted constants (tile width, and the
+/// workgroup size of its [`TileSet`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum PipeKey {
     /// `conv_gemm` with tile width `TN`.
     Conv {
-        /// Output channels per tile (32, 64 or 128).
+        /// Output channels per tile (32, 64 or 128; 32 or 64 with the small tiles).
         tn: u32,
+        /// Workgroup shape.
+        tiles: TileSet,
     },
     /// `fc_gemv` with `CT` column groups.
     Gemv {
         /// Column groups (4, 8 or 16).
         ct: u32,
+        /// Workgroup shape.
+        tiles: TileSet,
     },
     /// `max_pool_3x3_s2`.
-    MaxPool,
+    MaxPool {
+        /// Workgroup shape.
+        tiles: TileSet,
+    },
+    /// `splitk_reduce`: a split GEMM's partial sums, bias and activation.
+    SplitKReduce,
     /// `softmax_rows`.
     Softmax,
     /// `channel_stats`.
@@ -50,6 +63,10 @@ pub enum PipeKey {
     /// The planner's `mppi_update`.
     MppiUpdate,
 }
+
+/// The workgroup-size line of the kernels that come in both tile sets (`@workgroup_size(WG)`
+/// and their workgroup arrays follow it).
+const WG_DECL: &str = "const WG: u32 = ";
 
 fn substitute(src: &str, decl: &str, value: u32) -> String {
     let line = src
@@ -63,15 +80,24 @@ impl PipeKey {
     /// The complete WGSL module of this pipeline.
     pub fn source(self) -> String {
         match self {
-            PipeKey::Conv { tn } => format!(
+            PipeKey::Conv { tn, tiles } => format!(
                 "{ACTIVATION_WGSL}\n{}",
-                substitute(CONV_WGSL, "const TN: u32 = ", tn)
+                substitute(
+                    &substitute(CONV_WGSL, "const TN: u32 = ", tn),
+                    WG_DECL,
+                    tiles.invocations()
+                )
             ),
-            PipeKey::Gemv { ct } => format!(
+            PipeKey::Gemv { ct, tiles } => format!(
                 "{ACTIVATION_WGSL}\n{}",
-                substitute(FC_WGSL, "const CT: u32 = ", ct)
+                substitute(
+                    &substitute(FC_WGSL, "const CT: u32 = ", ct),
+                    WG_DECL,
+                    tiles.invocations()
+                )
             ),
-            PipeKey::MaxPool => POOL_WGSL.to_string(),
+            PipeKey::MaxPool { tiles } => substitute(POOL_WGSL, WG_DECL, tiles.invocations()),
+            PipeKey::SplitKReduce => format!("{ACTIVATION_WGSL}\n{SPLITK_WGSL}"),
             PipeKey::Softmax => SOFTMAX_WGSL.to_string(),
             PipeKey::ChannelStats => STATS_WGSL.to_string(),
             PipeKey::MppiRollout => format!("{MPPI_COMMON_WGSL}\n{MPPI_ROLLOUT_WGSL}"),
@@ -80,12 +106,26 @@ impl PipeKey {
         }
     }
 
+    /// The WGSL module of this pipeline on a device whose kernels take the tile set
+    /// `device`: the planner's reductions (`mppi_weights`, `mppi_update`: one workgroup
+    /// of WG threads each, whatever WG is) are built at its workgroup size; every other
+    /// kernel carries its own set in its key ([`PipeKey::source`]).
+    pub fn source_on(self, device: TileSet) -> String {
+        match self {
+            PipeKey::MppiWeights | PipeKey::MppiUpdate => {
+                substitute(&self.source(), WG_DECL, device.invocations())
+            }
+            _ => self.source(),
+        }
+    }
+
     /// The entry point.
     pub fn entry(self) -> &'static str {
         match self {
             PipeKey::Conv { .. } => "conv_gemm",
             PipeKey::Gemv { .. } => "fc_gemv",
-            PipeKey::MaxPool => "max_pool_3x3_s2",
+            PipeKey::MaxPool { .. } => "max_pool_3x3_s2",
+            PipeKey::SplitKReduce => "splitk_reduce",
             PipeKey::Softmax => "softmax_rows",
             PipeKey::ChannelStats => "channel_stats",
             PipeKey::MppiRollout => "mppi_rollout",
@@ -101,26 +141,33 @@ impl PipeKey {
         PipeKey::MppiUpdate,
     ];
 
-    /// Every pipeline the network backend may build.
-    pub fn network() -> Vec<PipeKey> {
-        let mut v: Vec<PipeKey> = super::tiling::CONV_TNS
+    /// Every pipeline the network backend may build with `tiles` (`split`: the split-K
+    /// reduction too).
+    pub fn network(tiles: TileSet, split: bool) -> Vec<PipeKey> {
+        let mut v: Vec<PipeKey> = tiles
+            .conv_tns()
             .iter()
-            .map(|&tn| PipeKey::Conv { tn })
+            .map(|&tn| PipeKey::Conv { tn, tiles })
             .collect();
         v.extend(
             super::tiling::GEMV_CTS
                 .iter()
-                .map(|&ct| PipeKey::Gemv { ct }),
+                .map(|&ct| PipeKey::Gemv { ct, tiles }),
         );
-        v.push(PipeKey::MaxPool);
+        v.push(PipeKey::MaxPool { tiles });
         v.push(PipeKey::Softmax);
         v.push(PipeKey::ChannelStats);
+        if split {
+            v.push(PipeKey::SplitKReduce);
+        }
         v
     }
 
-    /// Every pipeline (network and planner): what the validation tests cover.
+    /// Every pipeline (network with either tile set, and planner): what the validation
+    /// tests cover.
     pub fn all() -> Vec<PipeKey> {
-        let mut v = PipeKey::network();
+        let mut v = PipeKey::network(TileSet::Standard, true);
+        v.extend(PipeKey::network(TileSet::Small, false));
         v.extend(PipeKey::MPPI);
         v
     }
@@ -180,7 +227,11 @@ impl PipeKey {
             // 0 ≤ iy < hi, 0 ≤ ix < wi; channel segments lie inside the pixel stride and
             // the pool reads 2·ho ≤ hi rows (asserted by `conv_math`); B reads rows < k_pad
             // and column tiles < n_pad (n_pad is a multiple of every TN); epilogue writes
-            // only m < m_total, n < n_out. Divisors cin4, hw_out, wo, kw ≥ 1 (asserted).
+            // only m < m_total, n < n_out (split: into slice split < splits of the scratch,
+            // whose extent is splits · m_total · n_out; the dispatch has n_tiles · splits
+            // columns, so split = wid.x / n_tiles < splits). Its k steps stay below
+            // k_steps (min with the total). Divisors cin4, hw_out, wo, kw, n_tiles ≥ 1
+            // (asserted).
             PipeKey::Conv { .. } => true,
             // fc.wgsl. `red` ([ROWS][WG]) is written for all ROWS·WG entries before the
             // first barrier; the tree reads lid + s·CT < WG for ks < s. Weights: rows
@@ -189,7 +240,12 @@ impl PipeKey {
             PipeKey::Gemv { .. } => true,
             // pool.wgsl: no workgroup memory; taps are clamped to [0, hi) × [0, wi); the
             // channel c < c4 ≤ ldi/4 and co4 + c4 ≤ ldo/4 (asserted); c4, wo, ho ≥ 1.
-            PipeKey::MaxPool => true,
+            PipeKey::MaxPool { .. } => true,
+            // splitk.wgsl: no workgroup memory; i < total = m_total·n_out before the
+            // divisions by n_out (≥ 1) and hw_out (≥ 1, asserted); partial reads
+            // k·total + i < splits·total (the scratch extent); writes only the real outputs
+            // (the y extent is the conv epilogue's); bias reads n < n_out.
+            PipeKey::SplitKReduce => true,
             // softmax.wgsl: one row per invocation, r < rows, j < k; the host checks the
             // buffer holds base + (rows − 1)·stride + k floats.
             PipeKey::Softmax => true,
@@ -217,6 +273,9 @@ pub struct Pipelines {
     cache: HashMap<PipeKey, wgpu::ComputePipeline>,
     overrides: HashMap<PipeKey, String>,
     checks: ShaderChecks,
+    /// The device's tile set for the kernels whose key does not carry one (the planner's),
+    /// decided on the first [`Pipelines::get`].
+    device_tiles: Option<TileSet>,
 }
 
 impl Default for Pipelines {
@@ -233,6 +292,7 @@ impl Pipelines {
             cache: HashMap::new(),
             overrides: HashMap::new(),
             checks,
+            device_tiles: None,
         }
     }
 
@@ -254,10 +314,20 @@ impl Pipelines {
         let src = self.overrides.get(&key).cloned();
         // An overridden source (the test hook) is foreign code: always checked.
         let trusted = self.checks == ShaderChecks::Trusted && src.is_none() && key.trusted();
+        // The adapter's tile set (RSNET_GPU_TILES may force one, as for the network; an
+        // adapter that holds neither never got a context).
+        let tiles = *self.device_tiles.get_or_insert_with(|| {
+            let forced = std::env::var("RSNET_GPU_TILES")
+                .ok()
+                .and_then(|v| TileSet::parse(&v).ok().flatten());
+            super::tiling::tile_set_for(&device.limits(), forced).unwrap_or(TileSet::Standard)
+        });
         self.cache.entry(key).or_insert_with(|| {
             let desc = wgpu::ShaderModuleDescriptor {
                 label: Some(key.entry()),
-                source: wgpu::ShaderSource::Wgsl(src.unwrap_or_else(|| key.source()).into()),
+                source: wgpu::ShaderSource::Wgsl(
+                    src.unwrap_or_else(|| key.source_on(tiles)).into(),
+                ),
             };
             let module = if trusted {
                 // SAFETY: `PipeKey::trusted` states, per kernel, why every access is in
@@ -317,6 +387,7 @@ mod tests {
         validate("pool.wgsl", POOL_WGSL);
         validate("softmax.wgsl", SOFTMAX_WGSL);
         validate("stats.wgsl", STATS_WGSL);
+        validate("splitk.wgsl", &format!("{ACTIVATION_WGSL}\n{SPLITK_WGSL}"));
         validate("conv.wgsl", &format!("{ACTIVATION_WGSL}\n{CONV_WGSL}"));
         validate("fc.wgsl", &format!("{ACTIVATION_WGSL}\n{FC_WGSL}"));
         validate("mppi_common.wgsl", MPPI_COMMON_WGSL);
@@ -392,39 +463,157 @@ mod tests {
         }
     }
 
-    /// Workgroup memory each pipeline declares, from the module itself: within what
-    /// `context::kernel_fit` requires of an adapter, and the conv tiles sized to their TN.
+    /// Workgroup memory and invocations each pipeline declares, from the module itself:
+    /// within what its tile set requires of an adapter (`tiling::tile_set_for`), and the
+    /// conv tiles sized to their TN.
     #[test]
-    fn workgroup_memory_fits_what_the_adapter_check_requires() {
-        let bytes = |key: PipeKey| -> u32 {
+    fn workgroup_memory_and_size_fit_the_tile_set() {
+        let shape = |key: PipeKey| -> (u32, u32) {
             let m = validate(&format!("{key:?}"), &key.source());
-            m.global_variables
+            let bytes = m
+                .global_variables
                 .iter()
                 .filter(|(_, v)| v.space == naga::AddressSpace::WorkGroup)
                 .map(|(_, v)| m.types[v.ty].inner.size(m.to_ctx()))
-                .sum()
+                .sum();
+            let ep = m
+                .entry_points
+                .iter()
+                .find(|e| e.name == key.entry())
+                .unwrap();
+            (bytes, ep.workgroup_size.iter().product())
         };
         for key in PipeKey::all() {
-            let b = bytes(key);
+            let tiles = match key {
+                PipeKey::Conv { tiles, .. }
+                | PipeKey::Gemv { tiles, .. }
+                | PipeKey::MaxPool { tiles } => tiles,
+                _ => TileSet::Standard,
+            };
+            let (b, inv) = shape(key);
             assert!(
-                b <= super::super::context::MIN_WORKGROUP_STORAGE,
-                "{key:?} declares {b} bytes of workgroup memory"
+                b <= tiles.workgroup_bytes() && inv <= tiles.invocations(),
+                "{key:?} declares {b} bytes of workgroup memory, {inv} invocations"
             );
         }
-        assert_eq!(bytes(PipeKey::Conv { tn: 64 }), 8 << 10);
-        assert_eq!(bytes(PipeKey::Conv { tn: 32 }), 10 << 10);
-        assert_eq!(bytes(PipeKey::Conv { tn: 128 }), 10 << 10);
-        assert_eq!(bytes(PipeKey::Gemv { ct: 4 }), 16 << 10);
-        assert_eq!(bytes(PipeKey::MaxPool), 0);
+        let std = TileSet::Standard;
+        let small = TileSet::Small;
+        assert_eq!(shape(PipeKey::Conv { tn: 64, tiles: std }), (8 << 10, 256));
+        assert_eq!(shape(PipeKey::Conv { tn: 32, tiles: std }), (10 << 10, 256));
+        assert_eq!(
+            shape(PipeKey::Conv {
+                tn: 128,
+                tiles: std
+            }),
+            (10 << 10, 256)
+        );
+        assert_eq!(
+            shape(PipeKey::Conv {
+                tn: 64,
+                tiles: small
+            }),
+            (6 << 10, 128)
+        );
+        assert_eq!(
+            shape(PipeKey::Conv {
+                tn: 32,
+                tiles: small
+            }),
+            (6 << 10, 128)
+        );
+        assert_eq!(shape(PipeKey::Gemv { ct: 4, tiles: std }), (16 << 10, 256));
+        assert_eq!(
+            shape(PipeKey::Gemv {
+                ct: 16,
+                tiles: small
+            }),
+            (8 << 10, 128)
+        );
+        assert_eq!(shape(PipeKey::MaxPool { tiles: std }), (0, 256));
+        assert_eq!(shape(PipeKey::MaxPool { tiles: small }), (0, 128));
+        assert_eq!(shape(PipeKey::SplitKReduce), (0, 64));
+        // The planner's reductions on a small-tile device: 128 threads, arrays to match.
+        for (key, bytes) in [
+            (PipeKey::MppiWeights, 3 * 4 * 128),
+            (PipeKey::MppiUpdate, 4 * 128),
+        ] {
+            let src = key.source_on(small);
+            let m = validate(&format!("{key:?} small"), &src);
+            let b: u32 = m
+                .global_variables
+                .iter()
+                .filter(|(_, v)| v.space == naga::AddressSpace::WorkGroup)
+                .map(|(_, v)| m.types[v.ty].inner.size(m.to_ctx()))
+                .sum();
+            let ep = m
+                .entry_points
+                .iter()
+                .find(|e| e.name == key.entry())
+                .unwrap();
+            assert_eq!((b, ep.workgroup_size), (bytes, [128, 1, 1]), "{key:?}");
+            assert_eq!(key.source_on(std), key.source());
+        }
+    }
+
+    /// Storage buffers each kernel binds (counted in the module): none needs more than
+    /// `tiling::STORAGE_BUFFERS_NEEDED` (5), which the adapter check requires — within the
+    /// 8 per stage of WebGPU's defaults and a Raspberry Pi 5, above OpenGL ES 3.1's 4.
+    #[test]
+    fn storage_buffers_per_kernel_fit_the_adapter_check() {
+        let mut most = 0;
+        let mut counts = Vec::new();
+        for key in PipeKey::all() {
+            let m = validate(&format!("{key:?}"), &key.source());
+            let n = m
+                .global_variables
+                .iter()
+                .filter(|(_, v)| matches!(v.space, naga::AddressSpace::Storage { .. }))
+                .count() as u32;
+            counts.push(format!("{}: {n}", key.entry()));
+            most = most.max(n);
+        }
+        counts.dedup();
+        eprintln!("storage buffers per kernel: {}", counts.join(", "));
+        assert_eq!(
+            most,
+            super::super::tiling::STORAGE_BUFFERS_NEEDED,
+            "{counts:?}"
+        );
+        let n = |key: PipeKey| {
+            let m = validate("", &key.source());
+            m.global_variables
+                .iter()
+                .filter(|(_, v)| matches!(v.space, naga::AddressSpace::Storage { .. }))
+                .count()
+        };
+        let std = TileSet::Standard;
+        assert_eq!(n(PipeKey::Conv { tn: 64, tiles: std }), 5);
+        assert_eq!(n(PipeKey::Gemv { ct: 4, tiles: std }), 4);
+        assert_eq!(n(PipeKey::SplitKReduce), 3);
     }
 
     #[test]
     fn substitution_changes_the_tile_constant() {
-        let s = PipeKey::Conv { tn: 128 }.source();
+        let s = PipeKey::Conv {
+            tn: 128,
+            tiles: TileSet::Standard,
+        }
+        .source();
         assert!(s.contains("const TN: u32 = 128u;"));
         assert!(!s.contains("const TN: u32 = 64u;"));
-        let s = PipeKey::Gemv { ct: 16 }.source();
+        assert!(s.contains("const WG: u32 = 256u;"));
+        let s = PipeKey::Gemv {
+            ct: 16,
+            tiles: TileSet::Small,
+        }
+        .source();
         assert!(s.contains("const CT: u32 = 16u;"));
+        assert!(s.contains("const WG: u32 = 128u;"));
+        let s = PipeKey::MaxPool {
+            tiles: TileSet::Small,
+        }
+        .source();
+        assert!(s.contains("const WG: u32 = 128u;"));
     }
 
     #[test]
@@ -437,6 +626,7 @@ mod tests {
             "pool.wgsl",
             "softmax.wgsl",
             "stats.wgsl",
+            "splitk.wgsl",
             "mppi_common.wgsl",
             "mppi_rollout.wgsl",
             "mppi_weights.wgsl",

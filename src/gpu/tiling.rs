@@ -2,13 +2,16 @@
 //! the kernels' tile shapes, and how many patches one pass holds within the adapter's
 //! binding limits and the memory budget ([`chunk_size`], [`default_budget`]).
 //!
-//! The kernels' fixed shapes: the implicit-GEMM conv (`shaders/conv.wgsl`) runs 256
-//! invocations, each accumulating 4 × 4 outputs, so a tile of `TN` output channels holds
-//! `TM = 4 · 256 / (TN / 4)` pixels; it steps through k by [`TK`]. The GEMV
-//! (`shaders/fc.wgsl`) gives each workgroup `4 · CT` output columns and splits k over
-//! `256 / CT` slices.
+//! The kernels' shapes: the implicit-GEMM conv (`shaders/conv.wgsl`) runs `WG` invocations
+//! (256, or 128 with the [`TileSet::Small`] tiles), each accumulating 4 × 4 outputs, so a
+//! tile of `TN` output channels holds `TM = 4 · WG / (TN / 4)` pixels; it steps through k by
+//! [`TK`]. The GEMV (`shaders/fc.wgsl`) gives each workgroup `4 · CT` output columns and
+//! splits k over `WG / CT` slices. Which tile set an adapter gets is [`tile_set_for`]; how a
+//! GEMM with few tiles is split over k to fill the device is [`gemm_tiling`].
 
-/// Invocations per workgroup of the conv and GEMV kernels.
+use super::context::ShortLimit;
+
+/// Invocations per workgroup of the conv and GEMV kernels with the standard tiles.
 pub const WG: u32 = 256;
 /// Reduction step of the conv GEMM (weights are packed with k padded to a multiple of it).
 pub const TK: usize = 16;
@@ -24,9 +27,255 @@ pub const GEMV_CTS: [u32; 3] = [4, 8, 16];
 /// The most workgroups one dispatch dimension may have (WebGPU's default limit).
 pub const MAX_GROUPS_PER_DIM: u32 = 65535;
 
-/// Pixels per conv tile for tile width `tn`.
+/// Pixels per conv tile for tile width `tn` (standard tiles).
 pub const fn conv_tm(tn: u32) -> u32 {
-    4 * (WG / (tn / 4))
+    TileSet::Standard.conv_tm(tn)
+}
+
+/// The workgroup shape the network's kernels are compiled with. One WGSL source per kernel
+/// serves both (the host substitutes `WG`, and the tile width, per pipeline); the set is
+/// part of every network pipeline's cache key.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TileSet {
+    /// 256 invocations; conv tiles 32, 64 or 128 wide (8–10 KiB of workgroup memory), the
+    /// GEMV's reduction 16 KiB. WebGPU's default limits (a Raspberry Pi 5's V3D) hold it.
+    Standard,
+    /// 128 invocations; conv tiles 32 or 64 wide (6 KiB), the GEMV's reduction 8 KiB: for
+    /// adapters with fewer than 256 invocations or 16 KiB of workgroup memory (OpenGL ES
+    /// 3.1-class boards offer 128 and 16 352 bytes).
+    Small,
+}
+
+impl TileSet {
+    /// Invocations per workgroup of the conv, GEMV and pool kernels.
+    pub const fn invocations(self) -> u32 {
+        match self {
+            TileSet::Standard => WG,
+            TileSet::Small => WG / 2,
+        }
+    }
+
+    /// The most workgroup memory any kernel of the set declares (bytes).
+    pub const fn workgroup_bytes(self) -> u32 {
+        match self {
+            TileSet::Standard => 16 << 10,
+            TileSet::Small => 8 << 10,
+        }
+    }
+
+    /// Conv tile widths the set is built with (a 128-wide tile of 128 invocations would
+    /// hold 9 KiB of B tile, over the small set's 8 KiB).
+    pub fn conv_tns(self) -> &'static [u32] {
+        match self {
+            TileSet::Standard => &CONV_TNS,
+            TileSet::Small => &CONV_TNS[..2],
+        }
+    }
+
+    /// Pixels per conv tile of width `tn`.
+    pub const fn conv_tm(self, tn: u32) -> u32 {
+        4 * (self.invocations() / (tn / 4))
+    }
+
+    /// "standard" or "small".
+    pub fn name(self) -> &'static str {
+        match self {
+            TileSet::Standard => "standard",
+            TileSet::Small => "small",
+        }
+    }
+
+    /// `RSNET_GPU_TILES`'s value: `standard`, `small`, or empty / `auto` for the adapter's
+    /// choice.
+    pub fn parse(v: &str) -> Result<Option<TileSet>, String> {
+        match v.trim().to_ascii_lowercase().as_str() {
+            "" | "auto" => Ok(None),
+            "standard" => Ok(Some(TileSet::Standard)),
+            "small" => Ok(Some(TileSet::Small)),
+            _ => Err(format!(
+                "RSNET_GPU_TILES={v:?} is not one of standard, small, auto"
+            )),
+        }
+    }
+}
+
+/// Storage buffers per shader stage the kernels need: the most any network or planner
+/// kernel binds (the conv and the planner's update bind 5; counted from the modules by a
+/// test in `pipelines`).
+pub const STORAGE_BUFFERS_NEEDED: u32 = 5;
+/// The storage binding size the kernels need (WebGPU's default, 128 MiB, is far more).
+pub const MIN_STORAGE_BINDING: u64 = 16 << 20;
+
+/// The tile set for an adapter with limits `l`: the standard one where it fits, the small
+/// one where only that fits, or the first limit that is short for even the small one
+/// (what `context::kernel_fit` reports). `forced` (`GpuNetOptions::tiles`,
+/// `RSNET_GPU_TILES`) picks one; forcing the standard tiles on an adapter too small for
+/// them is the same error.
+pub fn tile_set_for(l: &wgpu::Limits, forced: Option<TileSet>) -> Result<TileSet, ShortLimit> {
+    let short = |limit: &'static str, have: u64, need: u64| {
+        (have < need).then_some(ShortLimit { limit, have, need })
+    };
+    let common = [
+        short(
+            "max_storage_buffer_binding_size",
+            l.max_storage_buffer_binding_size,
+            MIN_STORAGE_BINDING,
+        ),
+        short(
+            "max_storage_buffers_per_shader_stage",
+            l.max_storage_buffers_per_shader_stage as u64,
+            STORAGE_BUFFERS_NEEDED as u64,
+        ),
+    ];
+    if let Some(s) = common.into_iter().flatten().next() {
+        return Err(s);
+    }
+    let fits = |t: TileSet| -> Result<TileSet, ShortLimit> {
+        let checks = [
+            short(
+                "max_compute_workgroup_storage_size",
+                l.max_compute_workgroup_storage_size as u64,
+                t.workgroup_bytes() as u64,
+            ),
+            short(
+                "max_compute_invocations_per_workgroup",
+                l.max_compute_invocations_per_workgroup as u64,
+                t.invocations() as u64,
+            ),
+            short(
+                "max_compute_workgroup_size_x",
+                l.max_compute_workgroup_size_x as u64,
+                t.invocations() as u64,
+            ),
+        ];
+        match checks.into_iter().flatten().next() {
+            Some(s) => Err(s),
+            None => Ok(t),
+        }
+    };
+    match forced {
+        Some(t) => fits(t),
+        None => fits(TileSet::Standard).or_else(|_| fits(TileSet::Small)),
+    }
+}
+
+/// Workgroups that fill a device of type `device_type`, the default of the split-K rule
+/// ([`gemm_tiling`]): `RSNET_GPU_TARGET_WORKGROUPS` when set (`env`); else 264 on a
+/// discrete card (2 × the 132 SMs of an H100, the largest card the backend targets: a
+/// smaller card then gets a few more, shorter workgroups than it needs, which costs a
+/// reduction of a few hundred KB), 32 on an integrated GPU (a few to a few dozen compute
+/// units), 1 on a CPU driver (lavapipe runs workgroups on a handful of threads: splitting
+/// only adds work) and 64 otherwise. wgpu reports no SM count, hence a heuristic.
+pub fn default_target_workgroups(
+    device_type: wgpu::DeviceType,
+    env: Option<&str>,
+) -> Result<u32, String> {
+    if let Some(v) = env {
+        return match v.trim().parse::<u32>() {
+            Ok(n) if (1..=1 << 20).contains(&n) => Ok(n),
+            _ => Err(format!(
+                "RSNET_GPU_TARGET_WORKGROUPS={v:?} is not a whole number from 1 to 1048576"
+            )),
+        };
+    }
+    Ok(match device_type {
+        wgpu::DeviceType::DiscreteGpu => 264,
+        wgpu::DeviceType::IntegratedGpu => 32,
+        wgpu::DeviceType::Cpu => 1,
+        _ => 64,
+    })
+}
+
+/// How the network's GEMMs are tiled: the tile set and how many workgroups fill the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Tiling {
+    /// Workgroup shape.
+    pub set: TileSet,
+    /// Workgroups a dispatch should have to fill the device; a GEMM with fewer tiles is
+    /// split over k ([`gemm_tiling`]). 1: never split.
+    pub target_workgroups: u32,
+}
+
+impl Default for Tiling {
+    /// Standard tiles, never split.
+    fn default() -> Self {
+        Tiling {
+            set: TileSet::Standard,
+            target_workgroups: 1,
+        }
+    }
+}
+
+/// Most k-splits of one GEMM.
+pub const MAX_SPLITS: u32 = 16;
+/// Fewest k steps ([`TK`] each) a split runs: below that the partial sums' traffic and the
+/// reduction outweigh the parallelism.
+pub const MIN_SPLIT_STEPS: u32 = 4;
+
+/// One GEMM's tiling: tile shape, the tile grid and the split over k.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GemmTiling {
+    /// Output channels per tile.
+    pub tn: u32,
+    /// Output pixels (rows) per tile.
+    pub tm: u32,
+    /// Row tiles.
+    pub m_tiles: u32,
+    /// Column tiles.
+    pub n_tiles: u32,
+    /// Slices of k, each a workgroup per tile (1: no split, the epilogue in the GEMM).
+    pub splits: u32,
+    /// k steps per slice (the last may be shorter, never empty).
+    pub steps_per_split: u32,
+}
+
+impl GemmTiling {
+    /// Workgroups of the GEMM dispatch.
+    pub fn workgroups(&self) -> u64 {
+        self.m_tiles as u64 * self.n_tiles as u64 * self.splits as u64
+    }
+}
+
+/// The tiling of a GEMM of `m_total` rows, `n_out` columns and `k_steps` steps of [`TK`]
+/// under `t`: the tile width of [`conv_tn`] (capped at what the set builds), and, when its
+/// tiles are fewer than `t.target_workgroups`, a split of k into
+/// `min(⌈target / tiles⌉, k_steps / MIN_SPLIT_STEPS, MAX_SPLITS)` slices of equal steps
+/// (so `splits · tiles < 2 · target`, which bounds the partial sums' scratch:
+/// [`splitk_scratch_floats`]).
+pub fn gemm_tiling(m_total: usize, n_out: usize, k_steps: u32, t: Tiling) -> GemmTiling {
+    let tn = conv_tn(n_out, m_total).min(*t.set.conv_tns().last().expect("tile widths"));
+    let tm = t.set.conv_tm(tn);
+    let m_tiles = m_total.div_ceil(tm as usize).max(1) as u32;
+    let n_tiles = n_out.div_ceil(tn as usize).max(1) as u32;
+    let tiles = m_tiles.saturating_mul(n_tiles);
+    let mut splits = 1;
+    if tiles < t.target_workgroups {
+        splits = t
+            .target_workgroups
+            .div_ceil(tiles)
+            .min(k_steps / MIN_SPLIT_STEPS)
+            .min(MAX_SPLITS)
+            .max(1);
+    }
+    let steps_per_split = k_steps.div_ceil(splits).max(1);
+    GemmTiling {
+        tn,
+        tm,
+        m_tiles,
+        n_tiles,
+        splits: k_steps.div_ceil(steps_per_split).max(1),
+        steps_per_split,
+    }
+}
+
+/// Floats of scratch that holds any split GEMM's partial sums under `t` (`splits` slices of
+/// `m_total × n_out`, at most `splits · tiles · TM · TN` with `TM · TN = 16 · WG`, and
+/// `splits · tiles < 2 · target`); 0 when nothing is split.
+pub fn splitk_scratch_floats(t: Tiling) -> usize {
+    if t.target_workgroups <= 1 {
+        return 0;
+    }
+    2 * t.target_workgroups as usize * 16 * t.set.invocations() as usize
 }
 
 /// Rounds `x` up to a multiple of `a`.
@@ -238,6 +487,170 @@ mod tests {
             assert!((WG / ct).is_power_of_two());
             assert_eq!(N_ALIGN as u32 % (4 * ct), 0);
         }
+    }
+
+    #[test]
+    fn small_tiles_fill_128_invocations_within_8_kib() {
+        let t = TileSet::Small;
+        for &tn in t.conv_tns() {
+            let (nt, mt) = (tn / 4, t.invocations() / (tn / 4));
+            assert_eq!(nt * mt, t.invocations());
+            assert_eq!(t.conv_tm(tn) * tn, 16 * t.invocations());
+            assert!(TK as u32 * t.conv_tm(tn) * 4 + TK as u32 * nt * 16 <= t.workgroup_bytes());
+        }
+        // A 128-wide tile would not fit: 16 · 32 vec4s of B alone are 8 KiB.
+        assert!(TK as u32 * t.conv_tm(128) * 4 + TK as u32 * 32 * 16 > t.workgroup_bytes());
+        // The GEMV's reduction: ROWS · WG vec4s.
+        assert_eq!(4 * t.invocations() * 16, t.workgroup_bytes());
+        assert_eq!(
+            4 * TileSet::Standard.invocations() * 16,
+            TileSet::Standard.workgroup_bytes()
+        );
+        assert_eq!(TileSet::parse("small"), Ok(Some(TileSet::Small)));
+        assert_eq!(TileSet::parse(" Standard "), Ok(Some(TileSet::Standard)));
+        assert_eq!(TileSet::parse("auto"), Ok(None));
+        assert!(TileSet::parse("tiny")
+            .unwrap_err()
+            .contains("RSNET_GPU_TILES"));
+    }
+
+    #[test]
+    fn the_tile_set_follows_the_adapter_limits() {
+        let with = |f: fn(&mut wgpu::Limits)| {
+            let mut l = wgpu::Limits::default();
+            f(&mut l);
+            l
+        };
+        // A desktop card (Vulkan on an RTX/H100: 48 KiB, 1024 invocations).
+        let desktop = with(|l| {
+            l.max_compute_workgroup_storage_size = 48 << 10;
+            l.max_compute_invocations_per_workgroup = 1024;
+            l.max_compute_workgroup_size_x = 1024;
+            l.max_storage_buffers_per_shader_stage = 1 << 20;
+        });
+        assert_eq!(tile_set_for(&desktop, None), Ok(TileSet::Standard));
+        assert_eq!(
+            tile_set_for(&desktop, Some(TileSet::Small)),
+            Ok(TileSet::Small)
+        );
+        // A Jetson Orin (Vulkan: 48 KiB shared, 1024 invocations, 2^20 storage buffers)
+        // reports the same limits as the desktop card: the standard tiles.
+        // Raspberry Pi 5's V3D: 16 KiB, 256 invocations, 8 storage buffers: the standard
+        // tiles exactly (WebGPU's defaults).
+        let pi5 = with(|l| {
+            l.max_compute_workgroup_storage_size = 16 << 10;
+            l.max_compute_invocations_per_workgroup = 256;
+            l.max_compute_workgroup_size_x = 256;
+            l.max_storage_buffers_per_shader_stage = 8;
+        });
+        assert_eq!(tile_set_for(&pi5, None), Ok(TileSet::Standard));
+        // A GLES 3.1-class board (128 invocations) or 16 352 bytes of workgroup memory
+        // (wgpu's downlevel defaults): the small tiles.
+        let gles = with(|l| {
+            l.max_compute_invocations_per_workgroup = 128;
+            l.max_compute_workgroup_size_x = 128;
+        });
+        assert_eq!(tile_set_for(&gles, None), Ok(TileSet::Small));
+        let s = tile_set_for(&gles, Some(TileSet::Standard)).unwrap_err();
+        assert_eq!(
+            (s.limit, s.have, s.need),
+            ("max_compute_invocations_per_workgroup", 128, 256)
+        );
+        let tight = with(|l| l.max_compute_workgroup_storage_size = 16352);
+        assert_eq!(tile_set_for(&tight, None), Ok(TileSet::Small));
+        // Below even the small tiles: the limit that is short, against the small need.
+        let s = tile_set_for(
+            &with(|l| l.max_compute_invocations_per_workgroup = 64),
+            None,
+        )
+        .unwrap_err();
+        assert_eq!(
+            (s.limit, s.have, s.need),
+            ("max_compute_invocations_per_workgroup", 64, 128)
+        );
+        let s =
+            tile_set_for(&with(|l| l.max_compute_workgroup_storage_size = 4096), None).unwrap_err();
+        assert_eq!(s.need, 8 << 10);
+        let s =
+            tile_set_for(&with(|l| l.max_storage_buffers_per_shader_stage = 4), None).unwrap_err();
+        assert_eq!(
+            (s.limit, s.need),
+            ("max_storage_buffers_per_shader_stage", 5)
+        );
+        assert!(tile_set_for(&wgpu::Limits::downlevel_webgl2_defaults(), None).is_err());
+    }
+
+    #[test]
+    fn split_k_fills_the_target_and_never_leaves_a_slice_empty() {
+        let h100 = |set| Tiling {
+            set,
+            target_workgroups: 264,
+        };
+        // Block 2's 3×3 convs at 224², batch 1: 28² pixels, 32 outputs, k = 1152 (72 steps):
+        // 7 tiles of 128 × 32, split 15 × 5 steps (the last 2) → 105 workgroups.
+        let g = gemm_tiling(784, 32, 72, h100(TileSet::Standard));
+        assert_eq!((g.tn, g.tm, g.m_tiles, g.n_tiles), (32, 128, 7, 1));
+        assert_eq!((g.splits, g.steps_per_split), (15, 5));
+        assert_eq!(g.workgroups(), 105);
+        // Block 1's at batch 1 (56²: 25 tiles) split 11 ways.
+        let g = gemm_tiling(3136, 32, 72, h100(TileSet::Standard));
+        assert_eq!((g.m_tiles, g.splits, g.steps_per_split), (25, 11, 7));
+        // At batch 64 block 2 has 392 tiles already: no split.
+        let g = gemm_tiling(64 * 784, 32, 72, h100(TileSet::Standard));
+        assert_eq!((g.splits, g.steps_per_split), (1, 72));
+        // fc2 as a GEMM at batch 64: 1 × 25 tiles of 64 × 64 over 97 steps → 11 splits.
+        let g = gemm_tiling(64, 1550, 97, h100(TileSet::Standard));
+        assert_eq!((g.tn, g.m_tiles, g.n_tiles), (64, 1, 25));
+        assert_eq!(g.splits, 11);
+        // reduce2 at batch 1 (k = 64·9 = 36 steps, 5² · 9): one tile, 9 splits of 4 steps.
+        let g = gemm_tiling(25, 9, 36, h100(TileSet::Standard));
+        assert_eq!((g.splits, g.steps_per_split), (9, 4));
+        // A CPU driver (target 1) never splits; short k never splits.
+        assert_eq!(gemm_tiling(784, 32, 72, Tiling::default()).splits, 1);
+        assert_eq!(gemm_tiling(784, 32, 7, h100(TileSet::Standard)).splits, 1);
+        // The small tiles halve TM, and cap TN at 64.
+        let g = gemm_tiling(16, 1550, 97, h100(TileSet::Small));
+        assert_eq!((g.tn, g.tm), (64, 32));
+        // The invariants, over a sweep.
+        for set in [TileSet::Standard, TileSet::Small] {
+            for target in [1, 2, 7, 64, 264, 1000] {
+                let t = Tiling {
+                    set,
+                    target_workgroups: target,
+                };
+                for m in [1, 5, 25, 64, 784, 3136, 50176] {
+                    for n in [9, 32, 64, 128, 1550] {
+                        for k_steps in [1, 3, 4, 13, 72, 97] {
+                            let g = gemm_tiling(m, n, k_steps, t);
+                            assert!(g.splits >= 1 && g.splits <= MAX_SPLITS);
+                            assert!(g.splits * g.steps_per_split >= k_steps);
+                            assert!((g.splits - 1) * g.steps_per_split < k_steps, "{g:?}");
+                            let tiles = g.m_tiles as u64 * g.n_tiles as u64;
+                            assert!(g.m_tiles as usize * g.tm as usize >= m);
+                            assert!(g.n_tiles as usize * g.tn as usize >= n);
+                            if g.splits > 1 {
+                                assert!(tiles < target as u64);
+                                assert!(g.steps_per_split >= MIN_SPLIT_STEPS);
+                                assert!(g.workgroups() < 2 * target as u64);
+                                let scratch = g.splits as usize * m * n;
+                                assert!(scratch <= splitk_scratch_floats(t), "{g:?}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(splitk_scratch_floats(Tiling::default()), 0);
+    }
+
+    #[test]
+    fn the_split_target_follows_the_device_type() {
+        use wgpu::DeviceType::*;
+        assert_eq!(default_target_workgroups(DiscreteGpu, None), Ok(264));
+        assert_eq!(default_target_workgroups(Cpu, None), Ok(1));
+        assert_eq!(default_target_workgroups(IntegratedGpu, None), Ok(32));
+        assert_eq!(default_target_workgroups(Cpu, Some("264")), Ok(264));
+        assert!(default_target_workgroups(Cpu, Some("0")).is_err());
     }
 
     #[test]
