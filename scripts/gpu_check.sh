@@ -7,7 +7,10 @@
 #   3. runs the GPU test binaries (GPU vs CPU, the planner's included) with RSNET_REQUIRE_GPU=1,
 #   4. benchmarks the network (`rsnet bench network --backend gpu`) at batches 1, 16, 64 and
 #      the planner (`rsnet bench planner --backend gpu`), with trusted and with checked shaders
-#      (RSNET_GPU_CHECKED_SHADERS=1),
+#      (RSNET_GPU_CHECKED_SHADERS=1); the network at the first and last batch also with
+#      split-K off (RSNET_GPU_TARGET_WORKGROUPS=1) and forced to a 132-SM card's 264, and at
+#      the first batch with the small-board tiles (RSNET_GPU_TILES=small), whose GPU-vs-CPU
+#      network test also runs once,
 #   5. runs PyTorch CUDA eager fp32 (TF32 off, python/bench_torch.py) beside it when
 #      `python3 -c "import torch"` works and sees a CUDA device,
 # each step under its own timeout, and writes one summary (Markdown, raw JSON lines kept).
@@ -33,7 +36,7 @@ while [ $# -gt 0 ]; do
         --allow-software) ALLOW_SOFTWARE=1; shift ;;
         --adapter) export WGPU_ADAPTER_NAME="$2"; shift 2 ;;
         --quick) QUICK=1; shift ;;
-        -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
         *) echo "gpu_check: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -117,6 +120,11 @@ if [ $proceed = 1 ]; then
         n=$(basename "$t")
         RSNET_REQUIRE_GPU=1 CARGO_MANIFEST_DIR="$ROOT" step "test_$n" "$TEST_TIMEOUT" "$t"
     done
+    # The whole network once more with the 128-invocation / 8 KiB tiles (forced).
+    if [ -x "$BUNDLE/tests/gpu_network" ]; then
+        RSNET_GPU_TILES=small RSNET_REQUIRE_GPU=1 CARGO_MANIFEST_DIR="$ROOT" \
+            step test_gpu_network_small_tiles "$TEST_TIMEOUT" "$BUNDLE/tests/gpu_network"
+    fi
 
     # --- 4. benchmarks, trusted and checked shaders -----------------------------------------
     first=$(echo $BATCHES | awk '{print $1}')
@@ -125,6 +133,16 @@ if [ $proceed = 1 ]; then
         step "network_gpu_b$b" "$BENCH_TIMEOUT" "$RSNET" bench network --backend gpu --batch "$b" --iters "$ITERS"
         if [ "$b" = "$first" ] || [ "$b" = "$last" ]; then
             RSNET_GPU_CHECKED_SHADERS=1 step "network_gpu_checked_b$b" "$BENCH_TIMEOUT" \
+                "$RSNET" bench network --backend gpu --batch "$b" --iters "$ITERS"
+            # Split-K off and on (the default is by device type: 264 on a discrete card, 1
+            # on a CPU driver), for what the split buys on this card.
+            RSNET_GPU_TARGET_WORKGROUPS=1 step "network_gpu_nosplit_b$b" "$BENCH_TIMEOUT" \
+                "$RSNET" bench network --backend gpu --batch "$b" --iters "$ITERS"
+            RSNET_GPU_TARGET_WORKGROUPS=264 step "network_gpu_split264_b$b" "$BENCH_TIMEOUT" \
+                "$RSNET" bench network --backend gpu --batch "$b" --iters "$ITERS"
+        fi
+        if [ "$b" = "$first" ]; then
+            RSNET_GPU_TILES=small step "network_gpu_small_tiles_b$b" "$BENCH_TIMEOUT" \
                 "$RSNET" bench network --backend gpu --batch "$b" --iters "$ITERS"
         fi
     done
@@ -185,14 +203,17 @@ import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
 net = [r for r in rows if r.get("what") == "network"]
 if net:
-    print("## Network (bundled weights; `_checked`: RSNET_GPU_CHECKED_SHADERS=1)\n")
-    print("| step | backend | input | batch | ms/batch | patches/s | kernel ms | dispatches/pass | passes |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("## Network (bundled weights; `_checked`: RSNET_GPU_CHECKED_SHADERS=1; `_nosplit` / "
+          "`_split264`: RSNET_GPU_TARGET_WORKGROUPS=1 / 264; `_small_tiles`: RSNET_GPU_TILES=small)\n")
+    print("| step | backend | input | batch | ms/batch | patches/s | kernel ms | dispatches/pass | passes "
+          "| tiles | split target | median workgroups/dispatch |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in net:
         k = r.get("kernel_ms")
         print(f"| {r['step']} | {r['backend']} | {r['input_size']}² | {r['batch']} | {r['ms_per_batch']:.3f} | "
               f"{r['patches_per_s']:.1f} | {'-' if k is None else f'{k:.3f}'} | "
-              f"{r.get('dispatches_per_pass')} | {r.get('passes_per_batch')} |")
+              f"{r.get('dispatches_per_pass')} | {r.get('passes_per_batch')} | {r.get('tiles')} | "
+              f"{r.get('target_workgroups')} | {r.get('median_workgroups_per_dispatch')} |")
     print()
 pl = [r for r in rows if r.get("what") == "planner"]
 if pl:

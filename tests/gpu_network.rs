@@ -252,6 +252,61 @@ fn small_tiles_and_split_k_match_the_cpu() {
 }
 
 #[test]
+fn split_k_raises_the_workgroups_of_the_224_plans() {
+    // The occupancy the split buys at 224² (plans only: nothing runs), batch 1 and 64, for
+    // a card wanting 264 workgroups: no GEMM dispatch gets fewer workgroups than unsplit,
+    // every 3×3 conv at batch 1 gets at least 100 (7 or 25 tiles before), and at batch 64
+    // (passes of 32 on lavapipe's 128 MiB bindings, 64 elsewhere) the block-1 3×3 convs
+    // (784+ tiles) are not split.
+    let Some(ctx) = common::gpu() else { return };
+    let p = Params::seeded(5, 224, HeadSpec::default()).unwrap();
+    let f = Folded::new(&p);
+    let net = |target| {
+        GpuNet::with_options(
+            ctx.clone(),
+            &f,
+            GpuNetOptions {
+                tiles: Some(TileSet::Standard),
+                target_workgroups: Some(target),
+                ..GpuNetOptions::default()
+            },
+        )
+        .unwrap()
+    };
+    let (mut plain, mut split) = (net(1), net(264));
+    for batch in [1, 64] {
+        let (a, b) = (plain.plan_stats(batch), split.plan_stats(batch));
+        eprintln!("224² batch {batch}: unsplit {a:?}\n               split   {b:?}");
+        let gemms = |d: Vec<(rsnet::gpu::pipelines::PipeKey, u64)>| -> Vec<u64> {
+            d.into_iter()
+                .filter(|(k, _)| matches!(k, rsnet::gpu::pipelines::PipeKey::Conv { .. }))
+                .map(|(_, g)| g)
+                .collect()
+        };
+        let (ga, gb) = (
+            gemms(plain.plan_dispatches(batch)),
+            gemms(split.plan_dispatches(batch)),
+        );
+        assert_eq!(ga.len(), gb.len());
+        eprintln!("  GEMM workgroups unsplit {ga:?}\n  GEMM workgroups split   {gb:?}");
+        assert!(ga.iter().zip(&gb).all(|(a, b)| b >= a), "{ga:?} vs {gb:?}");
+        // The dense layers' conv2 (3×3) among the GEMMs: after the stem, block 1's
+        // (conv1, conv2) pairs at 1.., the transition at 13, block 2's pairs at 14...
+        let conv2: Vec<usize> = (0..6)
+            .map(|i| 2 + 2 * i)
+            .chain((0..12).map(|i| 15 + 2 * i))
+            .collect();
+        if batch == 1 {
+            assert!(conv2.iter().all(|&i| gb[i] >= 100), "{gb:?}");
+            assert!(conv2.iter().all(|&i| ga[i] <= 25), "{ga:?}");
+            assert!(b.dispatches_per_pass > a.dispatches_per_pass);
+        } else {
+            assert!(conv2[..6].iter().all(|&i| gb[i] == ga[i]), "{gb:?}");
+        }
+    }
+}
+
+#[test]
 fn a_memory_budget_splits_the_batch_and_changes_no_output() {
     // A budget of the weights plus 2.5 patches' buffers: 2 patches a pass, so batch 5 runs
     // as 2 + 2 + 1 (the last on the same plan), and equals the one-pass run and the CPU.

@@ -63,6 +63,7 @@ pub fn run(a: Args) -> Result<()> {
     let median = times[times.len() / 2];
     let stats = engine.gpu_stats();
     let max_chunk = engine.gpu_net().map(|g| g.max_chunk());
+    let tiling = engine.gpu_net().map(|g| g.tiling());
     let profiles = match profile_weights {
         Some(w) => profile_families(w, &input, b, a.iters)?,
         None => serde_json::Value::Null,
@@ -85,6 +86,13 @@ pub fn run(a: Args) -> Result<()> {
         "passes_per_batch": stats.map(|s| s.passes),
         // GPU only: the most patches one pass holds (binding limits, memory budget).
         "max_patches_per_pass": max_chunk,
+        // GPU only: the workgroups of one pass (all dispatches; the median and smallest
+        // dispatch), the kernels' tile set and the split-K target (docs/gpu.md).
+        "workgroups_per_pass": stats.map(|s| s.workgroups_per_pass),
+        "median_workgroups_per_dispatch": stats.map(|s| s.median_workgroups),
+        "min_workgroups_per_dispatch": stats.map(|s| s.min_workgroups),
+        "tiles": tiling.map(|t| t.set.name()),
+        "target_workgroups": tiling.map(|t| t.target_workgroups),
         "kernel_ms": kernel.get(kernel.len() / 2),
         "kernel_patches_per_s": kernel.get(kernel.len() / 2).map(|ms| b as f64 / (ms / 1e3)),
         "precision": engine.precision().name(),

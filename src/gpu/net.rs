@@ -99,6 +99,23 @@ pub struct GpuNet {
     host_in: Vec<f32>,
 }
 
+/// Fills `st`'s workgroup counts from `plan`'s dispatches.
+fn workgroup_stats(st: &mut PassStats, plan: &Plan) {
+    let mut g: Vec<u64> = plan
+        .dispatches
+        .iter()
+        .map(|d| groups_of(d.groups))
+        .collect();
+    g.sort_unstable();
+    st.workgroups_per_pass = g.iter().sum();
+    st.min_workgroups = g.first().copied().unwrap_or(0);
+    st.median_workgroups = g.get(g.len() / 2).copied().unwrap_or(0);
+}
+
+fn groups_of(g: [u32; 3]) -> u64 {
+    g.iter().map(|&x| x as u64).product()
+}
+
 /// fc1's input row stride: the flattened features rounded to vec4s.
 fn feats_ld(s: &Shapes) -> usize {
     round_up(s.flatten(), 4)
@@ -517,15 +534,7 @@ impl GpuNet {
             stats.kernel_ms = ms.map(|m| stats.kernel_ms.unwrap_or(0.0) + m);
         }
         if let Some(plan) = self.plans.get(&m) {
-            let mut g: Vec<u64> = plan
-                .dispatches
-                .iter()
-                .map(|d| d.groups.iter().map(|&x| x as u64).product())
-                .collect();
-            g.sort_unstable();
-            stats.workgroups_per_pass = g.iter().sum();
-            stats.min_workgroups = g.first().copied().unwrap_or(0);
-            stats.median_workgroups = g.get(g.len() / 2).copied().unwrap_or(0);
+            workgroup_stats(&mut stats, plan);
         }
         self.last = stats;
         Ok(out)
@@ -962,6 +971,32 @@ impl GpuNet {
         }
         let plan = self.plan(n);
         self.plans.insert(n, plan);
+    }
+
+    /// The shape of a forward of `batch` patches without running it (building its plan if
+    /// needed): passes, dispatches per pass and their workgroups (no kernel time).
+    pub fn plan_stats(&mut self, batch: usize) -> PassStats {
+        let n = balanced_chunk(batch, self.chunk);
+        self.ensure_plan(n);
+        let mut st = PassStats {
+            dispatches_per_pass: self.plans[&n].dispatches.len(),
+            passes: batch.div_ceil(n),
+            ..PassStats::default()
+        };
+        workgroup_stats(&mut st, &self.plans[&n]);
+        st
+    }
+
+    /// Each dispatch of a pass of `batch` patches: its pipeline and workgroups (building
+    /// the plan if needed), in order.
+    pub fn plan_dispatches(&mut self, batch: usize) -> Vec<(super::pipelines::PipeKey, u64)> {
+        let n = balanced_chunk(batch, self.chunk);
+        self.ensure_plan(n);
+        self.plans[&n]
+            .dispatches
+            .iter()
+            .map(|d| (d.key, groups_of(d.groups)))
+            .collect()
     }
 
     /// How many dispatches one pass of `batch` patches records (building its plan if needed).
