@@ -283,7 +283,7 @@ pub struct GpuNetOptions {
     /// Workgroups a dispatch should have to fill the device; GEMMs with fewer tiles are
     /// split over k (`tiling::gemm_tiling`). `None`: `RSNET_GPU_TARGET_WORKGROUPS`, else
     /// by device type (`tiling::default_target_workgroups`: 264 on a discrete card, 1 — no
-    /// split — on a CPU driver).
+    /// split — on a CPU driver). Clamped to 1..=`tiling::MAX_TARGET_WORKGROUPS`.
     pub target_workgroups: Option<u32>,
 }
 
@@ -311,7 +311,7 @@ fn tiling_for(ctx: &GpuContext, opts: &GpuNetOptions) -> Result<Tiling, GpuFailu
         })?,
     };
     let target_workgroups = match opts.target_workgroups {
-        Some(n) => n.max(1),
+        Some(n) => n.clamp(1, super::tiling::MAX_TARGET_WORKGROUPS),
         None => super::tiling::default_target_workgroups(
             ctx.info.device_type,
             std::env::var("RSNET_GPU_TARGET_WORKGROUPS").ok().as_deref(),

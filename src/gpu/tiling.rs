@@ -159,6 +159,11 @@ pub fn tile_set_for(l: &wgpu::Limits, forced: Option<TileSet>) -> Result<TileSet
     }
 }
 
+/// The largest split-K target accepted (4 × the 2 × 132 of an H100, rounded): it bounds
+/// the partial sums' scratch ([`splitk_scratch_floats`]: 32 MiB with the standard tiles,
+/// inside any adapter's 128 MiB binding).
+pub const MAX_TARGET_WORKGROUPS: u32 = 1024;
+
 /// Workgroups that fill a device of type `device_type`, the default of the split-K rule
 /// ([`gemm_tiling`]): `RSNET_GPU_TARGET_WORKGROUPS` when set (`env`); else 264 on a
 /// discrete card (2 × the 132 SMs of an H100, the largest card the backend targets: a
@@ -172,9 +177,10 @@ pub fn default_target_workgroups(
 ) -> Result<u32, String> {
     if let Some(v) = env {
         return match v.trim().parse::<u32>() {
-            Ok(n) if (1..=1 << 20).contains(&n) => Ok(n),
+            Ok(n) if (1..=MAX_TARGET_WORKGROUPS).contains(&n) => Ok(n),
             _ => Err(format!(
-                "RSNET_GPU_TARGET_WORKGROUPS={v:?} is not a whole number from 1 to 1048576"
+                "RSNET_GPU_TARGET_WORKGROUPS={v:?} is not a whole number from 1 to \
+                 {MAX_TARGET_WORKGROUPS}"
             )),
         };
     }
@@ -613,7 +619,7 @@ mod tests {
         assert_eq!((g.tn, g.tm), (64, 32));
         // The invariants, over a sweep.
         for set in [TileSet::Standard, TileSet::Small] {
-            for target in [1, 2, 7, 64, 264, 1000] {
+            for target in [1, 2, 7, 64, 264, MAX_TARGET_WORKGROUPS] {
                 let t = Tiling {
                     set,
                     target_workgroups: target,
@@ -651,6 +657,12 @@ mod tests {
         assert_eq!(default_target_workgroups(IntegratedGpu, None), Ok(32));
         assert_eq!(default_target_workgroups(Cpu, Some("264")), Ok(264));
         assert!(default_target_workgroups(Cpu, Some("0")).is_err());
+        assert!(default_target_workgroups(Cpu, Some("1025")).is_err());
+        let most = Tiling {
+            set: TileSet::Standard,
+            target_workgroups: MAX_TARGET_WORKGROUPS,
+        };
+        assert_eq!(splitk_scratch_floats(most) * 4, 32 << 20);
     }
 
     #[test]
