@@ -384,7 +384,7 @@ pub fn conv_maths(g: GemmDims, c: &ConvGeom, t: Tiling) -> Vec<OpMath> {
         "MODE_PARTIAL is the split's own"
     );
     assert!(
-        g.k <= g.k_pad && g.k_pad % TK == 0 && g.n <= g.n_pad && g.n > 0,
+        g.k <= g.k_pad && g.k_pad.is_multiple_of(TK) && g.n <= g.n_pad && g.n > 0,
         "operand {g:?}"
     );
     let m_total = c.batch * c.ho * c.wo;

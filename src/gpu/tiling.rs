@@ -260,8 +260,7 @@ pub fn gemm_tiling(m_total: usize, n_out: usize, k_steps: u32, t: Tiling) -> Gem
             .target_workgroups
             .div_ceil(tiles)
             .min(k_steps / MIN_SPLIT_STEPS)
-            .min(MAX_SPLITS)
-            .max(1);
+            .clamp(1, MAX_SPLITS);
     }
     let steps_per_split = k_steps.div_ceil(splits).max(1);
     GemmTiling {
