@@ -173,7 +173,7 @@ fn parse_gpu_memory_mb(s: &str) -> std::result::Result<u64, String> {
     match s.trim().parse::<u64>() {
         Ok(mb) if (1..=MAX_GPU_MEMORY_MB).contains(&mb) => Ok(mb),
         _ => Err(format!(
-            "--gpu-memory-mb must be a whole number of MiB from 1 to {MAX_GPU_MEMORY_MB} (16 TiB)"
+            "not a whole number of MiB from 1 to {MAX_GPU_MEMORY_MB} (16 TiB)"
         )),
     }
 }
@@ -265,7 +265,7 @@ mod tests {
             "",
         ] {
             let e = p(bad).unwrap_err();
-            assert!(e.contains("--gpu-memory-mb"), "{bad}: {e}");
+            assert!(e.contains("whole number of MiB"), "{bad}: {e}");
         }
     }
 
