@@ -341,3 +341,133 @@ fn softmax_rows() {
         assert_close(&format!("softmax {rows}×{k}"), &got, &want);
     }
 }
+
+#[test]
+fn small_tiles_and_split_k_per_kernel() {
+    // The conv and FC kernels with the 128-invocation tiles and with k split (a 264-workgroup
+    // target: these small GEMMs have one or two tiles, so every one with ≥ 8 k steps splits),
+    // against the same CPU references and tolerance as the standard kernels.
+    use rsnet::gpu::kernels::{conv_maths, GemmDims};
+    use rsnet::gpu::tiling::{TileSet, Tiling};
+    let Some(ctx) = common::gpu() else { return };
+    let mut r = Rng(18);
+    let tilings = [
+        (TileSet::Small, 1),
+        (TileSet::Standard, 264),
+        (TileSet::Small, 264),
+    ]
+    .map(|(set, target_workgroups)| Tiling {
+        set,
+        target_workgroups,
+    });
+    // A dense layer's 3×3 conv (128 → 32, k = 1152 = 72 steps) into a channel slice, with
+    // BN + ReLU on the loads; a 7×7 s2 stem-like conv (k = 196 → 13 steps); a 1×1 with the
+    // 2×2 pool.
+    let w3 = random_conv(&mut r, 32, 128, 3);
+    let pre = Affine {
+        scale: r.vec(128),
+        shift: r.vec(128),
+    };
+    let w7 = random_conv(&mut r, 20, 3, 7);
+    let w1 = random_conv(&mut r, 70, 64, 1);
+    let cases = [
+        ConvCase {
+            pad: 1,
+            pre: Some(&pre),
+            ldo: 96,
+            co0: 64,
+            act: Act::Relu,
+            ..case(&w3, 2, 9)
+        },
+        ConvCase {
+            ldi: 4,
+            stride: 2,
+            pad: 3,
+            act: Act::Relu,
+            ..case(&w7, 1, 13)
+        },
+        ConvCase {
+            pool2: true,
+            act: Act::Gelu,
+            ..case(&w1, 3, 8)
+        },
+    ];
+    for c in &cases {
+        let so = c.out_side();
+        let x = r.vec(c.batch * c.side * c.side * c.ldi);
+        let y0 = vec![-7.5f32; c.batch * so * so * c.ldo];
+        let want = conv_ref(c, &x, &y0);
+        for t in tilings {
+            let name = format!(
+                "{}×{}×{}² {} tiles target {}",
+                c.conv.shape[0],
+                c.conv.shape[1],
+                c.conv.shape[3],
+                t.set.name(),
+                t.target_workgroups
+            );
+            let got = ops::conv_tiled(&ctx, c, &x, &y0, t).unwrap();
+            eprintln!("{name}");
+            assert_close(&name, &got, &want);
+        }
+    }
+    // The 3×3 case really splits (72 steps, 2 tiles): 15 slices and a reduction.
+    let c = &cases[0];
+    let geom_ops = conv_maths(
+        GemmDims {
+            k: 1152,
+            k_pad: 1152,
+            n: 32,
+            n_pad: 128,
+        },
+        &rsnet::gpu::kernels::ConvGeom {
+            batch: 2,
+            hi: 9,
+            wi: 9,
+            ldi: 128,
+            seg0_len: 128,
+            seg0_off: 0,
+            seg1_off: 0,
+            cin_pad: 128,
+            kw: 3,
+            stride: 1,
+            pad: 1,
+            ho: 9,
+            wo: 9,
+            ldo: c.ldo,
+            co0: c.co0,
+            out_img_stride: 81 * c.ldo,
+            out_base: 0,
+            mode: rsnet::gpu::kernels::MODE_PRE,
+            act: Act::Relu,
+        },
+        tilings[1],
+    );
+    assert_eq!(geom_ops.len(), 2, "the 3×3 case is split");
+    for (rows, inp, out, a, path) in [
+        (2, 1550, 130, Act::Gelu, FcPath::Gemv),
+        (17, 130, 129, Act::Gelu, FcPath::Gemm),
+        (5, 600, 70, Act::Relu, FcPath::Gemm),
+    ] {
+        let l = Linear {
+            weight: r.vec(out * inp),
+            out,
+            inp,
+            bias: r.vec(out),
+        };
+        let x = r.vec(rows * inp);
+        let want = linear_ref(&l, &x, rows, a);
+        for t in tilings {
+            let got = ops::linear_tiled(&ctx, &l, &x, rows, a, path, t).unwrap();
+            assert_close(
+                &format!(
+                    "fc {rows}×{inp}→{out} {path:?} {} tiles target {}",
+                    t.set.name(),
+                    t.target_workgroups
+                ),
+                &got,
+                &want,
+            );
+        }
+    }
+}

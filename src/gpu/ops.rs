@@ -7,6 +7,7 @@ use super::failure::{read_mapped, scoped, staging, GpuFailure};
 use super::kernels::*;
 use super::pack::{pack_affine, pack_conv, pack_linear, padded_channels};
 use super::pipelines::Pipelines;
+use super::tiling::{splitk_scratch_floats, Tiling};
 use crate::model::fold::{Affine, FoldedConv};
 use crate::model::params::Linear;
 
@@ -92,6 +93,18 @@ pub fn conv(
     x: &[f32],
     y0: &[f32],
 ) -> Result<Vec<f32>, GpuFailure> {
+    conv_tiled(ctx, c, x, y0, Tiling::default())
+}
+
+/// [`conv`] under tiling `t` (the small tiles, or split-K: the partial GEMM and the
+/// reduction, through a scratch buffer, as in the network).
+pub fn conv_tiled(
+    ctx: &GpuContext,
+    c: &ConvCase<'_>,
+    x: &[f32],
+    y0: &[f32],
+    t: Tiling,
+) -> Result<Vec<f32>, GpuFailure> {
     let (d, q) = (&ctx.device, &ctx.queue);
     let so = c.out_side();
     let g = GpuGemm::new(d, q, "w", &pack_conv(c.conv));
@@ -101,7 +114,13 @@ pub fn conv(
         .unwrap_or_else(|| upload(d, q, "pre", &[0.0; 4]));
     let xb = buffer_with(ctx, x);
     let yb = buffer_with(ctx, y0);
-    let op = conv_op(
+    let scratch = storage(
+        d,
+        "splitk",
+        splitk_scratch_floats(t),
+        wgpu::BufferUsages::empty(),
+    );
+    let ops = conv_ops(
         &g,
         &pre,
         &xb,
@@ -133,8 +152,10 @@ pub fn conv(
             mode: if c.pre.is_some() { MODE_PRE } else { 0 } | if c.pool2 { MODE_POOL2 } else { 0 },
             act: c.act,
         },
+        t,
+        &scratch,
     );
-    run(ctx, &yb, y0.len(), vec![op])
+    run(ctx, &yb, y0.len(), ops)
 }
 
 /// A linear layer over `rows` rows of `x` (`rows × inp`, packed), on `path`.
@@ -146,6 +167,19 @@ pub fn linear(
     act: Act,
     path: FcPath,
 ) -> Result<Vec<f32>, GpuFailure> {
+    linear_tiled(ctx, l, x, rows, act, path, Tiling::default())
+}
+
+/// [`linear`] under tiling `t`.
+pub fn linear_tiled(
+    ctx: &GpuContext,
+    l: &Linear,
+    x: &[f32],
+    rows: usize,
+    act: Act,
+    path: FcPath,
+    t: Tiling,
+) -> Result<Vec<f32>, GpuFailure> {
     let (d, q) = (&ctx.device, &ctx.queue);
     let ldi = padded_channels(l.inp);
     let mut xp = vec![0.0; rows * ldi];
@@ -156,8 +190,16 @@ pub fn linear(
     let dummy = upload(d, q, "dummy", &[0.0; 4]);
     let xb = buffer_with(ctx, &xp);
     let yb = buffer_with(ctx, &vec![0.0; rows * l.out]);
-    let op = fc_op(&g, &dummy, &xb, ldi, &yb, l.out, 0, rows, act, path);
-    run(ctx, &yb, rows * l.out, vec![op])
+    let scratch = storage(
+        d,
+        "splitk",
+        splitk_scratch_floats(t),
+        wgpu::BufferUsages::empty(),
+    );
+    let ops = fc_ops(
+        &g, &dummy, &xb, ldi, &yb, l.out, 0, rows, act, path, t, &scratch,
+    );
+    run(ctx, &yb, rows * l.out, ops)
 }
 
 /// Max pool 3×3 s2 p1 of channels-last `x` (`batch × side × side × c`) into channels
