@@ -137,6 +137,30 @@ fn bf16_terrain_labels_match_f32_on_the_test_subset() {
     );
 }
 
+/// The stem runs on the bf16 kernel as three bf16 products (input and weights split into
+/// high and low parts), which must keep f32's accuracy: its output (after the max pool)
+/// within 1e-4 × max|ref| of the f32 path's on the 224² golden input (the split's own error
+/// is about 2⁻¹⁶ of each product; measured 4.7e-6).
+#[test]
+fn bf16_stem_keeps_f32_accuracy() {
+    if !bf16_here("stem split") {
+        return;
+    }
+    let bytes = golden_bytes("golden_224.safetensors");
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let p = Params::seeded(1234, 224, HeadSpec::default()).unwrap();
+    let f = Folded::new(&p);
+    let input = tensor(&st, "input");
+    let (mut t32, mut t16) = (rsnet::cpu::Taps::default(), rsnet::cpu::Taps::default());
+    CpuNet::new(&f).forward(&mut Workspace::default(), &input, 1, Some(&mut t32));
+    CpuNet::with_precision(&f, Precision::Bf16)
+        .unwrap()
+        .forward(&mut Workspace::default(), &input, 1, Some(&mut t16));
+    check("stem bf16 (split) vs f32", &t16.stem, &t32.stem, 1e-4);
+    // The dense blocks after it do round to bf16: x_8 is not the f32 answer.
+    assert!(common::max_rel_err(&t16.x8, &t32.x8) > 1e-4);
+}
+
 #[test]
 fn bf16_on_the_gpu_backend_is_an_error() {
     let w = rsnet::weights::load_default().unwrap();

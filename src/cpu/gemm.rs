@@ -85,6 +85,16 @@ impl PackedB {
         self.data = Vec::new();
     }
 
+    /// The bf16 weights, once [`PackedB::use_bf16`] ran.
+    pub(crate) fn bf16(&self) -> Option<&super::gemm_bf16::PackedBf16> {
+        self.bf16.as_ref()
+    }
+
+    /// The bf16 weights, mutable (see [`PackedB::bf16`]).
+    pub(crate) fn bf16_mut(&mut self) -> Option<&mut super::gemm_bf16::PackedBf16> {
+        self.bf16.as_mut()
+    }
+
     /// Bytes of packed weights and biases.
     pub fn bytes(&self) -> usize {
         (self.data.len() + self.bias.len()) * 4 + self.bf16.as_ref().map_or(0, |b| b.bytes())
@@ -155,10 +165,10 @@ pub(crate) unsafe fn gemm(
     out: &(dyn Fn(usize) -> *mut f32 + Sync),
 ) {
     debug_assert_eq!(segs.iter().map(|s| s.len).sum::<usize>(), b.k);
-    super::profile::count_gemm(m, b.n, b.k, out);
     if let Some(p) = &b.bf16 {
         return super::gemm_bf16::gemm(m, segs, a, p, relu, out);
     }
+    super::profile::count_gemm(m, b.n, b.k, &|r| !out(r).is_null());
     let lda = match &a {
         ASource::InPlace { lda, .. } | ASource::Fill { lda, .. } => *lda,
     };

@@ -94,17 +94,25 @@ pub unsafe fn end() {
     std::arch::asm!("tilerelease", options(nostack, nomem));
 }
 
-/// `C[32×32] = A[32 × kp] · B[kp × 32]`: `a` is 32 rows of `kp` bf16 at a stride of `kp`
-/// values (kp a multiple of 32), `b0`/`b1` two packed 16-column panels (kp/2 k-pair rows of
-/// 64 bytes), `c` 32 rows of 32 f32.
+/// `C[32×32] = Σ_s A_s · B_s` over the k-steps `s` of `koffs`: step s reads 32 bf16 of each
+/// of A's 32 rows at `a + r·lda + koffs[s]` (rows packed contiguously, or a shifted window
+/// of a bf16 activation buffer read in place), and k-pair rows `16·s..16·s+16` of the two
+/// packed 16-column panels `b0`/`b1` (64 bytes each); `c` is 32 rows of 32 f32.
 ///
 /// # Safety
 /// After [`begin`] on this thread; the pointers valid for those extents.
 #[cfg(target_arch = "x86_64")]
-pub unsafe fn block(a: *const u16, kp: usize, b0: *const u16, b1: *const u16, c: *mut f32) {
+pub unsafe fn block(
+    a: *const u16,
+    lda: usize,
+    koffs: &[usize],
+    b0: *const u16,
+    b1: *const u16,
+    c: *mut f32,
+) {
     use std::arch::asm;
-    let sa = kp * 2; // A row stride in bytes
-    let a1 = a.add(16 * kp);
+    let sa = lda * 2; // A row stride in bytes
+    let a1 = a.add(16 * lda);
     asm!(
         "tilezero tmm0",
         "tilezero tmm1",
@@ -113,7 +121,7 @@ pub unsafe fn block(a: *const u16, kp: usize, b0: *const u16, b1: *const u16, c:
         options(nostack, nomem)
     );
     let sb = 64usize;
-    for kb in 0..kp / 32 {
+    for (kb, &off) in koffs.iter().enumerate() {
         asm!(
             "tileloadd tmm4, [{a0} + {sa}*1]",
             "tileloadd tmm5, [{a1} + {sa}*1]",
@@ -123,8 +131,8 @@ pub unsafe fn block(a: *const u16, kp: usize, b0: *const u16, b1: *const u16, c:
             "tdpbf16ps tmm1, tmm4, tmm7",
             "tdpbf16ps tmm2, tmm5, tmm6",
             "tdpbf16ps tmm3, tmm5, tmm7",
-            a0 = in(reg) a.add(kb * 32),
-            a1 = in(reg) a1.add(kb * 32),
+            a0 = in(reg) a.add(off),
+            a1 = in(reg) a1.add(off),
             b0 = in(reg) b0.add(kb * 16 * 32),
             b1 = in(reg) b1.add(kb * 16 * 32),
             sa = in(reg) sa,
@@ -155,6 +163,13 @@ pub unsafe fn begin() {}
 pub unsafe fn end() {}
 /// Stand-in (see [`begin`]).
 #[cfg(not(target_arch = "x86_64"))]
-pub unsafe fn block(_: *const u16, _: usize, _: *const u16, _: *const u16, _: *mut f32) {
+pub unsafe fn block(
+    _: *const u16,
+    _: usize,
+    _: &[usize],
+    _: *const u16,
+    _: *const u16,
+    _: *mut f32,
+) {
     unreachable!("no AMX off x86-64")
 }

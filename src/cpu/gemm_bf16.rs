@@ -38,6 +38,9 @@ pub struct PackedBf16 {
     data: Vec<u16>,
     bias: Vec<f32>,
     kernel: Bf16Kernel,
+    /// The depth the profile counts (the useful multiply-adds): `k`, or less where k holds
+    /// several bf16 parts of one f32 product (the split stem).
+    useful_k: usize,
 }
 
 /// f32 → bf16, round to nearest even (inputs are finite).
@@ -75,7 +78,13 @@ impl PackedBf16 {
             data,
             bias,
             kernel,
+            useful_k: k,
         }
+    }
+
+    /// Counts `k` in the profile instead of the packed depth (see `useful_k`).
+    pub(crate) fn count_k_as(&mut self, k: usize) {
+        self.useful_k = k;
     }
 
     /// Bytes of packed weights and biases.
@@ -88,17 +97,62 @@ impl PackedBf16 {
         self.kernel
     }
 
+    /// k padded to [`K_STEP`]: the row length of A in the kernels.
+    pub(crate) fn kp(&self) -> usize {
+        self.kp
+    }
+
     fn panel(&self, p: usize) -> *const u16 {
         self.data[p * self.kp * PANEL..].as_ptr()
     }
 }
 
 thread_local! {
-    /// f32 rows made by `fill`, and the bf16 rows the kernels read.
-    static SCRATCH: RefCell<(Vec<f32>, Vec<u16>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+    /// f32 rows made by an f32 `fill` ([`gemm`]).
+    static F32_ROWS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// The bf16 rows the kernels read, when A is made per chunk.
+    static BF16_ROWS: RefCell<Vec<u16>> = const { RefCell::new(Vec::new()) };
 }
 
-/// [`super::gemm::gemm`] in bf16 (same contract).
+/// Where the bf16 kernels' A rows come from.
+pub(crate) enum Rows16<'a> {
+    /// bf16 rows already in memory, read by the tiles in place: k-step `s` of row r is the
+    /// 32 values at `data[r·lda + koffs[s]]` (a 3×3 convolution's taps are shifted windows
+    /// of one zero-bordered activation buffer, so there is no im2col). Tiles read whole row
+    /// tiles (up to 31 rows past `m`); the buffer must hold them.
+    InPlace {
+        /// The rows.
+        data: &'a [u16],
+        /// Row stride (bf16 values).
+        lda: usize,
+        /// Offset of each k-step of 32 within a row, in B's k order.
+        koffs: &'a [usize],
+    },
+    /// Rows made per chunk: `fill(row0, rows, dst)` writes rows `row0..row0+rows`, each all
+    /// of `kp` values (k zero-padded), at a stride of `kp` into `dst`.
+    Fill(&'a (dyn Fn(usize, usize, &mut [u16]) + Sync)),
+}
+
+/// Where the bf16 kernels' output rows go: `out(r)` (null drops row r), f32 or rounded to
+/// bf16 (the input of a later bf16 layer, e.g. the dense layers' bottleneck).
+pub(crate) enum Out16<'a> {
+    /// `n` f32 per row.
+    F32(&'a (dyn Fn(usize) -> *mut f32 + Sync)),
+    /// `n` bf16 per row.
+    Bf16(&'a (dyn Fn(usize) -> *mut u16 + Sync)),
+}
+
+impl Out16<'_> {
+    fn kept(&self, r: usize) -> bool {
+        match self {
+            Out16::F32(f) => !f(r).is_null(),
+            Out16::Bf16(f) => !f(r).is_null(),
+        }
+    }
+}
+
+/// [`super::gemm::gemm`] in bf16 (same contract): the f32 rows (in place, or made by the
+/// layer's f32 `fill`) are gathered segment by segment and rounded to bf16 per chunk.
 ///
 /// # Safety
 /// `out` must return pointers valid for `n` writes, distinct rows never overlapping.
@@ -110,14 +164,6 @@ pub(crate) unsafe fn gemm(
     relu: bool,
     out: &(dyn Fn(usize) -> *mut f32 + Sync),
 ) {
-    assert!(
-        b.kernel.available(),
-        "bf16 kernel {} not available on this CPU",
-        b.kernel.name()
-    );
-    let lda = match &a {
-        ASource::InPlace { lda, .. } | ASource::Fill { lda, .. } => *lda,
-    };
     if let ASource::InPlace { data, lda } = &a {
         let need =
             m.saturating_sub(1) * lda + segs.iter().map(|s| s.off + s.len).max().unwrap_or(0);
@@ -127,10 +173,52 @@ pub(crate) unsafe fn gemm(
             data.len()
         );
     }
+    let kp = b.kp;
+    let pack = |row0: usize, rows: usize, dst: &mut [u16]| match &a {
+        ASource::InPlace { data, lda } => {
+            pack_rows(data.as_ptr().add(row0 * lda), *lda, rows, segs, kp, dst)
+        }
+        ASource::Fill { lda, fill } => F32_ROWS.with(|s| {
+            let mut f32s = s.borrow_mut();
+            let need = (rows + ROW_SLACK) * lda;
+            if f32s.len() < need {
+                f32s.resize(need, 0.0);
+            }
+            fill(row0, rows, &mut f32s[..need]);
+            pack_rows(f32s.as_ptr(), *lda, rows, segs, kp, dst);
+        }),
+    };
+    gemm16(m, Rows16::Fill(&pack), b, relu, Out16::F32(out));
+}
+
+/// `C = act(A·B + bias)` for rows `0..m` on `b`'s kernel, A in bf16 ([`Rows16`]), f32 sums
+/// and epilogue, rows written through `out`.
+///
+/// # Safety
+/// `out` must return pointers valid for `n` writes, distinct rows never overlapping.
+pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool, out: Out16<'_>) {
+    assert!(
+        b.kernel.available(),
+        "bf16 kernel {} not available on this CPU",
+        b.kernel.name()
+    );
+    super::profile::count_gemm(m, b.n, b.useful_k, &|r| out.kept(r));
     let (row_tile, chunk_rows) = match b.kernel {
         Bf16Kernel::Amx => (32, 64),
         Bf16Kernel::Avx512Bf16 => (AVX_MR, 4 * AVX_MR),
     };
+    let kp = b.kp;
+    let contiguous: Vec<usize> = (0..kp / K_STEP).map(|s| s * K_STEP).collect();
+    if let Rows16::InPlace { data, lda, koffs } = &a {
+        assert_eq!(koffs.len() * K_STEP, kp, "k-steps do not match the weights");
+        let need = (m.div_ceil(row_tile) * row_tile).saturating_sub(1) * lda
+            + koffs.iter().max().map_or(0, |o| o + K_STEP);
+        assert!(
+            data.len() >= need,
+            "bf16 A buffer too short: {} < {need}",
+            data.len()
+        );
+    }
     let chunks = m.div_ceil(chunk_rows);
     let pairs = b.panels / 2;
     let threads = rayon::current_num_threads();
@@ -141,56 +229,47 @@ pub(crate) unsafe fn gemm(
         pairs.min(4 * threads).max(1)
     };
     let per_group = pairs.div_ceil(groups);
-    let kp = b.kp;
     (0..chunks * groups).into_par_iter().for_each(|w| {
         let (c, g) = (w / groups, w % groups);
         let row0 = c * chunk_rows;
         let rows = chunk_rows.min(m - row0);
         let rows_pad = rows.div_ceil(row_tile) * row_tile;
-        SCRATCH.with(|s| {
-            let mut s = s.borrow_mut();
-            let (f32s, packed) = &mut *s;
-            let src: *const f32 = match &a {
-                ASource::InPlace { data, lda } => data.as_ptr().add(row0 * lda),
-                ASource::Fill { lda, fill } => {
-                    let need = (rows + ROW_SLACK) * lda;
-                    if f32s.len() < need {
-                        f32s.resize(need, 0.0);
-                    }
-                    fill(row0, rows, &mut f32s[..need]);
-                    f32s.as_ptr()
-                }
-            };
-            if packed.len() < rows_pad * kp {
-                packed.resize(rows_pad * kp, 0);
-            }
-            pack_rows(src, lda, rows, rows_pad, segs, kp, packed.as_mut_ptr());
+        let run = |ap: *const u16, lda: usize, koffs: &[usize]| {
             let mut cbuf = [0.0f32; 32 * 2 * PANEL];
             if b.kernel == Bf16Kernel::Amx {
                 super::gemm_amx::begin();
             }
-            for pp in g * per_group..((g + 1) * per_group).min(pairs) {
-                let (b0, b1) = (b.panel(2 * pp), b.panel(2 * pp + 1));
-                let ncols = (2 * PANEL).min(b.n - pp * 2 * PANEL);
-                let bias = &b.bias[pp * 2 * PANEL..];
-                for t in (0..rows_pad).step_by(row_tile) {
-                    let ap = packed.as_ptr().add(t * kp);
+            for t in (0..rows_pad).step_by(row_tile) {
+                let at = ap.add(t * lda);
+                for pp in g * per_group..((g + 1) * per_group).min(pairs) {
+                    let (b0, b1) = (b.panel(2 * pp), b.panel(2 * pp + 1));
+                    let ncols = (2 * PANEL).min(b.n - pp * 2 * PANEL);
+                    let bias = &b.bias[pp * 2 * PANEL..];
                     match b.kernel {
                         Bf16Kernel::Amx => {
-                            super::gemm_amx::block(ap, kp, b0, b1, cbuf.as_mut_ptr())
+                            super::gemm_amx::block(at, lda, koffs, b0, b1, cbuf.as_mut_ptr())
                         }
-                        Bf16Kernel::Avx512Bf16 => avx::tile(ap, kp, b0, b1, cbuf.as_mut_ptr()),
+                        Bf16Kernel::Avx512Bf16 => {
+                            avx::tile(at, lda, koffs, b0, b1, cbuf.as_mut_ptr())
+                        }
                     }
                     for i in 0..row_tile.min(rows.saturating_sub(t)) {
-                        let dst = out(row0 + t + i);
-                        if !dst.is_null() {
-                            avx::epilogue(
-                                &cbuf[i * 2 * PANEL..],
-                                bias,
-                                relu,
-                                dst.add(pp * 2 * PANEL),
-                                ncols,
-                            );
+                        let r = row0 + t + i;
+                        let ci = &cbuf[i * 2 * PANEL..];
+                        let col0 = pp * 2 * PANEL;
+                        match &out {
+                            Out16::F32(f) => {
+                                let dst = f(r);
+                                if !dst.is_null() {
+                                    avx::epilogue(ci, bias, relu, dst.add(col0), ncols);
+                                }
+                            }
+                            Out16::Bf16(f) => {
+                                let dst = f(r);
+                                if !dst.is_null() {
+                                    avx::epilogue_bf16(ci, bias, relu, dst.add(col0), ncols);
+                                }
+                            }
                         }
                     }
                 }
@@ -198,32 +277,70 @@ pub(crate) unsafe fn gemm(
             if b.kernel == Bf16Kernel::Amx {
                 super::gemm_amx::end();
             }
-        });
+        };
+        match &a {
+            Rows16::InPlace { data, lda, koffs } => run(data.as_ptr().add(row0 * lda), *lda, koffs),
+            Rows16::Fill(fill) => BF16_ROWS.with(|s| {
+                let mut packed = s.borrow_mut();
+                if packed.len() < rows_pad * kp {
+                    packed.resize(rows_pad * kp, 0);
+                }
+                fill(row0, rows, &mut packed[..rows * kp]);
+                // Rows past m are zero (finite), so the tiles that read them stay finite.
+                packed[rows * kp..rows_pad * kp].fill(0);
+                run(packed.as_ptr(), kp, &contiguous);
+            }),
+        }
     });
 }
 
 /// Gathers rows `0..rows` of A (row r at `src + r·lda`, segments in order) into bf16 rows
-/// of `kp` at `dst`, zero-padded in k and with rows `rows..rows_pad` zero.
+/// of `kp` in `dst`, zero-padded in k.
 unsafe fn pack_rows(
     src: *const f32,
     lda: usize,
     rows: usize,
-    rows_pad: usize,
     segs: &[Seg],
     kp: usize,
-    dst: *mut u16,
+    dst: &mut [u16],
 ) {
-    for r in 0..rows_pad {
-        let d = dst.add(r * kp);
+    for r in 0..rows {
+        let d = dst[r * kp..(r + 1) * kp].as_mut_ptr();
         let mut kk = 0;
-        if r < rows {
-            for s in segs {
-                avx::convert(src.add(r * lda + s.off), s.len, d.add(kk));
-                kk += s.len;
-            }
+        for s in segs {
+            avx::convert(src.add(r * lda + s.off), s.len, d.add(kk));
+            kk += s.len;
         }
         std::ptr::write_bytes(d.add(kk), 0, kp - kk);
     }
+}
+
+/// `dst[c] = bf16(max(src[c]·scale[c] + shift[c], 0))` for `c < src.len()`, then zeros to
+/// the end of `dst`: a BatchNorm+ReLU pre-activation rounded once, for the bf16 kernels.
+pub(crate) fn affine_relu_bf16(src: &[f32], scale: &[f32], shift: &[f32], dst: &mut [u16]) {
+    let n = src.len();
+    assert!(scale.len() >= n && shift.len() >= n && dst.len() >= n);
+    // SAFETY: the bf16 kernels only run where AVX-512 BF16 exists; lengths checked above.
+    unsafe {
+        avx::affine_relu_bf16(
+            src.as_ptr(),
+            scale.as_ptr(),
+            shift.as_ptr(),
+            n,
+            dst.as_mut_ptr(),
+        )
+    };
+    dst[n..].fill(0);
+}
+
+/// Rounds `src` to bf16 into `hi` and the remainder `src − hi` to bf16 into `lo`: `hi + lo`
+/// carries 16 of f32's 24 mantissa bits, so `hi·b_hi + lo·b_hi + hi·b_lo` is a product
+/// within about 2⁻¹⁶ of f32's (what the stem uses in bf16 mode).
+pub(crate) fn split_bf16(src: &[f32], hi: &mut [u16], lo: &mut [u16]) {
+    let n = src.len();
+    assert!(hi.len() >= n && lo.len() >= n);
+    // SAFETY: the bf16 kernels only run where AVX-512 BF16 exists; lengths checked above.
+    unsafe { avx::split(src.as_ptr(), n, hi.as_mut_ptr(), lo.as_mut_ptr()) };
 }
 
 /// Stand-ins where there is no x86-64: never called ([`Bf16Kernel::available`] is false).
@@ -235,7 +352,29 @@ mod avx {
     pub unsafe fn epilogue(_: &[f32], _: &[f32], _: bool, _: *mut f32, _: usize) {
         unreachable!("no bf16 kernel off x86-64")
     }
-    pub unsafe fn tile(_: *const u16, _: usize, _: *const u16, _: *const u16, _: *mut f32) {
+    pub unsafe fn epilogue_bf16(_: &[f32], _: &[f32], _: bool, _: *mut u16, _: usize) {
+        unreachable!("no bf16 kernel off x86-64")
+    }
+    pub unsafe fn affine_relu_bf16(
+        _: *const f32,
+        _: *const f32,
+        _: *const f32,
+        _: usize,
+        _: *mut u16,
+    ) {
+        unreachable!("no bf16 kernel off x86-64")
+    }
+    pub unsafe fn split(_: *const f32, _: usize, _: *mut u16, _: *mut u16) {
+        unreachable!("no bf16 kernel off x86-64")
+    }
+    pub unsafe fn tile(
+        _: *const u16,
+        _: usize,
+        _: &[usize],
+        _: *const u16,
+        _: *const u16,
+        _: *mut f32,
+    ) {
         unreachable!("no bf16 kernel off x86-64")
     }
 }
@@ -293,23 +432,121 @@ mod avx {
         }
     }
 
-    /// `C[14×32] = A[14 × kp] · [B0 B1]` with `vdpbf16ps`: A rows of `kp` bf16, B panels in
-    /// the VNNI layout, C rows of 32 f32.
+    /// `dst[j] = bf16(act(c[j] + bias[j]))` for `j < ncols` (≤ 32).
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn epilogue_bf16(c: &[f32], bias: &[f32], relu: bool, dst: *mut u16, ncols: usize) {
+        let zero = _mm512_setzero_ps();
+        let mut v0 = _mm512_add_ps(_mm512_loadu_ps(c.as_ptr()), _mm512_loadu_ps(bias.as_ptr()));
+        let mut v1 = _mm512_add_ps(
+            _mm512_loadu_ps(c.as_ptr().add(PANEL)),
+            _mm512_loadu_ps(bias.as_ptr().add(PANEL)),
+        );
+        if relu {
+            v0 = _mm512_max_ps(v0, zero);
+            v1 = _mm512_max_ps(v1, zero);
+        }
+        // The second operand goes to the low half.
+        let h: __m512i = std::mem::transmute(_mm512_cvtne2ps_pbh(v1, v0));
+        let mask: __mmask32 = if ncols >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << ncols) - 1
+        };
+        _mm512_mask_storeu_epi16(dst as *mut i16, mask, h);
+    }
+
+    /// `hi[i] = bf16(src[i])`, `lo[i] = bf16(src[i] − hi[i])` for `i < n`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    pub unsafe fn split(src: *const f32, n: usize, hi: *mut u16, lo: *mut u16) {
+        let mut i = 0;
+        while i < n {
+            let len = (n - i).min(16);
+            let mask: __mmask16 = if len == 16 {
+                0xffff
+            } else {
+                ((1u32 << len) - 1) as u16
+            };
+            let x = _mm512_maskz_loadu_ps(mask, src.add(i));
+            let h: __m256i = std::mem::transmute(_mm512_cvtneps_pbh(x));
+            // bf16 → f32 is a 16-bit shift left.
+            let hf = _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16));
+            let l: __m256i = std::mem::transmute(_mm512_cvtneps_pbh(_mm512_sub_ps(x, hf)));
+            _mm256_mask_storeu_epi16(hi.add(i) as *mut i16, mask, h);
+            _mm256_mask_storeu_epi16(lo.add(i) as *mut i16, mask, l);
+            i += len;
+        }
+    }
+
+    /// `dst[c] = bf16(max(src[c]·scale[c] + shift[c], 0))` for `c < n`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn affine_relu_bf16(
+        src: *const f32,
+        scale: *const f32,
+        shift: *const f32,
+        n: usize,
+        dst: *mut u16,
+    ) {
+        let zero = _mm512_setzero_ps();
+        let act = |c: usize, mask: __mmask16| {
+            _mm512_max_ps(
+                _mm512_fmadd_ps(
+                    _mm512_maskz_loadu_ps(mask, src.add(c)),
+                    _mm512_maskz_loadu_ps(mask, scale.add(c)),
+                    _mm512_maskz_loadu_ps(mask, shift.add(c)),
+                ),
+                zero,
+            )
+        };
+        let mut c = 0;
+        while c + 32 <= n {
+            let h = _mm512_cvtne2ps_pbh(act(c + 16, 0xffff), act(c, 0xffff));
+            _mm512_storeu_si512(
+                dst.add(c) as *mut _,
+                std::mem::transmute::<__m512bh, __m512i>(h),
+            );
+            c += 32;
+        }
+        while c < n {
+            let len = (n - c).min(16);
+            let mask: __mmask16 = ((1u32 << len) - 1) as u16;
+            let h = _mm512_cvtneps_pbh(act(c, mask));
+            _mm256_mask_storeu_epi16(
+                dst.add(c) as *mut i16,
+                mask,
+                std::mem::transmute::<__m256bh, __m256i>(h),
+            );
+            c += len;
+        }
+    }
+
+    /// `C[14×32] = Σ_s A_s · [B0 B1]_s` with `vdpbf16ps` over the k-steps of `koffs` (as
+    /// [`super::super::gemm_amx::block`]: row i's step s at `a + i·lda + koffs[s]`), B panels
+    /// in the VNNI layout, C rows of 32 f32.
     #[target_feature(enable = "avx512f,avx512bf16")]
-    pub unsafe fn tile(a: *const u16, kp: usize, b0: *const u16, b1: *const u16, c: *mut f32) {
+    pub unsafe fn tile(
+        a: *const u16,
+        lda: usize,
+        koffs: &[usize],
+        b0: *const u16,
+        b1: *const u16,
+        c: *mut f32,
+    ) {
         const MR: usize = super::AVX_MR;
         let mut acc0 = [_mm512_setzero_ps(); MR];
         let mut acc1 = [_mm512_setzero_ps(); MR];
-        for q in 0..kp / 2 {
-            let vb0: __m512bh =
-                std::mem::transmute(_mm512_loadu_si512(b0.add(q * 2 * PANEL) as *const _));
-            let vb1: __m512bh =
-                std::mem::transmute(_mm512_loadu_si512(b1.add(q * 2 * PANEL) as *const _));
-            for i in 0..MR {
-                let pair = (a.add(i * kp + 2 * q) as *const i32).read_unaligned();
-                let va: __m512bh = std::mem::transmute(_mm512_set1_epi32(pair));
-                acc0[i] = _mm512_dpbf16_ps(acc0[i], va, vb0);
-                acc1[i] = _mm512_dpbf16_ps(acc1[i], va, vb1);
+        for (s, &off) in koffs.iter().enumerate() {
+            for q in 0..super::K_STEP / 2 {
+                let bq = s * super::K_STEP / 2 + q;
+                let vb0: __m512bh =
+                    std::mem::transmute(_mm512_loadu_si512(b0.add(bq * 2 * PANEL) as *const _));
+                let vb1: __m512bh =
+                    std::mem::transmute(_mm512_loadu_si512(b1.add(bq * 2 * PANEL) as *const _));
+                for i in 0..MR {
+                    let pair = (a.add(i * lda + off + 2 * q) as *const i32).read_unaligned();
+                    let va: __m512bh = std::mem::transmute(_mm512_set1_epi32(pair));
+                    acc0[i] = _mm512_dpbf16_ps(acc0[i], va, vb0);
+                    acc1[i] = _mm512_dpbf16_ps(acc1[i], va, vb1);
+                }
             }
         }
         for i in 0..MR {

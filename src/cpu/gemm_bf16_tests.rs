@@ -130,3 +130,129 @@ fn detect_prefers_amx_and_rounding_is_nearest_even() {
     assert_eq!(round(1.0 + 3.0 / 256.0), 1.0 + 4.0 / 256.0);
     assert_eq!(round(-2.5), -2.5);
 }
+
+/// The in-place bf16 row source (a 3×3 conv's taps as shifted windows of one zero-bordered
+/// bf16 buffer, as the dense layers read their bottleneck) and the bf16 output rows, against
+/// an f64 reference of the same bf16 inputs; junk columns of the flattened rows dropped.
+fn check_in_place(kernel: Bf16Kernel) {
+    use crate::cpu::gemm_bf16::{gemm16, Out16, Rows16, K_STEP};
+    let mut s = 11u32;
+    let (w, ch, n) = (9usize, 64usize, 40usize);
+    let wp = w + 2;
+    // Padded image plus the rows the last row tile reads past it.
+    let len = (wp * wp + 33) * ch;
+    let mut img = vec![0u16; len];
+    for y in 0..w {
+        for x in 0..w {
+            for c in 0..ch {
+                img[((y + 1) * wp + x + 1) * ch + c] = to_bf16(lcg(&mut s));
+            }
+        }
+    }
+    let k = 9 * ch;
+    let wt: Vec<f32> = (0..k * n).map(|_| lcg(&mut s)).collect();
+    let bias: Vec<f32> = (0..n).map(|_| lcg(&mut s)).collect();
+    let mut pb = PackedB::new(k, n, &bias, |kk, j| wt[kk * n + j]);
+    pb.use_bf16(kernel);
+    let koffs: Vec<usize> = (0..9)
+        .flat_map(|t| {
+            let tap = ((t / 3) * wp + t % 3) * ch;
+            (0..ch / K_STEP).map(move |c| tap + c * K_STEP)
+        })
+        .collect();
+    let m = w * wp;
+    let mut c = vec![u16::MAX; w * w * n];
+    let cp = SendPtr(c.as_mut_ptr());
+    unsafe {
+        gemm16(
+            m,
+            Rows16::InPlace {
+                data: &img,
+                lda: ch,
+                koffs: &koffs,
+            },
+            pb.bf16().unwrap(),
+            true,
+            Out16::Bf16(&|q| {
+                let _ = &cp;
+                let (y, x) = (q / wp, q % wp);
+                if x < w {
+                    cp.0.add((y * w + x) * n)
+                } else {
+                    std::ptr::null_mut()
+                }
+            }),
+        );
+    }
+    for y in 0..w {
+        for x in 0..w {
+            for j in 0..n {
+                let (mut want, mut mag) = (bias[j] as f64, 0.0f64);
+                for t in 0..9 {
+                    let p = (y + t / 3) * wp + x + t % 3;
+                    for ci in 0..ch {
+                        let prod = from_bf16(img[p * ch + ci]) as f64
+                            * round(wt[(t * ch + ci) * n + j]) as f64;
+                        want += prod;
+                        mag += prod.abs();
+                    }
+                }
+                let want = want.max(0.0);
+                let got = from_bf16(c[(y * w + x) * n + j]) as f64;
+                // The output is rounded to bf16: half an ulp (2⁻⁹ relative) plus the sums.
+                assert!(
+                    (got - want).abs() <= want.abs() / 256.0 + 1e-5 * mag + 1e-6,
+                    "{kernel:?} y{y} x{x} j{j}: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn amx_in_place_taps_and_bf16_output_match_reference() {
+    if !Bf16Kernel::Amx.available() {
+        eprintln!("NOT RUN: this CPU has no usable AMX (CPUID amx-tile/amx-bf16 or the OS tile permission)");
+        return;
+    }
+    check_in_place(Bf16Kernel::Amx);
+}
+
+#[test]
+fn avx512_bf16_in_place_taps_and_bf16_output_match_reference() {
+    if !Bf16Kernel::Avx512Bf16.available() {
+        eprintln!("NOT RUN: this CPU has no AVX-512 BF16");
+        return;
+    }
+    check_in_place(Bf16Kernel::Avx512Bf16);
+}
+
+/// The bf16 pre-activation and the high/low split against their scalar definitions.
+#[test]
+fn affine_relu_and_split_round_like_the_scalar_definition() {
+    if !Bf16Kernel::Avx512Bf16.available() {
+        eprintln!("NOT RUN: this CPU has no AVX-512 BF16");
+        return;
+    }
+    use crate::cpu::gemm_bf16::{affine_relu_bf16, split_bf16};
+    let mut s = 5u32;
+    for n in [1usize, 15, 16, 17, 32, 47, 64, 100] {
+        let x: Vec<f32> = (0..n).map(|_| 8.0 * lcg(&mut s)).collect();
+        let sc: Vec<f32> = (0..n).map(|_| lcg(&mut s)).collect();
+        let sh: Vec<f32> = (0..n).map(|_| lcg(&mut s)).collect();
+        let mut d = vec![u16::MAX; n + 7];
+        affine_relu_bf16(&x, &sc, &sh, &mut d);
+        for i in 0..n {
+            assert_eq!(d[i], to_bf16((x[i] * sc[i] + sh[i]).max(0.0)), "n{n} i{i}");
+        }
+        assert!(d[n..].iter().all(|&v| v == 0), "k padding must be zero");
+        let (mut hi, mut lo) = (vec![0u16; n], vec![0u16; n]);
+        split_bf16(&x, &mut hi, &mut lo);
+        for i in 0..n {
+            assert_eq!(hi[i], to_bf16(x[i]));
+            assert_eq!(lo[i], to_bf16(x[i] - from_bf16(hi[i])));
+            let back = from_bf16(hi[i]) as f64 + from_bf16(lo[i]) as f64;
+            assert!((back - x[i] as f64).abs() <= x[i].abs() as f64 / 65536.0);
+        }
+    }
+}

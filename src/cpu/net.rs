@@ -8,6 +8,7 @@
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
 
 use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use super::gemm_bf16::{self, gemm16, Out16, Rows16, K_STEP};
 use super::precision::{Bf16Kernel, Precision};
 use super::profile::{self, Family};
 pub use crate::backend::Outputs;
@@ -34,6 +35,8 @@ struct PackedHead {
 pub struct CpuNet {
     shapes: Shapes,
     stem: PackedB,
+    /// bf16 mode: the stem as three bf16 products (see [`stem_split_bf16`]).
+    stem_split: Option<PackedB>,
     block1: Vec<PackedDense>,
     trans_pre: Affine,
     trans: PackedB,
@@ -93,6 +96,12 @@ pub struct Workspace {
     bott1: Vec<f32>,
     block2: Vec<f32>,
     bott2: Vec<f32>,
+    /// The bottlenecks in bf16 (bf16 mode): conv1 writes them, the 3×3 tiles read them.
+    bott1_16: Vec<u16>,
+    bott2_16: Vec<u16>,
+    /// The zero-padded channels-last input split into bf16 high and low parts (bf16 mode).
+    input_hi: Vec<u16>,
+    input_lo: Vec<u16>,
     r1: Vec<f32>,
     feats: Vec<f32>,
     h1: Vec<f32>,
@@ -104,10 +113,18 @@ pub struct Workspace {
     input: usize,
 }
 
-fn grow(v: &mut Vec<f32>, n: usize) {
+fn grow<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
     if v.len() < n {
-        *v = vec![0.0; n];
+        *v = vec![T::default(); n];
     }
+}
+
+/// Length of a zero-bordered bf16 bottleneck of side `w`: the padded image (`w + 2` square)
+/// and the 33 pixels the 3×3 conv's last row tile (up to 31 rows past its `w·(w+2)` rows,
+/// shifted by up to two padded rows and two pixels) reads past it.
+fn bott16_len(w: usize) -> usize {
+    let wp = w + 2;
+    (wp * wp + 33) * BOTTLENECK
 }
 
 impl Workspace {
@@ -213,6 +230,7 @@ impl CpuNet {
         CpuNet {
             shapes: s,
             stem,
+            stem_split: None,
             block1: f.block1.iter().map(pack_dense).collect(),
             trans_pre: f.trans_pre.clone(),
             trans,
@@ -241,11 +259,17 @@ impl CpuNet {
         fn dense(d: &mut PackedDense) -> [&mut PackedB; 2] {
             [&mut d.conv1, &mut d.conv2]
         }
-        // The stem stays f32: its input is the image itself, and rounding it to bf16 is an
-        // error of up to half a grey level at every pixel that all 40 later layers carry.
-        // Against f32 on the test subset (× max|ref|): the 2026-12-15 first retrain 7.7e-2 →
-        // 2.4e-2 with labels 70/72 → 72/72; the final retrain 3.6e-2 → 3.3e-2, 72/72. It
-        // costs 4 % of the bf16 time (`bench network --profile`: stem 7 of 190 ms, batch 16).
+        // The stem keeps f32 accuracy: its input is the image itself, and rounding it to
+        // bf16 is an error of up to half a grey level at every pixel that all 40 later
+        // layers carry (against f32 on the test subset, × max|ref|: the first retrain 7.7e-2
+        // with the stem in bf16 vs 2.4e-2 in f32, labels 70/72 vs 72/72). Split into bf16
+        // high and low parts it still runs on the bf16 kernel, at 3× the multiplies.
+        let mut split = stem_split_bf16(&self.stem);
+        split.use_bf16(kernel);
+        if let Some(b) = split.bf16_mut() {
+            b.count_k_as(self.stem.k);
+        }
+        self.stem_split = Some(split);
         let mut all: Vec<&mut PackedB> = vec![
             &mut self.trans,
             &mut self.reduce1,
@@ -276,6 +300,7 @@ impl CpuNet {
         let dense = |d: &PackedDense| d.conv1.bytes() + d.conv2.bytes() + affine(&d.pre);
         let head = |h: &PackedHead| h.layers.iter().map(PackedB::bytes).sum::<usize>();
         self.stem.bytes()
+            + self.stem_split.as_ref().map_or(0, PackedB::bytes)
             + self.block1.iter().map(dense).sum::<usize>()
             + affine(&self.trans_pre)
             + self.trans.bytes()
@@ -333,39 +358,22 @@ impl CpuNet {
                 }
             }
         }
-        let inp = &ws.input_nhwc;
-        let c0 = s.conv0;
-        let fill_stem = |row0: usize, rows: usize, dst: &mut [f32]| {
-            for r in 0..rows {
-                let (oy, ox) = ((row0 + r) / c0, (row0 + r) % c0);
-                for kh in 0..7 {
-                    let src = ((oy * 2 + kh) * sp + ox * 2) * 3;
-                    dst[r * STEM_LDA + kh * 21..r * STEM_LDA + kh * 21 + 21]
-                        .copy_from_slice(&inp[src..src + 21]);
-                }
-            }
-        };
-        let conv0 = SendPtr(ws.conv0.as_mut_ptr());
-        unsafe {
-            gemm(
-                c0 * c0,
-                &[Seg { off: 0, len: 147 }],
-                ASource::Fill {
-                    lda: STEM_LDA,
-                    fill: &fill_stem,
-                },
-                &self.stem,
-                true,
-                &|r| {
-                    let _ = &conv0;
-                    conv0.0.add(r * STEM_CH)
-                },
-            );
+        if let Some(split) = self.stem_split.as_ref().and_then(PackedB::bf16) {
+            self.stem_bf16(ws, split);
+        } else {
+            self.stem_f32(ws);
         }
-        max_pool_3x3_s2(&ws.conv0, c0, &mut ws.block1, s.stem, BLOCK1_CH);
+        max_pool_3x3_s2(&ws.conv0, s.conv0, &mut ws.block1, s.stem, BLOCK1_CH);
 
         for d in &self.block1 {
-            dense_layer(d, s.stem, BLOCK1_CH, &mut ws.block1, &mut ws.bott1);
+            dense_layer(
+                d,
+                s.stem,
+                BLOCK1_CH,
+                &mut ws.block1,
+                &mut ws.bott1,
+                &mut ws.bott1_16,
+            );
         }
         let stem_tap = taps
             .as_ref()
@@ -409,7 +417,14 @@ impl CpuNet {
             );
         }
         for d in &self.block2 {
-            dense_layer(d, s.x8, BLOCK2_CH, &mut ws.block2, &mut ws.bott2);
+            dense_layer(
+                d,
+                s.x8,
+                BLOCK2_CH,
+                &mut ws.block2,
+                &mut ws.bott2,
+                &mut ws.bott2_16,
+            );
         }
         profile::enter(Family::Transition);
         xf_channel_stats(
@@ -481,6 +496,83 @@ impl CpuNet {
         }
     }
 
+    /// The stem's 7×7 stride-2 conv in f32 into `ws.conv0`: im2col rows of 7 runs of 21.
+    fn stem_f32(&self, ws: &mut Workspace) {
+        let s = self.shapes;
+        let sp = s.input + 6;
+        let inp = &ws.input_nhwc;
+        let c0 = s.conv0;
+        let fill_stem = |row0: usize, rows: usize, dst: &mut [f32]| {
+            for r in 0..rows {
+                let (oy, ox) = ((row0 + r) / c0, (row0 + r) % c0);
+                for kh in 0..7 {
+                    let src = ((oy * 2 + kh) * sp + ox * 2) * 3;
+                    dst[r * STEM_LDA + kh * 21..r * STEM_LDA + kh * 21 + 21]
+                        .copy_from_slice(&inp[src..src + 21]);
+                }
+            }
+        };
+        let conv0 = SendPtr(ws.conv0.as_mut_ptr());
+        unsafe {
+            gemm(
+                c0 * c0,
+                &[Seg { off: 0, len: 147 }],
+                ASource::Fill {
+                    lda: STEM_LDA,
+                    fill: &fill_stem,
+                },
+                &self.stem,
+                true,
+                &|r| {
+                    let _ = &conv0;
+                    conv0.0.add(r * STEM_CH)
+                },
+            );
+        }
+    }
+
+    /// The stem in bf16 with f32 accuracy: the padded input split once into bf16 high and
+    /// low parts, each im2col row `[hi | lo | hi]` against `[W_hi; W_hi; W_lo]`.
+    fn stem_bf16(&self, ws: &mut Workspace, split: &gemm_bf16::PackedBf16) {
+        let s = self.shapes;
+        let sp = s.input + 6;
+        let n = sp * sp * 3;
+        grow(&mut ws.input_hi, n);
+        grow(&mut ws.input_lo, n);
+        gemm_bf16::split_bf16(&ws.input_nhwc[..n], &mut ws.input_hi, &mut ws.input_lo);
+        let (hi, lo) = (&ws.input_hi, &ws.input_lo);
+        let c0 = s.conv0;
+        let kp = split.kp();
+        const K: usize = 49 * 3;
+        let fill = |row0: usize, rows: usize, dst: &mut [u16]| {
+            for r in 0..rows {
+                let (oy, ox) = ((row0 + r) / c0, (row0 + r) % c0);
+                let d = &mut dst[r * kp..(r + 1) * kp];
+                for kh in 0..7 {
+                    let src = ((oy * 2 + kh) * sp + ox * 2) * 3;
+                    let o = kh * 21;
+                    d[o..o + 21].copy_from_slice(&hi[src..src + 21]);
+                    d[K + o..K + o + 21].copy_from_slice(&lo[src..src + 21]);
+                    d[2 * K + o..2 * K + o + 21].copy_from_slice(&hi[src..src + 21]);
+                }
+                d[3 * K..].fill(0);
+            }
+        };
+        let conv0 = SendPtr(ws.conv0.as_mut_ptr());
+        unsafe {
+            gemm16(
+                c0 * c0,
+                Rows16::Fill(&fill),
+                split,
+                true,
+                Out16::F32(&|r| {
+                    let _ = &conv0;
+                    conv0.0.add(r * STEM_CH)
+                }),
+            );
+        }
+    }
+
     fn fully_connected(&self, ws: &mut Workspace, batch: usize) -> Outputs {
         let s = self.shapes;
         profile::enter(Family::Fc1);
@@ -533,6 +625,24 @@ impl CpuNet {
     }
 }
 
+/// The stem's weights for the bf16 kernels at f32 accuracy: k runs over three copies of
+/// the 147 taps, `[W_hi; W_hi; W_lo]` (`W_hi` = bf16(W), `W_lo` = W − W_hi), to meet A rows
+/// `[x_hi | x_lo | x_hi]`. The dropped `x_lo·W_lo` and the rounding of the low parts are
+/// about 2⁻¹⁶ of each product.
+fn stem_split_bf16(stem: &PackedB) -> PackedB {
+    const K: usize = 49 * 3;
+    let bias: Vec<f32> = (0..stem.n).map(|j| stem.bias_at(j)).collect();
+    PackedB::new(3 * K, stem.n, &bias, |k, o| {
+        let w = stem.at(k % K, o);
+        let hi = gemm_bf16::from_bf16(gemm_bf16::to_bf16(w));
+        if k < 2 * K {
+            hi
+        } else {
+            w - hi
+        }
+    })
+}
+
 /// `out[r] = act(a[r]·W + b)` for `rows` rows of width `k` (buffers carry `ROW_SLACK` rows).
 fn linear(a: &[f32], k: usize, w: &PackedB, relu: bool, out: &mut [f32], rows: usize) {
     assert_eq!(w.k, k);
@@ -556,7 +666,17 @@ fn linear(a: &[f32], k: usize, w: &PackedB, relu: bool, out: &mut [f32], rows: u
 /// One dense layer on a block buffer of side `w` and row stride `ldb`:
 /// conv1 (pre-activated input, norm2 folded, ReLU) into the zero-bordered bottleneck,
 /// then conv2 (3×3) into the layer's 32-channel slice of the block buffer.
-fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &mut [f32]) {
+fn dense_layer(
+    d: &PackedDense,
+    w: usize,
+    ldb: usize,
+    block: &mut [f32],
+    bott: &mut [f32],
+    bott16: &mut Vec<u16>,
+) {
+    if let (Some(c1), Some(c2)) = (d.conv1.bf16(), d.conv2.bf16()) {
+        return dense_layer_bf16(d, c1, c2, w, ldb, block, bott16);
+    }
     let cin = d.cin;
     let lda = if cin <= 256 { 256 } else { 512 };
     let blk = &*block;
@@ -607,6 +727,80 @@ fn dense_layer(d: &PackedDense, w: usize, ldb: usize, block: &mut [f32], bott: &
                     std::ptr::null_mut()
                 }
             },
+        );
+    }
+}
+
+/// [`dense_layer`] in bf16: conv1's A rows are the pre-activation rounded to bf16 as they
+/// are made, its epilogue writes the bottleneck in bf16, and the 3×3 conv's tiles read that
+/// zero-bordered buffer in place, each tap a shifted window (no im2col).
+#[allow(clippy::too_many_arguments)]
+fn dense_layer_bf16(
+    d: &PackedDense,
+    conv1: &gemm_bf16::PackedBf16,
+    conv2: &gemm_bf16::PackedBf16,
+    w: usize,
+    ldb: usize,
+    block: &mut [f32],
+    bott: &mut Vec<u16>,
+) {
+    let cin = d.cin;
+    let kp = conv1.kp();
+    let wp = w + 2;
+    grow(bott, bott16_len(w));
+    let blk = &*block;
+    let fill = |row0: usize, rows: usize, dst: &mut [u16]| {
+        for r in 0..rows {
+            gemm_bf16::affine_relu_bf16(
+                &blk[(row0 + r) * ldb..][..cin],
+                &d.pre.scale,
+                &d.pre.shift,
+                &mut dst[r * kp..(r + 1) * kp],
+            );
+        }
+    };
+    profile::enter(Family::Dense1x1);
+    let bp = SendPtr(bott.as_mut_ptr());
+    unsafe {
+        gemm16(
+            w * w,
+            Rows16::Fill(&fill),
+            conv1,
+            true,
+            Out16::Bf16(&|r| {
+                let _ = &bp;
+                bp.0.add(((r / w + 1) * wp + r % w + 1) * BOTTLENECK)
+            }),
+        );
+    }
+    profile::enter(Family::Dense3x3);
+    // k runs tap-major, then over the bottleneck's channels (as `pack_conv3x3` packs it).
+    let koffs: Vec<usize> = (0..9)
+        .flat_map(|t| {
+            let tap = ((t / 3) * wp + t % 3) * BOTTLENECK;
+            (0..BOTTLENECK / K_STEP).map(move |c| tap + c * K_STEP)
+        })
+        .collect();
+    let out = SendPtr(block.as_mut_ptr());
+    unsafe {
+        gemm16(
+            w * wp,
+            Rows16::InPlace {
+                data: bott,
+                lda: BOTTLENECK,
+                koffs: &koffs,
+            },
+            conv2,
+            false,
+            Out16::F32(&|q| {
+                let _ = &out;
+                let (y, x) = (q / wp, q % wp);
+                if x < w {
+                    out.0.add((y * w + x) * ldb + cin)
+                } else {
+                    std::ptr::null_mut()
+                }
+            }),
         );
     }
 }

@@ -107,15 +107,15 @@ pub(crate) fn close() {
     }
 }
 
-/// Adds a GEMM of `m` rows (those `out` keeps), `n` columns and depth `k`.
-pub(crate) fn count_gemm(m: usize, n: usize, k: usize, out: &dyn Fn(usize) -> *mut f32) {
+/// Adds a GEMM of `m` rows (those `kept` says are kept), `n` columns and depth `k`.
+pub(crate) fn count_gemm(m: usize, n: usize, k: usize, kept: &dyn Fn(usize) -> bool) {
     if !on() {
         return;
     }
     let Some((f, _)) = CURRENT.with(|c| c.get()) else {
         return;
     };
-    let kept = (0..m).filter(|&r| !out(r).is_null()).count();
+    let kept = (0..m).filter(|&r| kept(r)).count();
     ACC.with(|a| {
         if let Some(p) = a.borrow_mut().as_mut() {
             p.flops[f as usize] += 2.0 * (kept * n * k) as f64;
