@@ -203,6 +203,8 @@ pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool,
         b.kernel.name()
     );
     super::profile::count_gemm(m, b.n, b.useful_k, &|r| out.kept(r));
+    // Chunks of 64 rows (two AMX row tiles): 128 and 256 measured the same on one thread
+    // (bf16 GEMM shapes of the network, 2026-12-15), and more chunks balance two threads.
     let (row_tile, chunk_rows) = match b.kernel {
         Bf16Kernel::Amx => (32, 64),
         Bf16Kernel::Avx512Bf16 => (AVX_MR, 4 * AVX_MR),
@@ -245,13 +247,10 @@ pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool,
                     let (b0, b1) = (b.panel(2 * pp), b.panel(2 * pp + 1));
                     let ncols = (2 * PANEL).min(b.n - pp * 2 * PANEL);
                     let bias = &b.bias[pp * 2 * PANEL..];
+                    let cp = cbuf.as_mut_ptr();
                     match b.kernel {
-                        Bf16Kernel::Amx => {
-                            super::gemm_amx::block(at, lda, koffs, b0, b1, cbuf.as_mut_ptr())
-                        }
-                        Bf16Kernel::Avx512Bf16 => {
-                            avx::tile(at, lda, koffs, b0, b1, cbuf.as_mut_ptr())
-                        }
+                        Bf16Kernel::Amx => super::gemm_amx::block(at, lda, koffs, b0, b1, cp),
+                        Bf16Kernel::Avx512Bf16 => avx::tile(at, lda, koffs, b0, b1, cp),
                     }
                     for i in 0..row_tile.min(rows.saturating_sub(t)) {
                         let r = row0 + t + i;
