@@ -836,14 +836,38 @@ fn max_pool_3x3_s2(src: &[f32], w: usize, dst: &mut [f32], wo: usize, ldd: usize
 fn xf_channel_stats(block2: &[f32], out: &mut [f32]) {
     let pixels = block2.len() / BLOCK2_CH;
     let inv = 1.0 / pixels as f32;
-    let chans = (0..TRANS1_CH).chain(BLOCK2_CH - GROWTH..BLOCK2_CH);
-    for (c, ch) in chans.enumerate() {
-        let px = || block2.chunks_exact(BLOCK2_CH).map(|p| p[ch]);
-        let mean = px().sum::<f32>() * inv;
-        let var = px().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv;
-        out[c] = mean;
-        out[FUSE_CH + c] = var.sqrt();
+    // x_f's channels of one pixel, contiguous: each channel's sums still run over the pixels
+    // in order (the same sums as a loop per channel), but the pixel rows are read once and
+    // in order, and the channel loop vectorises.
+    let mut mean = [0.0f32; FUSE_CH];
+    for p in block2.chunks_exact(BLOCK2_CH) {
+        for (c0, src) in xf_halves(p) {
+            mean[c0..c0 + src.len()]
+                .iter_mut()
+                .zip(src)
+                .for_each(|(m, v)| *m += v);
+        }
     }
+    mean.iter_mut().for_each(|m| *m *= inv);
+    let mut var = [0.0f32; FUSE_CH];
+    for p in block2.chunks_exact(BLOCK2_CH) {
+        for (c0, src) in xf_halves(p) {
+            var[c0..c0 + src.len()]
+                .iter_mut()
+                .zip(&mean[c0..])
+                .zip(src)
+                .for_each(|((s, m), v)| *s += (v - m) * (v - m));
+        }
+    }
+    for c in 0..FUSE_CH {
+        out[c] = mean[c];
+        out[FUSE_CH + c] = (var[c] * inv).sqrt();
+    }
+}
+
+/// x_f's two channel ranges of one block-2 pixel, with their first x_f channel.
+fn xf_halves(p: &[f32]) -> [(usize, &[f32]); 2] {
+    [(0, &p[..TRANS1_CH]), (TRANS1_CH, &p[BLOCK2_CH - GROWTH..])]
 }
 
 /// Copies channel segments of a channels-last buffer (side `w`, stride `ld`) out as CHW.
