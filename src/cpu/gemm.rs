@@ -196,6 +196,12 @@ pub(crate) unsafe fn gemm(
         let (c, g) = (w / groups, w % groups);
         let row0 = c * chunk_rows;
         let rows = chunk_rows.min(m - row0);
+        // Each row's destination once per chunk, not once per column panel (`out` divides
+        // by the image width).
+        let mut dst = [std::ptr::null_mut::<f32>(); MR * TILES_PER_CHUNK];
+        for (i, d) in dst.iter_mut().enumerate().take(rows) {
+            *d = out(row0 + i);
+        }
         let run = |a_ptr: *const f32| {
             for p in g * per_group..((g + 1) * per_group).min(panels) {
                 let bp = b.panel(p);
@@ -205,7 +211,7 @@ pub(crate) unsafe fn gemm(
                     let mt = MR.min(rows - t);
                     let mut c_rows = [std::ptr::null_mut(); MR];
                     for (i, c) in c_rows.iter_mut().enumerate().take(mt) {
-                        let ptr = out(row0 + t + i);
+                        let ptr = dst[t + i];
                         *c = if ptr.is_null() { ptr } else { ptr.add(p * NR) };
                     }
                     tile(

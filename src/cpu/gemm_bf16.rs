@@ -243,6 +243,16 @@ pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool,
             }
             for t in (0..rows_pad).step_by(row_tile) {
                 let at = ap.add(t * lda);
+                // Each row's destination once per row tile, not once per column panel pair
+                // (`out` divides by the image width; that cost as much as the multiplies).
+                let live = row_tile.min(rows.saturating_sub(t));
+                let mut dst = [std::ptr::null_mut::<u8>(); 32];
+                for (i, d) in dst.iter_mut().enumerate().take(live) {
+                    *d = match &out {
+                        Out16::F32(f) => f(row0 + t + i) as *mut u8,
+                        Out16::Bf16(f) => f(row0 + t + i) as *mut u8,
+                    };
+                }
                 for pp in g * per_group..((g + 1) * per_group).min(pairs) {
                     let (b0, b1) = (b.panel(2 * pp), b.panel(2 * pp + 1));
                     let ncols = (2 * PANEL).min(b.n - pp * 2 * PANEL);
@@ -252,22 +262,18 @@ pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool,
                         Bf16Kernel::Amx => super::gemm_amx::block(at, lda, koffs, b0, b1, cp),
                         Bf16Kernel::Avx512Bf16 => avx::tile(at, lda, koffs, b0, b1, cp),
                     }
-                    for i in 0..row_tile.min(rows.saturating_sub(t)) {
-                        let r = row0 + t + i;
+                    let col0 = pp * 2 * PANEL;
+                    for (i, &d) in dst.iter().enumerate().take(live) {
+                        if d.is_null() {
+                            continue;
+                        }
                         let ci = &cbuf[i * 2 * PANEL..];
-                        let col0 = pp * 2 * PANEL;
                         match &out {
-                            Out16::F32(f) => {
-                                let dst = f(r);
-                                if !dst.is_null() {
-                                    avx::epilogue(ci, bias, relu, dst.add(col0), ncols);
-                                }
+                            Out16::F32(_) => {
+                                avx::epilogue(ci, bias, relu, (d as *mut f32).add(col0), ncols)
                             }
-                            Out16::Bf16(f) => {
-                                let dst = f(r);
-                                if !dst.is_null() {
-                                    avx::epilogue_bf16(ci, bias, relu, dst.add(col0), ncols);
-                                }
+                            Out16::Bf16(_) => {
+                                avx::epilogue_bf16(ci, bias, relu, (d as *mut u16).add(col0), ncols)
                             }
                         }
                     }
