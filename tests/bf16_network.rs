@@ -15,16 +15,18 @@ use safetensors::SafeTensors;
 use std::path::Path;
 
 /// Spectrum tolerance × max|ref|. The target is 1e-2 (OpenVINO bf16 reaches 6.6e-3);
-/// this path measures 1.17e-2 (64²), 1.18e-2 (224²) against PyTorch and 1.3e-2 against its
-/// own f32 path on the trained subset: rounding every layer's inputs to bf16 accumulates
-/// over the 40 convolutions, spread over all layer families (keeping any one family in f32
-/// leaves it above 1e-2). The test holds what is reached, so a regression fails.
+/// this path measures 1.17e-2 (64²), 1.29e-2 (224²) against PyTorch (1.27e-2 before the stem
+/// ran as split bf16 products: the bf16 roundings after it move with its last bits).
+/// Rounding every layer's inputs to bf16 accumulates over the 40 convolutions, spread over
+/// all layer families (keeping any one family in f32 leaves it above 1e-2). The test holds
+/// what is reached, so a regression fails.
 const SPECTRUM_TOL: f32 = 1.5e-2;
 /// Spectrum tolerance × max|ref| of bf16 against f32 on the bundled default over the test
-/// subset. Measured 3.28e-2 on the final retrain (3.6e-2 with the stem in bf16 too; the
-/// first retrain: 2.4e-2 and 7.7e-2): the trained default is more sensitive to its
-/// features' rounding than the seeded goldens' random heads. Above the goldens' bound and
-/// the 1e-2, held where it is reached so that a regression fails.
+/// subset. Measured 3.51e-2 on the final retrain with the stem as split bf16 products (its
+/// output within 4.7e-6 of f32), 3.28e-2 with the stem in f32, 3.6e-2 with it rounded to
+/// bf16 once (the first retrain: 2.4e-2 and 7.7e-2 for the last two): the trained default is
+/// more sensitive to its features' rounding than the seeded goldens' random heads. Above the
+/// goldens' bound and the 1e-2, held where it is reached so that a regression fails.
 const SUBSET_SPECTRUM_TOL: f32 = 4e-2;
 /// Head outputs (softmax probabilities, the friction scalar) × max|ref|.
 const HEAD_TOL: f32 = 5e-2;

@@ -6,11 +6,20 @@
 //! pairs `(B[2q][j], B[2q+1][j])`, k zero-padded to `kp`, a multiple of 32 (one AMX step),
 //! and an even number of panels (kernels work on 32 columns).
 //!
-//! A is produced per chunk of rows: the f32 rows (in place, or made by the layer's `fill`)
-//! are gathered segment by segment and rounded to bf16 into a thread-local buffer of
-//! `rows × kp`, zero-padded in k and to whole row tiles. That gather is also the im2col of
-//! the 3×3 convolutions, which the f32 kernel reads in place. The epilogue (bias, ReLU) is
-//! f32, written through the caller's `out(r)` exactly as the f32 path does.
+//! A comes in bf16 one of two ways ([`Rows16`]): made per chunk of rows into a thread-local
+//! buffer of `rows × kp` by the layer (the dense 1×1 convs' BN+ReLU rounded as it is
+//! computed, the stem's split im2col; [`gemm`] gathers and rounds f32 rows this way for the
+//! other layers), or read in place by the tiles from a bf16 activation buffer at one offset
+//! per k-step of 32: the dense 3×3 convs' taps are shifted windows of the zero-bordered bf16
+//! bottleneck, so they need no im2col. The epilogue (bias, ReLU) is f32 and writes each row
+//! through the caller's `out(r)` in f32 or rounded to bf16 ([`Out16`]).
+//!
+//! What bounds the AMX kernel here: on the development VM one `tileloadd` (1 KiB) costs
+//! about 1.6 `tdpbf16ps` (16×16×32), so the 2×2 block (two A and two B tiles feeding four
+//! accumulators, the most reuse eight tile registers allow) is bound by its four loads per
+//! four multiplies, at about half the multiply peak; a 64×16 block (four A tiles per B
+//! tile) measured slower. The rest is the memory traffic of the f32 activations the
+//! BN+ReLU reads.
 
 use super::gemm::{ASource, PackedB, Seg, ROW_SLACK};
 use super::precision::Bf16Kernel;

@@ -6,6 +6,10 @@
 //! of one block buffer, so concatenation costs nothing. The 3×3 convolutions read a
 //! zero-bordered bottleneck buffer through flattened padded rows (an implicit GEMM; the two
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
+//!
+//! In bf16 the dense layers keep that bottleneck in bf16 (conv1's epilogue rounds it, the
+//! 3×3 tiles read it in place), and the stem runs on the bf16 kernel as three bf16 products
+//! of split operands, at f32 accuracy; the other layers round their f32 inputs per chunk.
 
 use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
 use super::gemm_bf16::{self, gemm16, Out16, Rows16, K_STEP};

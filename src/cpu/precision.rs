@@ -1,9 +1,11 @@
 //! Which number format the CPU network computes in, and which bf16 kernel runs it.
 //!
 //! f32 is the default and the reference. bf16 keeps the weights in bf16 (packed once at
-//! load), rounds the activations to bf16 (round-to-nearest-even) while packing each chunk of
-//! GEMM rows, accumulates in f32 and runs the bias, BatchNorm and ReLU epilogues in f32.
-//! The stem convolution stays f32 (its input is the image: see `CpuNet::use_bf16`).
+//! load), rounds each layer's input activations to bf16 (round-to-nearest-even) once —
+//! while making its GEMM rows, or, for the dense layers' bottleneck, in the epilogue of the
+//! conv that writes it — accumulates in f32 and runs the bias, BatchNorm and ReLU epilogues
+//! in f32. The stem keeps f32 accuracy (its input is the image): input and weights split into
+//! bf16 high and low parts, three bf16 products (see `CpuNet::use_bf16`).
 //! Rounding the inputs of every layer to 8 mantissa bits costs about 1e-3 relative error per
 //! layer; over the whole network the spectrum stays within 1e-2 × its largest value.
 
