@@ -353,7 +353,8 @@ impl CpuNet {
         profile::enter(Family::Stem);
         let sp = s.input + 6;
         let hw = s.input * s.input;
-        ws.input_nhwc[..sp * sp * 3].fill(0.0);
+        // The 3-pixel border is zero from the allocation (a new input size makes a new
+        // workspace) and never written; the interior is all overwritten here.
         for y in 0..s.input {
             for xx in 0..s.input {
                 let d = ((y + 3) * sp + xx + 3) * 3;
