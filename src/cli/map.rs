@@ -645,15 +645,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             )))
         }
     };
-    let camera = Camera::pinhole(
-        0.7 * a.width as f64,
-        0.7 * a.width as f64,
-        a.width as f64 / 2.0,
-        a.height as f64 / 2.0,
-        (a.width, a.height),
-        1.2,
-        25f64.to_radians(),
-    )?;
+    let camera = bench_camera(a.width, a.height)?;
     let opts = FrameOptions {
         segments: Segments::Builtin(SegmenterOptions {
             method,
@@ -744,4 +736,18 @@ fn thread_cpu_ns() -> Option<u64> {
         .next()?
         .parse()
         .ok()
+}
+
+/// The camera of the synthetic benchmark frames (`bench map`, `bench navigate`): a pinhole
+/// with f = 0.7 · width, 1.2 m up, pitched 25° down.
+pub(crate) fn bench_camera(width: usize, height: usize) -> Result<Camera> {
+    Camera::pinhole(
+        0.7 * width as f64,
+        0.7 * width as f64,
+        width as f64 / 2.0,
+        height as f64 / 2.0,
+        (width, height),
+        1.2,
+        25f64.to_radians(),
+    )
 }

@@ -297,7 +297,6 @@ pub struct BenchArgs {
 /// readback per MPPI iteration); median milliseconds per frame and bytes read back.
 pub fn bench(a: BenchArgs) -> Result<()> {
     use crate::gpu_loop::{GpuRobotLoop, HostLoop};
-    use crate::perception::camera::Camera;
     use crate::perception::ground::GroundRect;
     use crate::perception::pipeline::{synthetic_frame, FrameOptions, Segments};
     use crate::perception::{CostRules, MapOptions};
@@ -315,15 +314,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         .sqrt()
         .floor()
         .max(patch_px as f64) as usize;
-    let camera = Camera::pinhole(
-        0.7 * a.width as f64,
-        0.7 * a.width as f64,
-        a.width as f64 / 2.0,
-        a.height as f64 / 2.0,
-        (a.width, a.height),
-        1.2,
-        25f64.to_radians(),
-    )?;
+    let camera = super::map::bench_camera(a.width, a.height)?;
     let opts = LoopOptions {
         frame: FrameOptions {
             segments: Segments::Grid(cell),

@@ -112,6 +112,21 @@ fn workgroup_stats(st: &mut PassStats, plan: &Plan) {
     st.median_workgroups = g.get(g.len() / 2).copied().unwrap_or(0);
 }
 
+/// NCHW patches of `hw` pixels → channels-last with the 3 channels padded to 4 (the stem's
+/// vec4 loads), into `out` (reused across passes).
+fn to_nhwc4(x: &[f32], hw: usize, out: &mut Vec<f32>) {
+    let n = x.len() / (3 * hw);
+    out.clear();
+    out.resize(n * hw * 4, 0.0);
+    for (src, dst) in x.chunks_exact(3 * hw).zip(out.chunks_exact_mut(hw * 4)) {
+        for p in 0..hw {
+            dst[p * 4] = src[p];
+            dst[p * 4 + 1] = src[hw + p];
+            dst[p * 4 + 2] = src[2 * hw + p];
+        }
+    }
+}
+
 fn groups_of(g: [u32; 3]) -> u64 {
     g.iter().map(|&x| x as u64).product()
 }
@@ -554,17 +569,7 @@ impl GpuNet {
         // NCHW → channels-last with the 3 channels padded to 4 (vec4 loads in the stem).
         let hw = s.input * s.input;
         let mut nhwc = std::mem::take(&mut self.host_in);
-        nhwc.clear();
-        nhwc.resize(n * hw * 4, 0.0);
-        for b in 0..n {
-            let src = &x[b * 3 * hw..(b + 1) * 3 * hw];
-            let dst = &mut nhwc[b * hw * 4..(b + 1) * hw * 4];
-            for p in 0..hw {
-                dst[p * 4] = src[p];
-                dst[p * 4 + 1] = src[hw + p];
-                dst[p * 4 + 2] = src[2 * hw + p];
-            }
-        }
+        to_nhwc4(&x[..n * 3 * hw], hw, &mut nhwc);
         let (out_floats, ts_at) = scoped(&ctx, || {
             self.ensure_plan(m);
             let plan = &self.plans[&m];
@@ -1052,17 +1057,7 @@ impl GpuNet {
             ));
         }
         let mut nhwc = std::mem::take(&mut self.host_in);
-        nhwc.clear();
-        nhwc.resize(batch * hw * 4, 0.0);
-        for b in 0..batch {
-            let src = &input[b * 3 * hw..(b + 1) * 3 * hw];
-            let dst = &mut nhwc[b * hw * 4..(b + 1) * hw * 4];
-            for p in 0..hw {
-                dst[p * 4] = src[p];
-                dst[p * 4 + 1] = src[hw + p];
-                dst[p * 4 + 2] = src[2 * hw + p];
-            }
-        }
+        to_nhwc4(input, hw, &mut nhwc);
         let ctx = self.ctx.clone();
         let kt = self.terrain.as_ref().map_or(0, |h| h[2].n);
         let out = scoped(&ctx, || {
