@@ -14,20 +14,22 @@ use rsnet::model::{HeadSpec, Params};
 use safetensors::SafeTensors;
 use std::path::Path;
 
-/// Spectrum tolerance × max|ref|. The target is 1e-2 (OpenVINO bf16 reaches 6.6e-3);
-/// this path measures 1.17e-2 (64²), 1.29e-2 (224²) against PyTorch (1.27e-2 before the stem
-/// ran as split bf16 products: the bf16 roundings after it move with its last bits).
-/// Rounding every layer's inputs to bf16 accumulates over the 40 convolutions, spread over
-/// all layer families (keeping any one family in f32 leaves it above 1e-2). The test holds
-/// what is reached, so a regression fails.
-const SPECTRUM_TOL: f32 = 1.5e-2;
+/// Spectrum tolerance × max|ref|: the target. Measured on AVX-512 BF16 (2026-12-21)
+/// 8.0e-3 (64²) and 7.8e-3 (224²) against PyTorch, with the layers on the direct path to
+/// the spectrum (transition, last dense layer, reduce convs, fc1, fc2) at f32 accuracy and
+/// the stem in plain bf16 (`CpuNet::use_bf16`); all layers in bf16 (the stem split) it was
+/// 1.51e-2 and 1.26e-2 (1.17e-2 and 1.29e-2 on AMX, whose sums run in another order). The
+/// figure moves by ±20 % with any change of the roundings before it: over 16 inputs
+/// perturbed by ±2 % around each golden's, the mean is 7.5e-3 (64²) and 8.3e-3 (224²), the
+/// largest 9.3e-3 and 1.0e-2.
+const SPECTRUM_TOL: f32 = 1e-2;
 /// Spectrum tolerance × max|ref| of bf16 against f32 on the bundled default over the test
-/// subset. Measured 3.51e-2 on the final retrain with the stem as split bf16 products (its
-/// output within 4.7e-6 of f32), 3.28e-2 with the stem in f32, 3.6e-2 with it rounded to
-/// bf16 once (the first retrain: 2.4e-2 and 7.7e-2 for the last two): the trained default is
-/// more sensitive to its features' rounding than the seeded goldens' random heads. Above the
-/// goldens' bound and the 1e-2, held where it is reached so that a regression fails.
-const SUBSET_SPECTRUM_TOL: f32 = 4e-2;
+/// subset. Measured 2.59e-2 (2026-12-21, AVX-512 BF16, the direct path at f32 accuracy and
+/// the stem plain; 3.48e-2 with every layer in bf16 and the stem split, 2.27e-2 with the
+/// direct path at f32 accuracy and the stem split): the trained default is more sensitive to
+/// its features' rounding than the seeded goldens' random heads (its block 1 in f32 alone
+/// brings it to 7.6e-3). Held near what is reached so that a regression fails.
+const SUBSET_SPECTRUM_TOL: f32 = 3.2e-2;
 /// Head outputs (softmax probabilities, the friction scalar) × max|ref|.
 const HEAD_TOL: f32 = 5e-2;
 
@@ -139,13 +141,13 @@ fn bf16_terrain_labels_match_f32_on_the_test_subset() {
     );
 }
 
-/// The stem runs on the bf16 kernel as three bf16 products (input and weights split into
-/// high and low parts), which must keep f32's accuracy: its output (after the max pool)
-/// within 1e-4 × max|ref| of the f32 path's on the 224² golden input (the split's own error
-/// is about 2⁻¹⁶ of each product; measured 4.7e-6).
+/// The stem runs on the bf16 kernel in plain bf16 (`STEM_SPLIT` in src/cpu/net.rs): its
+/// output (after the max pool) is its input's and weights' rounding away from the f32
+/// path's on the 224² golden input, within 1e-2 × max|ref| (each product is within 2⁻⁸ of
+/// f32's) but not at f32 accuracy, so the test sees which stem ran; x_8 rounds more after it.
 #[test]
-fn bf16_stem_keeps_f32_accuracy() {
-    if !bf16_here("stem split") {
+fn bf16_stem_rounds_like_plain_bf16() {
+    if !bf16_here("stem") {
         return;
     }
     let bytes = golden_bytes("golden_224.safetensors");
@@ -158,8 +160,9 @@ fn bf16_stem_keeps_f32_accuracy() {
     CpuNet::with_precision(&f, Precision::Bf16)
         .unwrap()
         .forward(&mut Workspace::default(), &input, 1, Some(&mut t16));
-    check("stem bf16 (split) vs f32", &t16.stem, &t32.stem, 1e-4);
-    // The dense blocks after it do round to bf16: x_8 is not the f32 answer.
+    let e = common::max_rel_err(&t16.stem, &t32.stem);
+    eprintln!("stem bf16 vs f32: {e:.2e} x max|ref|");
+    assert!(e <= 1e-2 && e > 1e-4, "stem bf16 vs f32: {e:.2e}");
     assert!(common::max_rel_err(&t16.x8, &t32.x8) > 1e-4);
 }
 

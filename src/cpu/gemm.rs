@@ -79,8 +79,18 @@ impl PackedB {
     /// Re-packs the weights in bf16 so that [`gemm`] runs them on `kernel` (the f32 copy is
     /// dropped; call once).
     pub fn use_bf16(&mut self, kernel: super::precision::Bf16Kernel) {
+        self.use_bf16_split(kernel, super::gemm_bf16::Split::Plain);
+    }
+
+    /// [`PackedB::use_bf16`] with the operands split into bf16 parts (more accuracy on the
+    /// bf16 kernels at more multiplies, see [`super::gemm_bf16::Split`]).
+    pub fn use_bf16_split(
+        &mut self,
+        kernel: super::precision::Bf16Kernel,
+        split: super::gemm_bf16::Split,
+    ) {
         assert!(self.bf16.is_none(), "weights are already packed in bf16");
-        self.bf16 = Some(super::gemm_bf16::PackedBf16::new(self, kernel));
+        self.bf16 = Some(super::gemm_bf16::PackedBf16::new_split(self, kernel, split));
         // The f32 copy is never read again (gemm runs the bf16 one): free it.
         self.data = Vec::new();
     }
@@ -88,11 +98,6 @@ impl PackedB {
     /// The bf16 weights, once [`PackedB::use_bf16`] ran.
     pub(crate) fn bf16(&self) -> Option<&super::gemm_bf16::PackedBf16> {
         self.bf16.as_ref()
-    }
-
-    /// The bf16 weights, mutable (see [`PackedB::bf16`]).
-    pub(crate) fn bf16_mut(&mut self) -> Option<&mut super::gemm_bf16::PackedBf16> {
-        self.bf16.as_mut()
     }
 
     /// Bytes of packed weights and biases.

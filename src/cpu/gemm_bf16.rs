@@ -8,7 +8,7 @@
 //!
 //! A comes in bf16 one of two ways ([`Rows16`]): made per chunk of rows into a thread-local
 //! buffer of `rows × kp` by the layer (the dense 1×1 convs' BN+ReLU rounded as it is
-//! computed, the stem's split im2col; [`gemm`] gathers and rounds f32 rows this way for the
+//! computed, the stem's im2col; [`gemm`] gathers and rounds f32 rows this way for the
 //! other layers), or read in place by the tiles from a bf16 activation buffer at one offset
 //! per k-step of 32: the dense 3×3 convs' taps are shifted windows of the zero-bordered bf16
 //! bottleneck, so they need no im2col. The epilogue (bias, ReLU) is f32 and writes each row
@@ -47,9 +47,47 @@ pub struct PackedBf16 {
     data: Vec<u16>,
     bias: Vec<f32>,
     kernel: Bf16Kernel,
-    /// The depth the profile counts (the useful multiply-adds): `k`, or less where k holds
-    /// several bf16 parts of one f32 product (the split stem).
+    /// The depth the profile counts (the useful multiply-adds): `k`, not the `parts() × k`
+    /// the kernels run for a split layer.
     useful_k: usize,
+    /// How A and B are split into bf16 parts (see [`Split`]).
+    split: Split,
+}
+
+/// How a layer's f32 operands become bf16. Each part is one more bf16 product over k, so
+/// the layer costs `parts()` times its plain bf16 multiplies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// `x·W`, both rounded to bf16.
+    Plain,
+    /// `[x_hi | x_lo]` against `[W; W]`: the activations exact to about 2⁻¹⁶, W rounded.
+    Act,
+    /// `[x | x]` against `[W_hi; W_lo]`: the weights exact to about 2⁻¹⁶, x rounded.
+    Weights,
+    /// `[x_hi | x_lo | x_hi]` against `[W_hi; W_hi; W_lo]`: within about 2⁻¹⁶ of f32's
+    /// product (the dropped `x_lo·W_lo` and the low parts' rounding).
+    Full,
+}
+
+impl Split {
+    /// bf16 products per multiply-add.
+    pub fn parts(self) -> usize {
+        match self {
+            Split::Plain => 1,
+            Split::Act | Split::Weights => 2,
+            Split::Full => 3,
+        }
+    }
+
+    /// Which half of a split value part `p` of A (`true`: the low part) and of B uses.
+    pub(crate) fn lo(self, p: usize) -> (bool, bool) {
+        match self {
+            Split::Plain => (false, false),
+            Split::Act => (p == 1, false),
+            Split::Weights => (false, p == 1),
+            Split::Full => (p == 1, p == 2),
+        }
+    }
 }
 
 /// f32 → bf16, round to nearest even (inputs are finite).
@@ -66,8 +104,16 @@ impl PackedBf16 {
     /// Rounds `b`'s weights to bf16 for `kernel` (the bias stays f32).
     #[allow(clippy::needless_range_loop)]
     pub fn new(b: &PackedB, kernel: Bf16Kernel) -> PackedBf16 {
+        PackedBf16::new_split(b, kernel, Split::Plain)
+    }
+
+    /// `b`'s weights in bf16 parts for `split`: k runs over the parts, each `k` long, in
+    /// the order [`gemm`] (and the stem) lay out A's parts.
+    #[allow(clippy::needless_range_loop)]
+    pub fn new_split(b: &PackedB, kernel: Bf16Kernel, split: Split) -> PackedBf16 {
+        let parts = split.parts();
         let (k, n) = (b.k, b.n);
-        let kp = k.div_ceil(K_STEP) * K_STEP;
+        let kp = (parts * k).div_ceil(K_STEP) * K_STEP;
         let panels = n.div_ceil(2 * PANEL) * 2;
         let mut data = vec![0u16; panels * kp * PANEL];
         let mut bias = vec![0.0f32; panels * PANEL];
@@ -75,7 +121,17 @@ impl PackedBf16 {
             let (p, col) = (j / PANEL, j % PANEL);
             let panel = &mut data[p * kp * PANEL..(p + 1) * kp * PANEL];
             for kk in 0..k {
-                panel[(kk / 2) * 2 * PANEL + col * 2 + (kk & 1)] = to_bf16(b.at(kk, j));
+                let w = b.at(kk, j);
+                let hi = to_bf16(w);
+                for part in 0..parts {
+                    let v = if split.lo(part).1 {
+                        to_bf16(w - from_bf16(hi))
+                    } else {
+                        hi
+                    };
+                    let q = part * k + kk;
+                    panel[(q / 2) * 2 * PANEL + col * 2 + (q & 1)] = v;
+                }
             }
             bias[j] = b.bias_at(j);
         }
@@ -88,12 +144,8 @@ impl PackedBf16 {
             bias,
             kernel,
             useful_k: k,
+            split,
         }
-    }
-
-    /// Counts `k` in the profile instead of the packed depth (see `useful_k`).
-    pub(crate) fn count_k_as(&mut self, k: usize) {
-        self.useful_k = k;
     }
 
     /// Bytes of packed weights and biases.
@@ -104,6 +156,11 @@ impl PackedBf16 {
     /// The kernel these weights run on.
     pub fn kernel(&self) -> Bf16Kernel {
         self.kernel
+    }
+
+    /// How A's rows are split (see [`Split`]).
+    pub(crate) fn split(&self) -> Split {
+        self.split
     }
 
     /// k padded to [`K_STEP`]: the row length of A in the kernels.
@@ -182,11 +239,17 @@ pub(crate) unsafe fn gemm(
             data.len()
         );
     }
-    let kp = b.kp;
+    let (kp, split) = (b.kp, b.split);
     let pack = |row0: usize, rows: usize, dst: &mut [u16]| match &a {
-        ASource::InPlace { data, lda } => {
-            pack_rows(data.as_ptr().add(row0 * lda), *lda, rows, segs, kp, dst)
-        }
+        ASource::InPlace { data, lda } => pack_rows(
+            data.as_ptr().add(row0 * lda),
+            *lda,
+            rows,
+            segs,
+            split,
+            kp,
+            dst,
+        ),
         ASource::Fill { lda, fill } => F32_ROWS.with(|s| {
             let mut f32s = s.borrow_mut();
             let need = (rows + ROW_SLACK) * lda;
@@ -194,7 +257,7 @@ pub(crate) unsafe fn gemm(
                 f32s.resize(need, 0.0);
             }
             fill(row0, rows, &mut f32s[..need]);
-            pack_rows(f32s.as_ptr(), *lda, rows, segs, kp, dst);
+            pack_rows(f32s.as_ptr(), *lda, rows, segs, split, kp, dst);
         }),
     };
     gemm16(m, Rows16::Fill(&pack), b, relu, Out16::F32(out));
@@ -309,23 +372,37 @@ pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool,
 }
 
 /// Gathers rows `0..rows` of A (row r at `src + r·lda`, segments in order) into bf16 rows
-/// of `kp` in `dst`, zero-padded in k.
+/// of `kp` in `dst`, in the parts of `split`, zero-padded in k.
 unsafe fn pack_rows(
     src: *const f32,
     lda: usize,
     rows: usize,
     segs: &[Seg],
+    split: Split,
     kp: usize,
     dst: &mut [u16],
 ) {
+    let k: usize = segs.iter().map(|s| s.len).sum();
+    let parts = split.parts();
     for r in 0..rows {
         let d = dst[r * kp..(r + 1) * kp].as_mut_ptr();
         let mut kk = 0;
         for s in segs {
-            avx::convert(src.add(r * lda + s.off), s.len, d.add(kk));
+            let x = src.add(r * lda + s.off);
+            match split {
+                Split::Plain | Split::Weights => avx::convert(x, s.len, d.add(kk)),
+                // Part 1 is the low half (see `Split::lo`).
+                Split::Act | Split::Full => avx::split(x, s.len, d.add(kk), d.add(k + kk)),
+            }
             kk += s.len;
         }
-        std::ptr::write_bytes(d.add(kk), 0, kp - kk);
+        // The parts that repeat the high half.
+        for p in 1..parts {
+            if !split.lo(p).0 {
+                std::ptr::copy_nonoverlapping(d, d.add(p * k), k);
+            }
+        }
+        std::ptr::write_bytes(d.add(parts * k), 0, kp - parts * k);
     }
 }
 
@@ -349,7 +426,7 @@ pub(crate) fn affine_relu_bf16(src: &[f32], scale: &[f32], shift: &[f32], dst: &
 
 /// Rounds `src` to bf16 into `hi` and the remainder `src − hi` to bf16 into `lo`: `hi + lo`
 /// carries 16 of f32's 24 mantissa bits, so `hi·b_hi + lo·b_hi + hi·b_lo` is a product
-/// within about 2⁻¹⁶ of f32's (what the stem uses in bf16 mode).
+/// within about 2⁻¹⁶ of f32's (the stem's parts, see [`Split`]).
 pub(crate) fn split_bf16(src: &[f32], hi: &mut [u16], lo: &mut [u16]) {
     let n = src.len();
     assert!(hi.len() >= n && lo.len() >= n);

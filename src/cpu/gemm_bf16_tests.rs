@@ -8,7 +8,7 @@
 //! A kernel the CPU lacks is reported as not run (stderr), never silently passed.
 
 use crate::cpu::gemm::{gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
-use crate::cpu::gemm_bf16::{from_bf16, to_bf16};
+use crate::cpu::gemm_bf16::{from_bf16, to_bf16, Split};
 use crate::cpu::Bf16Kernel;
 
 fn lcg(seed: &mut u32) -> f32 {
@@ -255,4 +255,104 @@ fn affine_relu_and_split_round_like_the_scalar_definition() {
             assert!((back - x[i] as f64).abs() <= x[i].abs() as f64 / 65536.0);
         }
     }
+}
+
+/// The split layers ([`Split`]) through [`gemm`], against f64 references of what each split
+/// keeps exact: Full the f32 operands, Act the f32 activations with bf16 weights, Weights
+/// the bf16 activations with f32 weights, each within 2⁻¹⁵ of the products' magnitude (the
+/// dropped low·low products and the low parts' rounding) plus the f32 sums' slack. Plain
+/// bf16 sits at up to 2⁻⁸ from those references, so the bounds tell the splits apart.
+fn check_split(kernel: Bf16Kernel) {
+    let mut s = 11u32;
+    // (m, n, lda, segments (off, len))
+    let cases: &[(usize, usize, usize, &[(usize, usize)])] = &[
+        (29, 33, 128, &[(0, 100), (100, 28)]),
+        (57, 128, 256, &[(0, 256)]),
+        (5, 9, 31, &[(0, 31)]),
+    ];
+    for split in [Split::Full, Split::Act, Split::Weights] {
+        for &(m, n, lda, segs) in cases {
+            let segs: Vec<Seg> = segs.iter().map(|&(off, len)| Seg { off, len }).collect();
+            let k: usize = segs.iter().map(|g| g.len).sum();
+            let a: Vec<f32> = (0..(m + ROW_SLACK + 1) * lda)
+                .map(|_| lcg(&mut s))
+                .collect();
+            let w: Vec<f32> = (0..k * n).map(|_| lcg(&mut s)).collect();
+            let bias: Vec<f32> = (0..n).map(|_| lcg(&mut s)).collect();
+            let mut pb = PackedB::new(k, n, &bias, |kk, j| w[kk * n + j]);
+            pb.use_bf16_split(kernel, split);
+            let mut c = vec![f32::NAN; m * n];
+            let cp = SendPtr(c.as_mut_ptr());
+            let out = move |r: usize| {
+                let _ = &cp;
+                unsafe { cp.0.add(r * n) }
+            };
+            // SAFETY: `out` gives row r of `c` (m × n), rows disjoint.
+            unsafe {
+                gemm(
+                    m,
+                    &segs,
+                    ASource::InPlace { data: &a, lda },
+                    &pb,
+                    false,
+                    &out,
+                )
+            };
+            let (ra, rw) = match split {
+                Split::Full => (false, false),
+                Split::Act => (false, true),
+                Split::Weights => (true, false),
+                Split::Plain => unreachable!(),
+            };
+            let (mut worst, mut plain_worst) = (0.0f64, 0.0f64);
+            for r in 0..m {
+                for j in 0..n {
+                    let (mut want, mut plain, mut mag) = (bias[j] as f64, bias[j] as f64, 0.0);
+                    let mut kk = 0;
+                    for g in &segs {
+                        for t in 0..g.len {
+                            let (x, y) = (a[r * lda + g.off + t], w[kk * n + j]);
+                            let xs = if ra { round(x) } else { x };
+                            let ys = if rw { round(y) } else { y };
+                            want += xs as f64 * ys as f64;
+                            plain += round(x) as f64 * round(y) as f64;
+                            mag += (x as f64 * y as f64).abs();
+                            kk += 1;
+                        }
+                    }
+                    let got = c[r * n + j] as f64;
+                    let bound = mag / 32768.0 + 1e-5 * mag + 1e-6;
+                    assert!(
+                        (got - want).abs() <= bound,
+                        "{kernel:?} {split:?} m{m} n{n} k{k} r{r} j{j}: {got} vs {want}"
+                    );
+                    worst = worst.max((got - want).abs() / mag);
+                    plain_worst = plain_worst.max((plain - want).abs() / mag);
+                }
+            }
+            // The split really ran: plain bf16 is far further from the reference.
+            assert!(
+                plain_worst > 8.0 * worst,
+                "{kernel:?} {split:?} m{m} n{n}: split {worst:.2e}, plain {plain_worst:.2e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn amx_split_gemm_keeps_what_it_splits() {
+    if !Bf16Kernel::Amx.available() {
+        eprintln!("NOT RUN: this CPU has no usable AMX (CPUID amx-tile/amx-bf16 or the OS tile permission)");
+        return;
+    }
+    check_split(Bf16Kernel::Amx);
+}
+
+#[test]
+fn avx512_bf16_split_gemm_keeps_what_it_splits() {
+    if !Bf16Kernel::Avx512Bf16.available() {
+        eprintln!("NOT RUN: this CPU has no AVX-512 BF16");
+        return;
+    }
+    check_split(Bf16Kernel::Avx512Bf16);
 }

@@ -8,11 +8,12 @@
 //! junk columns per image row are computed and dropped, 3.5 % extra at 56²).
 //!
 //! In bf16 the dense layers keep that bottleneck in bf16 (conv1's epilogue rounds it, the
-//! 3×3 tiles read it in place), and the stem runs on the bf16 kernel as three bf16 products
-//! of split operands, at f32 accuracy; the other layers round their f32 inputs per chunk.
+//! 3×3 tiles read it in place), and the stem runs on the bf16 kernel from its own bf16
+//! im2col; the other layers round their f32 inputs per chunk. The layers on the direct path
+//! to the spectrum keep f32 accuracy (see `CpuNet::use_bf16`).
 
 use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
-use super::gemm_bf16::{self, gemm16, Out16, Rows16, K_STEP};
+use super::gemm_bf16::{self, gemm16, Out16, Rows16, Split, K_STEP};
 use super::precision::{Bf16Kernel, Precision};
 use super::profile::{self, Family};
 pub use crate::backend::Outputs;
@@ -20,6 +21,16 @@ use crate::backend::{Backend, Network};
 use crate::model::config::*;
 use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
 use crate::model::params::Linear;
+
+/// How the stem's operands go to the bf16 kernel in bf16 mode. Plain: its input (the image)
+/// and weights rounded once, like every layer's. [`Split::Full`] (three bf16 products, f32
+/// accuracy) costs 2.8× the stem's multiplies, 27 of the 146 ms a batch of 16 (2026-12-21
+/// profile). With the direct path to the spectrum at f32 accuracy (see `CpuNet::use_bf16`),
+/// split → plain moves the error × max|ref| (AVX-512 BF16, 2026-12-21) 6.3e-3 → 8.0e-3 on
+/// the 64² golden, 8.6e-3 → 7.8e-3 at 224², the mean over 16 perturbed inputs 7.4e-3 →
+/// 7.5e-3 (64²) and 7.6e-3 → 8.3e-3 (224²), and against f32 on the test subset 2.27e-2 →
+/// 2.59e-2 (labels 72/72 both).
+const STEM_SPLIT: Split = Split::Plain;
 
 /// Stem im2col row stride (7·7·3 = 147 values, padded to a specialised stride).
 const STEM_LDA: usize = 160;
@@ -39,7 +50,7 @@ struct PackedHead {
 pub struct CpuNet {
     shapes: Shapes,
     stem: PackedB,
-    /// bf16 mode: the stem as three bf16 products (see [`stem_split_bf16`]).
+    /// bf16 mode: the stem's weights for the bf16 kernel, in the parts of [`STEM_SPLIT`].
     stem_split: Option<PackedB>,
     block1: Vec<PackedDense>,
     trans_pre: Affine,
@@ -258,35 +269,36 @@ impl CpuNet {
         Ok(net)
     }
 
-    /// Re-packs every layer's weights in bf16 for `kernel`.
+    /// Re-packs the layers' weights in bf16 for `kernel`: most of them plain (the stem as
+    /// [`STEM_SPLIT`] says), the few whose roundings dominate the output's error kept at f32
+    /// accuracy (in f32, or the transition as [`Split::Full`] bf16 products).
+    ///
+    /// Where the error comes from: x_f (the input of the reduce convs, then the FC layers)
+    /// is the transition's output and the last dense layer's, so those, the reduce convs and
+    /// the FC layers carry their roundings straight to the spectrum, while every other
+    /// layer's are diluted by the layers after it. Measured on AVX-512 BF16 (2026-12-21, each
+    /// family of layers in f32 alone, × max|ref| on the 64² golden / 224² golden / the mean
+    /// over 8 inputs perturbed by ±2 % around each golden's, against rsnet f32): all in bf16
+    /// 1.51e-2 / 1.26e-2 / 1.13e-2, 1.27e-2; reduce1 in f32 9.6e-3, 1.0e-2 (the largest
+    /// single share); reduce2 1.07e-2, 1.16e-2; the last dense layer 1.01e-2, 1.10e-2; the
+    /// transition 1.18e-2, 1.20e-2; the stem, fc1, fc2, the other dense layers, the heads
+    /// ≥ 1.06e-2, 1.13e-2 each. With all of the direct path in f32 accuracy and the stem
+    /// in plain bf16: 8.0e-3 / 7.8e-3 / 7.3e-3, 8.3e-3 (max 9.3e-3, 1.0e-2).
     fn use_bf16(&mut self, kernel: Bf16Kernel) {
-        fn dense(d: &mut PackedDense) -> [&mut PackedB; 2] {
-            [&mut d.conv1, &mut d.conv2]
+        let mut stem = self.stem.clone();
+        stem.use_bf16_split(kernel, STEM_SPLIT);
+        self.stem_split = Some(stem);
+        // The transition on the bf16 kernel at f32 accuracy: 3× its small GEMM (0.05 GFLOP
+        // a patch) costs less than the f32 kernel on it.
+        self.trans.use_bf16_split(kernel, Split::Full);
+        // reduce1, reduce2, fc1, fc2 and the last dense layer stay in f32 (see above): about
+        // 0.3 of the network's 4.1 GFLOP a patch.
+        let last = self.block2.len() - 1;
+        let mut all: Vec<&mut PackedB> = Vec::new();
+        for d in self.block1.iter_mut().chain(&mut self.block2[..last]) {
+            all.push(&mut d.conv1);
+            all.push(&mut d.conv2);
         }
-        // The stem keeps f32 accuracy: its input is the image itself, and rounding it to
-        // bf16 is an error of up to half a grey level at every pixel that all 40 later
-        // layers carry (against f32 on the test subset, × max|ref|: the first retrain 7.7e-2
-        // with the stem in bf16 vs 2.4e-2 in f32, labels 70/72 vs 72/72). Split into bf16
-        // high and low parts it still runs on the bf16 kernel, at 3× the multiplies.
-        let mut split = stem_split_bf16(&self.stem);
-        split.use_bf16(kernel);
-        if let Some(b) = split.bf16_mut() {
-            b.count_k_as(self.stem.k);
-        }
-        self.stem_split = Some(split);
-        let mut all: Vec<&mut PackedB> = vec![
-            &mut self.trans,
-            &mut self.reduce1,
-            &mut self.reduce2,
-            &mut self.fc1,
-            &mut self.fc2,
-        ];
-        all.extend(
-            self.block1
-                .iter_mut()
-                .chain(&mut self.block2)
-                .flat_map(dense),
-        );
         for h in self.terrain.iter_mut().chain(&mut self.friction) {
             all.extend(h.layers.iter_mut());
         }
@@ -536,8 +548,9 @@ impl CpuNet {
         }
     }
 
-    /// The stem in bf16 with f32 accuracy: the padded input split once into bf16 high and
-    /// low parts, each im2col row `[hi | lo | hi]` against `[W_hi; W_hi; W_lo]`.
+    /// The stem on the bf16 kernel: the padded input split once into bf16 high and low
+    /// parts, each im2col row made of the parts `split` asks for (see [`Split`]; plain: the
+    /// high part alone).
     fn stem_bf16(&self, ws: &mut Workspace, split: &gemm_bf16::PackedBf16) {
         let s = self.shapes;
         let sp = s.input + 6;
@@ -547,7 +560,8 @@ impl CpuNet {
         gemm_bf16::split_bf16(&ws.input_nhwc[..n], &mut ws.input_hi, &mut ws.input_lo);
         let (hi, lo) = (&ws.input_hi, &ws.input_lo);
         let c0 = s.conv0;
-        let kp = split.kp();
+        let (kp, sp_mode) = (split.kp(), split.split());
+        let parts = sp_mode.parts();
         const K: usize = 49 * 3;
         let fill = |row0: usize, rows: usize, dst: &mut [u16]| {
             for r in 0..rows {
@@ -556,11 +570,12 @@ impl CpuNet {
                 for kh in 0..7 {
                     let src = ((oy * 2 + kh) * sp + ox * 2) * 3;
                     let o = kh * 21;
-                    d[o..o + 21].copy_from_slice(&hi[src..src + 21]);
-                    d[K + o..K + o + 21].copy_from_slice(&lo[src..src + 21]);
-                    d[2 * K + o..2 * K + o + 21].copy_from_slice(&hi[src..src + 21]);
+                    for p in 0..parts {
+                        let part = if sp_mode.lo(p).0 { lo } else { hi };
+                        d[p * K + o..p * K + o + 21].copy_from_slice(&part[src..src + 21]);
+                    }
                 }
-                d[3 * K..].fill(0);
+                d[parts * K..].fill(0);
             }
         };
         let conv0 = SendPtr(ws.conv0.as_mut_ptr());
@@ -628,24 +643,6 @@ impl CpuNet {
             xf_stats: ws.xf_stats[..batch * XF_STATS].to_vec(),
         }
     }
-}
-
-/// The stem's weights for the bf16 kernels at f32 accuracy: k runs over three copies of
-/// the 147 taps, `[W_hi; W_hi; W_lo]` (`W_hi` = bf16(W), `W_lo` = W − W_hi), to meet A rows
-/// `[x_hi | x_lo | x_hi]`. The dropped `x_lo·W_lo` and the rounding of the low parts are
-/// about 2⁻¹⁶ of each product.
-fn stem_split_bf16(stem: &PackedB) -> PackedB {
-    const K: usize = 49 * 3;
-    let bias: Vec<f32> = (0..stem.n).map(|j| stem.bias_at(j)).collect();
-    PackedB::new(3 * K, stem.n, &bias, |k, o| {
-        let w = stem.at(k % K, o);
-        let hi = gemm_bf16::from_bf16(gemm_bf16::to_bf16(w));
-        if k < 2 * K {
-            hi
-        } else {
-            w - hi
-        }
-    })
 }
 
 /// `out[r] = act(a[r]·W + b)` for `rows` rows of width `k` (buffers carry `ROW_SLACK` rows).

@@ -4,10 +4,10 @@
 //! load), rounds each layer's input activations to bf16 (round-to-nearest-even) once —
 //! while making its GEMM rows, or, for the dense layers' bottleneck, in the epilogue of the
 //! conv that writes it — accumulates in f32 and runs the bias, BatchNorm and ReLU epilogues
-//! in f32. The stem keeps f32 accuracy (its input is the image): input and weights split into
-//! bf16 high and low parts, three bf16 products (see `CpuNet::use_bf16`).
-//! Rounding the inputs of every layer to 8 mantissa bits costs about 1e-3 relative error per
-//! layer; over the whole network the spectrum stays within 1e-2 × its largest value.
+//! in f32. Rounding a layer's inputs and weights to 8 mantissa bits costs about 1e-3 relative
+//! error; the layers whose roundings reach the spectrum undiluted (the transition, the last
+//! dense layer, the reduce convs, fc1, fc2) keep f32 accuracy, so that the spectrum stays
+//! within 1e-2 × its largest value (see `CpuNet::use_bf16`).
 
 use crate::error::{Error, Result};
 
