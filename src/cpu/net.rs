@@ -281,15 +281,18 @@ impl CpuNet {
     /// over 8 inputs perturbed by ±2 % around each golden's, against rsnet f32): all in bf16
     /// 1.51e-2 / 1.26e-2 / 1.13e-2, 1.27e-2; reduce1 in f32 9.6e-3, 1.0e-2 (the largest
     /// single share); reduce2 1.07e-2, 1.16e-2; the last dense layer 1.01e-2, 1.10e-2; the
-    /// transition 1.18e-2, 1.20e-2; the stem, fc1, fc2, the other dense layers, the heads
-    /// ≥ 1.06e-2, 1.13e-2 each. With all of the direct path in f32 accuracy and the stem
-    /// in plain bf16: 8.0e-3 / 7.8e-3 / 7.3e-3, 8.3e-3 (max 9.3e-3, 1.0e-2).
+    /// transition 1.18e-2, 1.20e-2; the stem, fc1, fc2 and the other dense layers ≥ 1.06e-2,
+    /// 1.13e-2 each (the heads do not touch the spectrum). With all of the direct path at f32
+    /// accuracy and the stem in plain bf16: 8.0e-3 / 7.8e-3 / 7.3e-3, 8.3e-3 (max 9.3e-3,
+    /// 1.0e-2).
     fn use_bf16(&mut self, kernel: Bf16Kernel) {
         let mut stem = self.stem.clone();
         stem.use_bf16_split(kernel, STEM_SPLIT);
         self.stem_split = Some(stem);
-        // The transition on the bf16 kernel at f32 accuracy: 3× its small GEMM (0.05 GFLOP
-        // a patch) costs less than the f32 kernel on it.
+        // The transition on the bf16 kernel at f32 accuracy rather than in f32: its family
+        // took 10.7 ms a batch in f32 and 3.7 in bf16 (idle profile, 2026-12-21 16:40; the
+        // same fill and x_f statistics in both), so tripling its bf16 GEMM (0.05 GFLOP a
+        // patch, ≈ 1.8 ms a batch) is the cheaper (estimated, not timed idle).
         self.trans.use_bf16_split(kernel, Split::Full);
         // reduce1, reduce2, fc1, fc2 and the last dense layer stay in f32 (see above): about
         // 0.3 of the network's 4.1 GFLOP a patch.
