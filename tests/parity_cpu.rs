@@ -87,3 +87,75 @@ fn cpu_matches_pytorch_at_224() {
     );
     check("spectrum", &out.spectrum, &tensor(&st, "spectrum"), 1e-4);
 }
+
+/// Batches run an image per thread (each thread on its own workspace), with any remainder
+/// split per layer: every image's outputs and image 0's taps must be bit for bit those of
+/// the image run alone (the same sums in the same order, whichever thread runs them), on
+/// pools of 1, 2 and 3 threads and batches that leave a remainder, in f32 and in bf16
+/// where this CPU has a bf16 kernel.
+#[test]
+fn batches_by_image_equal_images_alone() {
+    use rsnet::cpu::{Bf16Kernel, Precision};
+    let p = common::golden64_params();
+    let f = Folded::new(&p);
+    let side = CpuNet::new(&f).shapes().input;
+    let img = 3 * side * side;
+    let batch = 5;
+    let input: Vec<f32> = (0..batch * img)
+        .map(|i| ((i * 2654435761usize) % 1000) as f32 / 500.0 - 1.0)
+        .collect();
+    let mut precisions = vec![Precision::F32];
+    if Bf16Kernel::detect().is_some() {
+        precisions.push(Precision::Bf16);
+    }
+    for prec in precisions {
+        let net = CpuNet::with_precision(&f, prec).unwrap();
+        let mut alone = Vec::new();
+        let mut taps0 = Taps::default();
+        let mut ws = Workspace::default();
+        for n in 0..batch {
+            let t = (n == 0).then_some(&mut taps0);
+            alone.push(net.forward(&mut ws, &input[n * img..(n + 1) * img], 1, t));
+        }
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            for b in [2, batch] {
+                let mut taps = Taps::default();
+                let out = pool.install(|| {
+                    net.forward(
+                        &mut Workspace::default(),
+                        &input[..b * img],
+                        b,
+                        Some(&mut taps),
+                    )
+                });
+                let what = format!("{prec:?}, {threads} threads, batch {b}");
+                assert_eq!(taps.stem, taps0.stem, "{what}: stem tap");
+                assert_eq!(taps.xf, taps0.xf, "{what}: xf tap");
+                for (n, a) in alone.iter().take(b).enumerate() {
+                    let k = a.spectrum.len();
+                    assert_eq!(
+                        out.spectrum[n * k..(n + 1) * k],
+                        a.spectrum[..],
+                        "{what}: image {n}"
+                    );
+                    let k = a.xf_stats.len();
+                    assert_eq!(
+                        out.xf_stats[n * k..(n + 1) * k],
+                        a.xf_stats[..],
+                        "{what}: image {n} stats"
+                    );
+                    let k = a.friction.as_ref().unwrap().len();
+                    assert_eq!(
+                        out.friction.as_ref().unwrap()[n * k..(n + 1) * k],
+                        a.friction.as_ref().unwrap()[..],
+                        "{what}: image {n} friction"
+                    );
+                }
+            }
+        }
+    }
+}

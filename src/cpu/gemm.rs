@@ -15,7 +15,7 @@
 //! wants it (a channel slice of a dense block, the interior of a padded buffer), or drops it.
 
 use rayon::prelude::*;
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 
 /// Rows per register tile.
 pub const MR: usize = 14;
@@ -128,6 +128,36 @@ unsafe impl<T> Sync for SendPtr<T> {}
 
 thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// Set while this thread runs whole images on its own (see [`serial`]).
+    static SERIAL: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f` with every GEMM (and [`for_each_work`]) it starts kept on this thread, in order:
+/// for image-level parallelism, where each thread already runs its own images and a split
+/// per layer would only add fork-join and move blocks between the cores' caches.
+pub(crate) fn serial<R>(f: impl FnOnce() -> R) -> R {
+    let was = SERIAL.with(|s| s.replace(true));
+    let r = f();
+    SERIAL.with(|s| s.set(was));
+    r
+}
+
+/// Threads a kernel should split its work over: 1 inside [`serial`], else the pool's.
+pub(crate) fn work_threads() -> usize {
+    if SERIAL.with(|s| s.get()) {
+        1
+    } else {
+        rayon::current_num_threads()
+    }
+}
+
+/// `body(w)` for every `w` in `0..n`: over the rayon pool, or in order inside [`serial`].
+pub(crate) fn for_each_work(n: usize, body: impl Fn(usize) + Sync + Send) {
+    if SERIAL.with(|s| s.get()) {
+        (0..n).for_each(body);
+    } else {
+        (0..n).into_par_iter().for_each(body);
+    }
 }
 
 /// Where a GEMM's A rows come from.
@@ -184,15 +214,15 @@ pub(crate) unsafe fn gemm(
     let chunk_rows = MR * TILES_PER_CHUNK;
     let chunks = m.div_ceil(chunk_rows);
     let panels = b.panels();
-    let threads = rayon::current_num_threads();
+    let threads = work_threads();
     // Few rows (FC layers, tiny images): also split the columns so every thread has work.
-    let groups = if chunks >= 4 * threads {
+    let groups = if threads == 1 || chunks >= 4 * threads {
         1
     } else {
         panels.min(4 * threads).max(1)
     };
     let per_group = panels.div_ceil(groups);
-    (0..chunks * groups).into_par_iter().for_each(|w| {
+    for_each_work(chunks * groups, |w| {
         let (c, g) = (w / groups, w % groups);
         let row0 = c * chunk_rows;
         let rows = chunk_rows.min(m - row0);

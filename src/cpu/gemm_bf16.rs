@@ -23,7 +23,6 @@
 
 use super::gemm::{ASource, PackedB, Seg, ROW_SLACK};
 use super::precision::Bf16Kernel;
-use rayon::prelude::*;
 use std::cell::RefCell;
 
 /// k per AMX step; packed k is padded to it.
@@ -232,15 +231,15 @@ pub(crate) unsafe fn gemm16(m: usize, a: Rows16<'_>, b: &PackedBf16, relu: bool,
     }
     let chunks = m.div_ceil(chunk_rows);
     let pairs = b.panels / 2;
-    let threads = rayon::current_num_threads();
+    let threads = super::gemm::work_threads();
     // Few rows (FC layers, tiny images): also split the columns so every thread has work.
-    let groups = if chunks >= 4 * threads {
+    let groups = if threads == 1 || chunks >= 4 * threads {
         1
     } else {
         pairs.min(4 * threads).max(1)
     };
     let per_group = pairs.div_ceil(groups);
-    (0..chunks * groups).into_par_iter().for_each(|w| {
+    super::gemm::for_each_work(chunks * groups, |w| {
         let (c, g) = (w / groups, w % groups);
         let row0 = c * chunk_rows;
         let rows = chunk_rows.min(m - row0);

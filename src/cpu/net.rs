@@ -11,7 +11,9 @@
 //! 3×3 tiles read it in place), and the stem runs on the bf16 kernel as three bf16 products
 //! of split operands, at f32 accuracy; the other layers round their f32 inputs per chunk.
 
-use super::gemm::{affine_relu, gemm, ASource, PackedB, Seg, SendPtr, ROW_SLACK};
+use super::gemm::{
+    affine_relu, gemm, serial, work_threads, ASource, PackedB, Seg, SendPtr, ROW_SLACK,
+};
 use super::gemm_bf16::{self, gemm16, Out16, Rows16, K_STEP};
 use super::precision::{Bf16Kernel, Precision};
 use super::profile::{self, Family};
@@ -113,6 +115,9 @@ pub struct Workspace {
     head_b: Vec<f32>,
     head_out: Vec<f32>,
     xf_stats: Vec<f32>,
+    /// One workspace per thread for batches run an image per thread (see
+    /// [`CpuNet::forward`]); only their backbone buffers are used.
+    lanes: Vec<Workspace>,
     batch_cap: usize,
     input: usize,
 }
@@ -335,7 +340,16 @@ impl CpuNet {
             s.input
         );
         ws.ensure(&s, batch);
-        for n in 0..batch {
+        // Two or more images: each thread runs whole images through its own workspace (no
+        // fork-join per layer, no imbalance at each layer's last chunks, and each core's
+        // caches keep its own image's blocks). A remainder that cannot fill every thread,
+        // and batch 1's latency, run an image at a time with each layer split over the threads.
+        let lanes = rayon::current_num_threads().min(batch);
+        let by_image = if lanes >= 2 { batch / lanes * lanes } else { 0 };
+        if by_image > 0 {
+            self.backbone_lanes(ws, input, by_image, lanes, taps.as_deref_mut());
+        }
+        for n in by_image..batch {
             self.backbone(
                 ws,
                 &input[n * img..(n + 1) * img],
@@ -346,7 +360,101 @@ impl CpuNet {
         self.fully_connected(ws, batch)
     }
 
+    /// Images `0..images` of `input`, each run whole by one of `lanes` threads on its own
+    /// workspace (`ws.lanes`), taken in order as the threads free up; their features and
+    /// x_f statistics land in `ws`'s batch buffers.
+    fn backbone_lanes(
+        &self,
+        ws: &mut Workspace,
+        input: &[f32],
+        images: usize,
+        lanes: usize,
+        taps: Option<&mut Taps>,
+    ) {
+        use rayon::prelude::*;
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        use std::sync::Mutex;
+        let s = self.shapes;
+        let img = 3 * s.input * s.input;
+        let flat = s.flatten();
+        if ws.lanes.len() < lanes {
+            ws.lanes.resize_with(lanes, Workspace::default);
+        }
+        for l in &mut ws.lanes[..lanes] {
+            l.ensure(&s, 1);
+        }
+        let feats = SendPtr(ws.feats.as_mut_ptr());
+        let stats = SendPtr(ws.xf_stats.as_mut_ptr());
+        assert!(ws.feats.len() >= images * flat && ws.xf_stats.len() >= images * XF_STATS);
+        let next = AtomicUsize::new(0);
+        let taps = Mutex::new(taps);
+        let profiling = profile::active();
+        let profiles = Mutex::new(Vec::new());
+        // The lanes' time is profiled on their threads; none of it goes to the caller's family.
+        profile::close();
+        ws.lanes[..lanes].par_iter_mut().for_each(|lw| {
+            let (feats, stats) = (&feats, &stats);
+            let mut run = || {
+                serial(|| loop {
+                    let n = next.fetch_add(1, Ordering::Relaxed);
+                    if n >= images {
+                        break;
+                    }
+                    // SAFETY: `next` hands each image out once, so image n's rows of the
+                    // features and statistics (inside the buffers, asserted above) are
+                    // written by this lane alone while the others run.
+                    let (f, st) = unsafe {
+                        (
+                            std::slice::from_raw_parts_mut(feats.0.add(n * flat), flat),
+                            std::slice::from_raw_parts_mut(stats.0.add(n * XF_STATS), XF_STATS),
+                        )
+                    };
+                    let t = if n == 0 {
+                        taps.lock().unwrap().take()
+                    } else {
+                        None
+                    };
+                    self.backbone_into(lw, &input[n * img..(n + 1) * img], f, st, t);
+                })
+            };
+            if profiling {
+                let ((), p) = profile::isolated(run);
+                profiles.lock().unwrap().push(p);
+            } else {
+                run();
+            }
+        });
+        for p in profiles.into_inner().unwrap() {
+            profile::merge(&p, 1.0 / lanes as f64);
+        }
+    }
+
+    /// Image `n`'s backbone on `ws`, its outputs into `ws`'s batch buffers.
     fn backbone(&self, ws: &mut Workspace, x: &[f32], n: usize, taps: Option<&mut Taps>) {
+        let flat = self.shapes.flatten();
+        let mut feats = std::mem::take(&mut ws.feats);
+        let mut stats = std::mem::take(&mut ws.xf_stats);
+        self.backbone_into(
+            ws,
+            x,
+            &mut feats[n * flat..(n + 1) * flat],
+            &mut stats[n * XF_STATS..(n + 1) * XF_STATS],
+            taps,
+        );
+        ws.feats = feats;
+        ws.xf_stats = stats;
+    }
+
+    /// One image's backbone on `ws`'s buffers: reduce2's output (H,W,C) into `feats`,
+    /// x_f's statistics into `stats`.
+    fn backbone_into(
+        &self,
+        ws: &mut Workspace,
+        x: &[f32],
+        feats: &mut [f32],
+        stats: &mut [f32],
+        taps: Option<&mut Taps>,
+    ) {
         let s = self.shapes;
         // Stem: the input, zero-padded by 3 and channels-last, so each im2col row is 7 copies
         // of 21 contiguous values.
@@ -432,10 +540,7 @@ impl CpuNet {
             );
         }
         profile::enter(Family::Transition);
-        xf_channel_stats(
-            &ws.block2[..xs * xs * BLOCK2_CH],
-            &mut ws.xf_stats[n * XF_STATS..(n + 1) * XF_STATS],
-        );
+        xf_channel_stats(&ws.block2[..xs * xs * BLOCK2_CH], stats);
         if let Some(t) = taps {
             t.stem = stem_tap.unwrap_or_default();
             t.x8 = nchw(&ws.block2, xs, BLOCK2_CH, &[(0, TRANS1_CH)]);
@@ -477,7 +582,7 @@ impl CpuNet {
             );
         }
         let w2 = s.reduce2;
-        let feats = SendPtr(ws.feats[n * s.flatten()..].as_mut_ptr());
+        let feats = SendPtr(feats.as_mut_ptr());
         unsafe {
             gemm(
                 w2 * w1,
@@ -815,23 +920,28 @@ fn dense_layer_bf16(
 /// least one real pixel, so skipping the padding equals padding with −∞.
 fn max_pool_3x3_s2(src: &[f32], w: usize, dst: &mut [f32], wo: usize, ldd: usize) {
     use rayon::prelude::*;
-    dst.par_chunks_mut(wo * ldd)
-        .take(wo)
-        .enumerate()
-        .for_each(|(oy, row)| {
-            for ox in 0..wo {
-                let o = &mut row[ox * ldd..ox * ldd + STEM_CH];
-                o.fill(f32::NEG_INFINITY);
-                for iy in (2 * oy).saturating_sub(1)..(2 * oy + 2).min(w) {
-                    for ix in (2 * ox).saturating_sub(1)..(2 * ox + 2).min(w) {
-                        let s = &src[(iy * w + ix) * STEM_CH..][..STEM_CH];
-                        for c in 0..STEM_CH {
-                            o[c] = o[c].max(s[c]);
-                        }
+    let row = |(oy, row): (usize, &mut [f32])| {
+        for ox in 0..wo {
+            let o = &mut row[ox * ldd..ox * ldd + STEM_CH];
+            o.fill(f32::NEG_INFINITY);
+            for iy in (2 * oy).saturating_sub(1)..(2 * oy + 2).min(w) {
+                for ix in (2 * ox).saturating_sub(1)..(2 * ox + 2).min(w) {
+                    let s = &src[(iy * w + ix) * STEM_CH..][..STEM_CH];
+                    for c in 0..STEM_CH {
+                        o[c] = o[c].max(s[c]);
                     }
                 }
             }
-        });
+        }
+    };
+    if work_threads() == 1 {
+        dst.chunks_mut(wo * ldd).take(wo).enumerate().for_each(row);
+    } else {
+        dst.par_chunks_mut(wo * ldd)
+            .take(wo)
+            .enumerate()
+            .for_each(row);
+    }
 }
 
 /// x_f's per-channel mean and population standard deviation over its pixels (two passes:

@@ -3,7 +3,8 @@
 //! Off unless [`start`] was called on the thread that runs the forward pass: then every
 //! [`enter`] closes the running family's wall time and starts the next, and every GEMM adds
 //! its useful multiply-adds (rows whose output is kept) to the running family. The state is
-//! thread-local, so concurrent engines on other threads are not counted.
+//! thread-local, so concurrent engines on other threads are not counted; a forward pass that
+//! runs images on several threads profiles each on its own ([`isolated`]) and [`merge`]s.
 
 use std::cell::{Cell, RefCell};
 use std::time::Instant;
@@ -85,6 +86,38 @@ pub fn stop() -> Profile {
 
 fn on() -> bool {
     ACC.with(|a| a.borrow().is_some())
+}
+
+/// Whether this thread is profiling.
+pub(crate) fn active() -> bool {
+    on()
+}
+
+/// Runs `f` under a fresh profile of its own on this thread and returns what it gathered;
+/// this thread's running profile (if any) is set aside meanwhile and left as it was.
+pub(crate) fn isolated<R>(f: impl FnOnce() -> R) -> (R, Profile) {
+    let acc = ACC.with(|a| a.borrow_mut().take());
+    let cur = CURRENT.with(|c| c.take());
+    start();
+    let r = f();
+    let p = stop();
+    ACC.with(|a| *a.borrow_mut() = acc);
+    CURRENT.with(|c| c.set(cur));
+    (r, p)
+}
+
+/// Adds `p` (gathered on another thread) to this thread's profile, its seconds times
+/// `time_scale`: `1/threads` for threads that ran side by side, so that the families' times
+/// still add up to the wall time.
+pub(crate) fn merge(p: &Profile, time_scale: f64) {
+    ACC.with(|a| {
+        if let Some(acc) = a.borrow_mut().as_mut() {
+            for f in 0..acc.seconds.len() {
+                acc.seconds[f] += p.seconds[f] * time_scale;
+                acc.flops[f] += p.flops[f];
+            }
+        }
+    });
 }
 
 /// Ends the running family (if any) and starts `f`.
