@@ -137,13 +137,19 @@ fn bott16_len(w: usize) -> usize {
 }
 
 impl Workspace {
-    fn ensure(&mut self, s: &Shapes, batch: usize) {
+    /// A new input size makes a new workspace (the input's zero border relies on it).
+    fn for_input(&mut self, s: &Shapes) {
         if self.input != s.input {
             *self = Workspace {
                 input: s.input,
                 ..Default::default()
             };
         }
+    }
+
+    /// The buffers of one image's backbone.
+    fn ensure_backbone(&mut self, s: &Shapes) {
+        self.for_input(s);
         let pad = |side: usize| (side + 2) * (side + 2) + 2 * (side + 2) + 2 * ROW_SLACK;
         let sp = s.input + 6;
         grow(&mut self.input_nhwc, sp * sp * 3);
@@ -162,6 +168,11 @@ impl Workspace {
             &mut self.r1,
             (s.reduce1 * s.reduce1 + 2 * s.reduce1 + 2 + 2 * ROW_SLACK) * REDUCE1_CH,
         );
+    }
+
+    /// The batch's buffers (features, fully connected layers, heads).
+    fn ensure_batch(&mut self, s: &Shapes, batch: usize) {
+        self.for_input(s);
         if batch > self.batch_cap {
             self.batch_cap = batch;
             let rows = batch + ROW_SLACK;
@@ -339,7 +350,7 @@ impl CpuNet {
             "input length does not match batch × 3 × {0} × {0}",
             s.input
         );
-        ws.ensure(&s, batch);
+        ws.ensure_batch(&s, batch);
         // Two or more images: each thread runs whole images through its own workspace (no
         // fork-join per layer, no imbalance at each layer's last chunks, and each core's
         // caches keep its own image's blocks). A remainder that cannot fill every thread,
@@ -348,6 +359,10 @@ impl CpuNet {
         let by_image = if lanes >= 2 { batch / lanes * lanes } else { 0 };
         if by_image > 0 {
             self.backbone_lanes(ws, input, by_image, lanes, taps.as_deref_mut());
+        }
+        if by_image < batch {
+            // This workspace's own backbone buffers, only where an image runs on them.
+            ws.ensure_backbone(&s);
         }
         for n in by_image..batch {
             self.backbone(
@@ -381,7 +396,7 @@ impl CpuNet {
             ws.lanes.resize_with(lanes, Workspace::default);
         }
         for l in &mut ws.lanes[..lanes] {
-            l.ensure(&s, 1);
+            l.ensure_backbone(&s);
         }
         let feats = SendPtr(ws.feats.as_mut_ptr());
         let stats = SendPtr(ws.xf_stats.as_mut_ptr());
