@@ -136,10 +136,15 @@ thread_local! {
 /// for image-level parallelism, where each thread already runs its own images and a split
 /// per layer would only add fork-join and move blocks between the cores' caches.
 pub(crate) fn serial<R>(f: impl FnOnce() -> R) -> R {
-    let was = SERIAL.with(|s| s.replace(true));
-    let r = f();
-    SERIAL.with(|s| s.set(was));
-    r
+    // Restores the flag on the way out, a panic included (the thread is a pool worker).
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            SERIAL.with(|s| s.set(self.0));
+        }
+    }
+    let _restore = Restore(SERIAL.with(|s| s.replace(true)));
+    f()
 }
 
 /// Threads a kernel should split its work over: 1 inside [`serial`], else the pool's.
