@@ -1,13 +1,19 @@
 //! The multi-threaded, vectorised CPU Smooth-MPPI planner (also the oracle the GPU path is
 //! tested against).
 //!
-//! Samples are processed in blocks of [`LANES`] with structure-of-arrays state, so the step
-//! loop over lanes compiles to SIMD (the hot spots — hash, `ln_poly`, `sincos` — are
-//! branch-free f32/u32 arithmetic); blocks run in parallel on rayon. The block kernel is
-//! compiled twice (AVX2, baseline x86-64/other) and chosen at run time, because the crate is
-//! built for generic x86-64. An AVX-512 variant was measured 30 % slower on the project's
-//! Xeon (16- or 8-lane, mask-register selects), so there is none. No FMA is enabled, so every variant rounds like the WGSL
-//! (LLVM never contracts a·b + c on its own). All scratch buffers live in the planner.
+//! Samples are processed in blocks of N lanes ([`Kernel::lanes`]) with structure-of-arrays
+//! state, so the step loop over lanes compiles to SIMD (the hot spots — hash, `ln_poly`,
+//! `sincos` — are branch-free f32/u32 arithmetic); blocks run in parallel on rayon. The
+//! block kernel is compiled three times, because the crate is built for generic x86-64, and
+//! chosen at run time ([`Kernel::detect`]): 16 lanes on AVX-512 with the map lookup as
+//! hardware gathers, 8 lanes on AVX2, 8 lanes portable. All three are the same arithmetic in
+//! the same order: no FMA is enabled, so every variant rounds like the scalar reference and
+//! the WGSL (LLVM never contracts a·b + c on its own), and costs and actions are
+//! bit-identical whichever runs (tests below). All scratch buffers live in the planner.
+//!
+//! The update (weights and weighted mean) is parallel too: fixed partitions of
+//! [`PART`] samples each accumulate Σ w·a per step into [`ACC`] lane sums, summed in
+//! partition order, so the plan is bit-identical across kernels and thread counts.
 
 use super::config::{GpuParams, PlannerConfig, Variant};
 use super::cost::{
@@ -21,14 +27,111 @@ use super::{check_inputs, check_plan, HostState, Plan, Planner};
 use crate::Result;
 use rayon::prelude::*;
 
-pub use super::lanes::LANES;
+pub use super::lanes::{LANES, WIDE};
+
+/// Samples per partition of the update; a multiple of [`ACC`] (so of every kernel's width).
+pub const PART: usize = 128;
+/// Lane sums per step of the update's accumulators (`k mod ACC` picks the sum).
+pub const ACC: usize = 16;
+const _: () = assert!(PART % ACC == 0 && ACC % WIDE == 0 && ACC % LANES == 0);
+
+/// Extra bytes after the padded map: the AVX-512 lookup gathers 4 bytes at each cell index.
+const MAP_SLACK: usize = 3;
+
+/// Which rollout kernel runs (all compute bit-identical results).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// 16 lanes, AVX-512 F/BW/DQ/VL, the map lookup as `vpgatherdd`.
+    Avx512,
+    /// 8 lanes, AVX2.
+    Avx2,
+    /// 8 lanes, whatever the build target has.
+    Portable,
+}
+
+impl Kernel {
+    /// The kernel for this CPU: `RSNET_PLANNER_KERNEL` (`avx512`, `avx2`, `portable`) when it
+    /// names one that runs here; else AVX-512 on AMD (Zen 4/5: no clock penalty; measured
+    /// 1.9× the AVX2 kernel on Zen 5), AVX2 elsewhere (a 16-lane variant measured 30 %
+    /// slower than 8 lanes on the project's Xeon), portable without AVX2.
+    pub fn detect() -> Kernel {
+        let forced = std::env::var("RSNET_PLANNER_KERNEL").ok();
+        if let Some(k) = forced.as_deref().and_then(Kernel::from_name) {
+            if k.available() {
+                return k;
+            }
+        }
+        if Kernel::Avx512.available() && is_amd() {
+            Kernel::Avx512
+        } else if Kernel::Avx2.available() {
+            Kernel::Avx2
+        } else {
+            Kernel::Portable
+        }
+    }
+
+    /// The kernel a name (as [`Kernel::name`] prints it) stands for.
+    pub fn from_name(name: &str) -> Option<Kernel> {
+        [Kernel::Avx512, Kernel::Avx2, Kernel::Portable]
+            .into_iter()
+            .find(|k| k.name() == name)
+    }
+
+    /// "avx512", "avx2" or "portable".
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Avx512 => "avx512",
+            Kernel::Avx2 => "avx2",
+            Kernel::Portable => "portable",
+        }
+    }
+
+    /// Samples per block.
+    pub fn lanes(self) -> usize {
+        match self {
+            Kernel::Avx512 => WIDE,
+            Kernel::Avx2 | Kernel::Portable => LANES,
+        }
+    }
+
+    /// Whether this CPU runs it.
+    pub fn available(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => {
+                std::env::var_os("RSNET_NO_AVX512").is_none()
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+}
+
+/// Whether the CPU vendor is AMD.
+fn is_amd() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let r = std::arch::x86_64::__cpuid(0);
+        (r.ebx, r.edx, r.ecx) == (0x6874_7541, 0x6974_6e65, 0x444d_4163) // "AuthenticAMD"
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
 
 /// What a rollout block reads.
 struct Ctx<'a> {
     p: GpuParams,
     nom_v: &'a [f32],
     nom_w: &'a [f32],
-    /// The map with a one-cell `LETHAL` border, `(h + 2) × (w + 2)`.
+    /// The map with a one-cell `LETHAL` border, `(h + 2) × (w + 2)`, then [`MAP_SLACK`]
+    /// more bytes.
     map: &'a [u8],
     lut: &'a [f32; 512],
 }
@@ -40,35 +143,58 @@ pub struct CpuPlanner {
     padded: Vec<u8>,
     lut: [f32; 512],
     pub(super) host: HostState,
-    blocks: usize,
-    /// Sampled actions, `[block][channel][t][lane]`.
+    kernel: Kernel,
+    /// Sampled actions, `[block][channel][t][lane]` (`kernel.lanes()` lanes).
     act: Vec<f32>,
-    /// Rollout costs, `blocks · LANES` (padding lanes are +∞).
+    /// Rollout costs, `blocks · lanes` (padding lanes are +∞).
     costs: Vec<f32>,
-    weights: Vec<f32>,
+    /// Per partition: Σ w·a, `[channel][t][ACC]`.
+    acc: Vec<f32>,
+    /// Per partition: Σ w.
+    wsum: Vec<f32>,
     new_v: Vec<f32>,
     new_w: Vec<f32>,
 }
 
 impl CpuPlanner {
-    /// A planner for `cfg` over `map` (the map is copied; see [`Planner::set_costmap`]).
+    /// A planner for `cfg` over `map` (the map is copied; see [`Planner::set_costmap`]), on
+    /// the kernel [`Kernel::detect`] picks.
     pub fn new(cfg: PlannerConfig, map: &CostMap) -> Result<Self> {
+        Self::with_kernel(cfg, map, Kernel::detect())
+    }
+
+    /// As [`CpuPlanner::new`] on a given kernel (the portable one if `kernel` cannot run
+    /// here). For tests and measurements: every kernel plans the same.
+    pub fn with_kernel(cfg: PlannerConfig, map: &CostMap, kernel: Kernel) -> Result<Self> {
         cfg.validate()?;
-        let blocks = cfg.samples.div_ceil(LANES);
+        let kernel = if kernel.available() {
+            kernel
+        } else {
+            Kernel::Portable
+        };
+        let n = kernel.lanes();
+        let blocks = cfg.samples.div_ceil(n);
+        let parts = (blocks * n).div_ceil(PART);
         let t = cfg.horizon;
         Ok(CpuPlanner {
             lut: cfg.cell_cost_table(),
             host: HostState::new(&cfg),
             map: map.clone(),
             padded: pad_map(map),
-            blocks,
-            act: vec![0.0; blocks * 2 * t * LANES],
-            costs: vec![0.0; blocks * LANES],
-            weights: vec![0.0; blocks * LANES],
+            kernel,
+            act: vec![0.0; blocks * 2 * t * n],
+            costs: vec![0.0; blocks * n],
+            acc: vec![0.0; parts * 2 * t * ACC],
+            wsum: vec![0.0; parts],
             new_v: vec![0.0; t],
             new_w: vec![0.0; t],
             cfg,
         })
+    }
+
+    /// The kernel that runs the rollouts.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
     }
 
     /// The rollout costs of the last cycle, one per sample (for tests and plots).
@@ -79,12 +205,13 @@ impl CpuPlanner {
     /// The controls sample `k` used in the last cycle.
     pub fn sample_controls(&self, k: usize) -> Vec<Control> {
         let t_n = self.cfg.horizon;
-        let (b, l) = (k / LANES, k % LANES);
-        let base = b * 2 * t_n * LANES;
+        let n = self.kernel.lanes();
+        let (b, l) = (k / n, k % n);
+        let base = b * 2 * t_n * n;
         (0..t_n)
             .map(|t| Control {
-                v: self.act[base + t * LANES + l],
-                w: self.act[base + (t_n + t) * LANES + l],
+                v: self.act[base + t * n + l],
+                w: self.act[base + (t_n + t) * n + l],
             })
             .collect()
     }
@@ -103,25 +230,25 @@ impl CpuPlanner {
             map: &self.padded,
             lut: &self.lut,
         };
-        let chunk = 2 * self.cfg.horizon * LANES;
+        let (act, costs) = (&mut self.act[..], &mut self.costs[..]);
         let k_total = self.cfg.samples;
-        self.act
-            .par_chunks_mut(chunk)
-            .zip(self.costs.par_chunks_mut(LANES))
-            .enumerate()
-            .with_min_len(2)
-            .for_each(|(b, (act, cost))| {
-                let cost: &mut [f32; LANES] = cost.try_into().unwrap();
-                rollout_block(&ctx, b, act, cost);
-                for (l, c) in cost.iter_mut().enumerate() {
-                    if b * LANES + l >= k_total {
-                        *c = f32::INFINITY;
-                    }
-                }
-            });
+        match self.kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `with_kernel` checked that the CPU has AVX-512 F/BW/DQ/VL.
+            Kernel::Avx512 => run_blocks::<WIDE>(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                rollout_block_avx512(c, b, a, o)
+            }),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `with_kernel` checked that the CPU has AVX2.
+            Kernel::Avx2 => run_blocks::<LANES>(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                rollout_block_avx2(c, b, a, o)
+            }),
+            _ => run_blocks::<LANES>(&ctx, act, costs, k_total, rollout_block_portable),
+        }
     }
 
-    /// Weights softmax(−(c − min)/λ) and the weighted mean of the sampled actions.
+    /// Weights exp(−(c − min)/λ) and the weighted mean of the sampled actions, normalised
+    /// once at the end (softmax weights). Returns the lowest cost and its sample.
     fn update(&mut self) -> (f32, usize) {
         let k_total = self.cfg.samples;
         let (mut cmin, mut best) = (f32::INFINITY, 0usize);
@@ -131,38 +258,161 @@ impl CpuPlanner {
                 best = k;
             }
         }
-        let inv_l = 1.0 / self.cfg.lambda;
-        let mut sum = 0.0f32;
-        for (k, w) in self.weights.iter_mut().enumerate() {
-            let c = self.costs[k];
-            *w = if k < k_total {
-                (-(c - cmin) * inv_l).exp()
-            } else {
-                0.0
-            };
-            sum += *w;
-        }
-        let inv = 1.0 / sum;
-        self.weights.iter_mut().for_each(|w| *w *= inv);
         let t_n = self.cfg.horizon;
-        self.new_v.iter_mut().for_each(|v| *v = 0.0);
-        self.new_w.iter_mut().for_each(|v| *v = 0.0);
-        for b in 0..self.blocks {
-            let w: &[f32; LANES] = self.weights[b * LANES..][..LANES].try_into().unwrap();
-            let a = &self.act[b * 2 * t_n * LANES..][..2 * t_n * LANES];
-            for t in 0..t_n {
-                let (av, aw) = (&a[t * LANES..][..LANES], &a[(t_n + t) * LANES..][..LANES]);
-                let (mut sv, mut sw) = (0.0f32, 0.0f32);
-                for l in 0..LANES {
-                    sv += w[l] * av[l];
-                    sw += w[l] * aw[l];
+        let u = Upd {
+            costs: &self.costs,
+            act: &self.act,
+            k_total,
+            t_n,
+            cmin,
+            inv_l: 1.0 / self.cfg.lambda,
+        };
+        let kernel = self.kernel;
+        self.acc
+            .par_chunks_mut(2 * t_n * ACC)
+            .zip(self.wsum.par_iter_mut())
+            .enumerate()
+            .for_each(|(part, (acc, ws))| {
+                *ws = match kernel {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `with_kernel` checked the features.
+                    Kernel::Avx512 => unsafe { accumulate_avx512(&u, part, acc) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `with_kernel` checked the features.
+                    Kernel::Avx2 => unsafe { accumulate_avx2(&u, part, acc) },
+                    _ => accumulate::<LANES>(&u, part, acc, mul_add_lanes),
                 }
-                self.new_v[t] += sv;
-                self.new_w[t] += sw;
+            });
+        // Partition order, whatever thread did which: the plan does not depend on the
+        // thread count.
+        let (first, rest) = self.acc.split_at_mut(2 * t_n * ACC);
+        for a in rest.chunks_exact(2 * t_n * ACC) {
+            for (f, x) in first.iter_mut().zip(a) {
+                *f += x;
             }
+        }
+        let sum: f32 = self.wsum.iter().sum();
+        let inv = 1.0 / sum;
+        for t in 0..t_n {
+            self.new_v[t] = first[t * ACC..][..ACC].iter().sum::<f32>() * inv;
+            self.new_w[t] = first[(t_n + t) * ACC..][..ACC].iter().sum::<f32>() * inv;
         }
         (cmin, best)
     }
+}
+
+/// What the update's partitions read.
+struct Upd<'a> {
+    costs: &'a [f32],
+    act: &'a [f32],
+    k_total: usize,
+    t_n: usize,
+    cmin: f32,
+    inv_l: f32,
+}
+
+/// Partition `part` of the update on the layout of an N-lane kernel: overwrites `acc`
+/// (`[channel][t][ACC]`) with Σ_k w_k·a_k[t] over its samples, lane sum `k mod ACC` taking
+/// sample k, in increasing k; returns Σ w_k in increasing k. Samples past K weigh 0. Every
+/// N gives the same bits (each lane sum sees the same samples in the same order).
+#[inline(always)]
+fn accumulate<const N: usize>(
+    u: &Upd,
+    part: usize,
+    acc: &mut [f32],
+    mul_add: impl Fn(&mut [f32; N], &[f32; N], &[f32; N]),
+) -> f32 {
+    let mut w = [0.0f32; PART];
+    let k0 = part * PART;
+    let k1 = (k0 + PART).min(u.costs.len());
+    let mut sum = 0.0f32;
+    for (k, wk) in (k0..k1).zip(w.iter_mut()) {
+        *wk = if k < u.k_total {
+            (-(u.costs[k] - u.cmin) * u.inv_l).exp()
+        } else {
+            0.0
+        };
+        sum += *wk;
+    }
+    let rows = 2 * u.t_n;
+    let acc = &mut acc[..rows * ACC];
+    acc.fill(0.0);
+    for k in (k0..k1).step_by(N) {
+        let (b, j0) = (k / N, k % ACC);
+        let wb: &[f32; N] = w[k - k0..][..N].try_into().unwrap();
+        let a = &u.act[b * rows * N..][..rows * N];
+        for (src, dst) in a.chunks_exact(N).zip(acc.chunks_exact_mut(ACC)) {
+            let src: &[f32; N] = src.try_into().unwrap();
+            let dst: &mut [f32; N] = (&mut dst[j0..][..N]).try_into().unwrap();
+            mul_add(dst, wb, src);
+        }
+    }
+    sum
+}
+
+/// `dst += w · a`, lane by lane (a multiply, then an add: no FMA).
+#[inline(always)]
+fn mul_add_lanes<const N: usize>(dst: &mut [f32; N], w: &[f32; N], a: &[f32; N]) {
+    for l in 0..N {
+        dst[l] += w[l] * a[l];
+    }
+}
+
+/// [`mul_add_lanes`] on 16 lanes in one register each: written out because LLVM vectorises
+/// the 16-lane loop nest the wrong way round (gathers across rows).
+///
+/// # Safety
+/// The CPU has AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn mul_add_wide(dst: &mut [f32; WIDE], w: &[f32; WIDE], a: &[f32; WIDE]) {
+    use std::arch::x86_64::*;
+    // SAFETY: each pointer is to 16 f32s, the widths of the unaligned loads and store.
+    unsafe {
+        let p = _mm512_mul_ps(_mm512_loadu_ps(w.as_ptr()), _mm512_loadu_ps(a.as_ptr()));
+        _mm512_storeu_ps(
+            dst.as_mut_ptr(),
+            _mm512_add_ps(_mm512_loadu_ps(dst.as_ptr()), p),
+        );
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl")]
+unsafe fn accumulate_avx512(u: &Upd, part: usize, acc: &mut [f32]) -> f32 {
+    // SAFETY: this function has the feature `mul_add_wide` needs.
+    accumulate::<WIDE>(u, part, acc, |d, w, a| unsafe { mul_add_wide(d, w, a) })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn accumulate_avx2(u: &Upd, part: usize, acc: &mut [f32]) -> f32 {
+    accumulate::<LANES>(u, part, acc, mul_add_lanes)
+}
+
+/// Runs `block` over every block of N samples in parallel; padding lanes cost +∞.
+fn run_blocks<const N: usize>(
+    ctx: &Ctx,
+    act: &mut [f32],
+    costs: &mut [f32],
+    k_total: usize,
+    block: impl Fn(&Ctx, usize, &mut [f32], &mut [f32; N]) + Sync,
+) {
+    let chunk = 2 * ctx.p.horizon as usize * N;
+    act.par_chunks_mut(chunk)
+        .zip(costs.par_chunks_mut(N))
+        .enumerate()
+        .with_min_len(2)
+        .for_each(|(b, (act, cost))| {
+            let cost: &mut [f32; N] = cost.try_into().unwrap();
+            block(ctx, b, act, cost);
+            for (l, c) in cost.iter_mut().enumerate() {
+                if b * N + l >= k_total {
+                    *c = f32::INFINITY;
+                }
+            }
+        });
 }
 
 impl Planner for CpuPlanner {
@@ -212,68 +462,130 @@ impl Planner for CpuPlanner {
     }
 }
 
-/// The map with a one-cell `LETHAL` border (off the map is lethal).
+/// The map with a one-cell `LETHAL` border (off the map is lethal), then [`MAP_SLACK`]
+/// bytes no index reaches.
 fn pad_map(map: &CostMap) -> Vec<u8> {
     let (w, h) = (map.width(), map.height());
-    let mut p = vec![LETHAL; (w + 2) * (h + 2)];
+    let mut p = vec![LETHAL; (w + 2) * (h + 2) + MAP_SLACK];
     for iy in 0..h {
         p[(iy + 1) * (w + 2) + 1..][..w].copy_from_slice(&map.data()[iy * w..][..w]);
     }
     p
 }
 
-fn rollout_block(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the feature was detected at run time.
-            return unsafe { rollout_block_avx2(ctx, b, act, cost) };
-        }
-    }
-    rollout_block_impl(ctx, b, act, cost)
+fn rollout_block_portable(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
+    rollout_block_impl(ctx, b, act, cost, |idx| lookup_scalar(ctx, idx))
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn rollout_block_avx2(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
-    rollout_block_impl(ctx, b, act, cost)
+    rollout_block_impl(ctx, b, act, cost, |idx| lookup_scalar(ctx, idx))
 }
 
-/// One block of [`LANES`] samples over the whole horizon. Mirrors `mppi_rollout` in
-/// `shaders/mppi_rollout.wgsl` operation for operation (the same named cost terms of
-/// [`super::cost`], in the same order).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl")]
+unsafe fn rollout_block_avx512(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; WIDE]) {
+    // SAFETY: this function's features are those `lookup_gather` needs, and every index
+    // the rollout makes is a cell of the padded map (see `rollout_block_impl`).
+    rollout_block_impl(ctx, b, act, cost, |idx| unsafe { lookup_gather(ctx, idx) })
+}
+
+/// (terrain per metre, lethal/unknown) of the cells `idx` of the padded map, lane by lane.
 #[inline(always)]
-fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
+fn lookup_scalar<const N: usize>(ctx: &Ctx, idx: U<N>) -> (F<N>, F<N>) {
+    // black_box materialises the index vector: otherwise LLVM sinks the whole index
+    // computation into this scalar loop, lane by lane (measured 10 % slower).
+    let idx = std::hint::black_box(idx);
+    let mut tm = [0.0f32; N];
+    let mut ts = [0.0f32; N];
+    for l in 0..N {
+        let cell = ctx.map[idx.0[l] as usize] as usize;
+        tm[l] = terrain_per_metre(ctx.lut, cell);
+        ts[l] = lethal_unknown_cost(ctx.lut, cell);
+    }
+    (F(tm), F(ts))
+}
+
+/// As [`lookup_scalar`] with three 16-lane gathers: the cell bytes (4 bytes read at each
+/// index, hence [`MAP_SLACK`], masked to the low one), then the two table entries.
+///
+/// # Safety
+/// The CPU has AVX-512 F, and every index is below `(w + 2) · (h + 2)`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn lookup_gather(ctx: &Ctx, idx: U<WIDE>) -> (F<WIDE>, F<WIDE>) {
+    use std::arch::x86_64::*;
+    debug_assert!(idx.0.iter().all(|&i| i as usize + 4 <= ctx.map.len()));
+    // SAFETY: [u32; 16] and __m512i are both 64 plain bytes; by the caller's guarantee each
+    // 4-byte read lies inside `map` (MAP_SLACK bytes follow the last cell) and each cell
+    // byte indexes a 256-entry half of the 512-entry table.
+    unsafe {
+        let vi: __m512i = std::mem::transmute(idx.0);
+        let raw = _mm512_i32gather_epi32::<1>(vi, ctx.map.as_ptr().cast());
+        let cell = _mm512_and_si512(raw, _mm512_set1_epi32(0xff));
+        let lut = ctx.lut.as_ptr();
+        let tm = _mm512_i32gather_ps::<4>(cell, lut.cast());
+        let ts = _mm512_i32gather_ps::<4>(cell, lut.add(256).cast());
+        (
+            F(std::mem::transmute::<__m512, [f32; WIDE]>(tm)),
+            F(std::mem::transmute::<__m512, [f32; WIDE]>(ts)),
+        )
+    }
+}
+
+/// One block of N samples over the whole horizon. Mirrors `mppi_rollout` in
+/// `shaders/mppi_rollout.wgsl` operation for operation (the same named cost terms of
+/// [`super::cost`], in the same order). `lookup` returns the cost table's two entries for
+/// the cells at the given indices of the padded map.
+#[inline(always)]
+fn rollout_block_impl<const N: usize>(
+    ctx: &Ctx,
+    b: usize,
+    act: &mut [f32],
+    cost: &mut [f32; N],
+    lookup: impl Fn(U<N>) -> (F<N>, F<N>),
+) {
     let p = &ctx.p;
     let t_n = p.horizon as usize;
     let smooth = p.smooth_mode != 0;
-    let (av, aw) = act.split_at_mut(t_n * LANES);
-    let mut prefix = [0u32; LANES];
-    let mut scale = [1.0f32; LANES];
-    for l in 0..LANES {
-        let k = (b * LANES + l) as u32;
+    let (av, aw) = act.split_at_mut(t_n * N);
+    let mut prefix = [0u32; N];
+    let mut scale = [1.0f32; N];
+    for l in 0..N {
+        let k = (b * N + l) as u32;
         prefix[l] = sample_prefix(p.seed, p.cycle, k);
         // Sample 0 is the noise-free nominal sequence, so the mean is always a candidate.
         scale[l] = if k == 0 { 0.0 } else { 1.0 };
     }
     let prefix = U(prefix);
-    let sv = F(scale) * F::splat(p.sigma_v);
-    let sw = F(scale) * F::splat(p.sigma_w);
-    let sp = F::splat;
+    let sp = F::<N>::splat;
+    let sv = F(scale) * sp(p.sigma_v);
+    let sw = F(scale) * sp(p.sigma_w);
     let (s0, c0) = sincos(p.th0);
     let (mut x, mut y, mut sn, mut cs) = (sp(p.x0), sp(p.y0), sp(s0), sp(c0));
     let (mut pv, mut pw) = (sp(p.a_prev_v), sp(p.a_prev_w));
     let mut c = sp(0.0);
     let mut d = sp(0.0);
     let (mut nprev_v, mut nprev_w) = (p.a_prev_v, p.a_prev_w);
-    let (fw, fh) = (sp(p.map_w as f32), sp(p.map_h as f32));
+    let (fw, fh) = (p.map_w as f32, p.map_h as f32);
     let dt = sp(p.dt);
+    // The noise first, for every step, into the action rows (overwritten below): it does not
+    // depend on the state, so these steps overlap freely, while the state recurrence below
+    // is one long dependency chain that the noise would otherwise be queued behind.
+    for t in 0..t_n {
+        let (z0, z1) = lanes::normal_pair(prefix, t as u32);
+        av[t * N..][..N].copy_from_slice(&z0.0);
+        aw[t * N..][..N].copy_from_slice(&z1.0);
+    }
     for t in 0..t_n {
         let (nv, nw) = (ctx.nom_v[t], ctx.nom_w[t]);
         let (dnv, dnw) = (nv - nprev_v, nw - nprev_w);
         nprev_v = nv;
         nprev_w = nw;
-        let (z0, z1) = lanes::normal_pair(prefix, t as u32);
+        let z0 = F(av[t * N..][..N].try_into().unwrap());
+        let z1 = F(aw[t * N..][..N].try_into().unwrap());
         let ev = sv * z0;
         let ew = sw * z1;
         let (v, w) = if smooth {
@@ -283,8 +595,8 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
         };
         let v = v.clamp(-p.v_max, p.v_max);
         let w = w.clamp(-p.w_max, p.w_max);
-        av[t * LANES..][..LANES].copy_from_slice(&v.0);
-        aw[t * LANES..][..LANES].copy_from_slice(&w.0);
+        av[t * N..][..N].copy_from_slice(&v.0);
+        aw[t * N..][..N].copy_from_slice(&w.0);
         let (dv, dw) = (v - pv, w - pw);
         c = c + smoothness_cost(sp(p.w_smooth), dv, dw);
         pv = v;
@@ -304,21 +616,12 @@ fn rollout_block_impl(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LAN
         // Index into the map padded with a lethal border: clamping to [-1, w] × [-1, h] sends
         // every off-map position to a border cell, so no mask is needed (the WGSL tests the
         // bounds instead; same result). Keeps the whole index computation in SIMD.
-        let ix = (fx + sp(1.0)).clamp_to_u32(fw.0[0] + 1.0);
-        let iy = (fy + sp(1.0)).clamp_to_u32(fh.0[0] + 1.0);
-        // black_box materialises the index vector: otherwise LLVM sinks the whole index
-        // computation into the scalar gather loop below, lane by lane (measured 10 % slower).
-        let idx = std::hint::black_box(iy.wmul(p.map_w + 2).wadd(ix));
+        let ix = (fx + sp(1.0)).clamp_to_u32(fw + 1.0);
+        let iy = (fy + sp(1.0)).clamp_to_u32(fh + 1.0);
+        let idx = iy.wmul(p.map_w + 2).wadd(ix);
         let dist = v.abs() * dt;
-        // The map lookup is a gather; done lane by lane.
-        let mut tm = [0.0f32; LANES];
-        let mut ts = [0.0f32; LANES];
-        for l in 0..LANES {
-            let cell = ctx.map[idx.0[l] as usize] as usize;
-            tm[l] = terrain_per_metre(ctx.lut, cell);
-            ts[l] = lethal_unknown_cost(ctx.lut, cell);
-        }
-        c = c + (terrain_cost(F(tm), dist) + F(ts));
+        let (tm, ts) = lookup(idx);
+        c = c + (terrain_cost(tm, dist) + ts);
     }
     let total = c + terminal_cost(sp(p.w_terminal), d);
     cost.copy_from_slice(&total.0);
@@ -329,5 +632,239 @@ pub fn variant_name(v: Variant) -> &'static str {
     match v {
         Variant::Smooth => "smppi",
         Variant::Vanilla => "mppi",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::costmap::{INSCRIBED, UNKNOWN};
+    use crate::planner::{cost, dynamics, noise};
+
+    const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
+
+    /// A map with every kind of cell (terrain ramps, inscribed, lethal, unknown) near the
+    /// start, so rollouts cross cell edges, obstacles and the map's border.
+    fn mixed_map() -> CostMap {
+        let mut m = CostMap::new(61, 47, 0.05, [-1.0, -0.5]).unwrap();
+        for iy in 0..47 {
+            for ix in 0..61 {
+                let c = match (ix * 7 + iy * 3) % 23 {
+                    0 => LETHAL,
+                    1 => INSCRIBED,
+                    2 => UNKNOWN,
+                    r => ((r * 11 + ix) % 253) as u8,
+                };
+                m.set(ix, iy, c);
+            }
+        }
+        m
+    }
+
+    /// Sample `k`'s actions and cost, written from the scalar functions the WGSL mirrors
+    /// (with its bounds test for off-map cells instead of the padded border).
+    fn scalar_rollout(
+        p: &GpuParams,
+        nom: (&[f32], &[f32]),
+        map: &CostMap,
+        lut: &[f32; 512],
+        k: u32,
+    ) -> (Vec<(f32, f32)>, f32) {
+        let prefix = noise::sample_prefix(p.seed, p.cycle, k);
+        let scale = if k == 0 { 0.0 } else { 1.0 };
+        let (sv, sw) = (scale * p.sigma_v, scale * p.sigma_w);
+        let (mut sn, mut cs) = dynamics::sincos(p.th0);
+        let (mut x, mut y) = (p.x0, p.y0);
+        let (mut pv, mut pw) = (p.a_prev_v, p.a_prev_w);
+        let (mut nprev_v, mut nprev_w) = (p.a_prev_v, p.a_prev_w);
+        let (mut c, mut d, dt) = (0.0f32, 0.0f32, p.dt);
+        let mut acts = Vec::new();
+        for t in 0..p.horizon as usize {
+            let (nv, nw) = (nom.0[t], nom.1[t]);
+            let (dnv, dnw) = (nv - nprev_v, nw - nprev_w);
+            (nprev_v, nprev_w) = (nv, nw);
+            let (z0, z1) = noise::normal_pair(prefix, t as u32);
+            let (ev, ew) = (sv * z0, sw * z1);
+            let (v, w) = if p.smooth_mode != 0 {
+                (pv + dnv + dt * ev, pw + dnw + dt * ew)
+            } else {
+                (nv + ev, nw + ew)
+            };
+            let v = v.max(-p.v_max).min(p.v_max);
+            let w = w.max(-p.w_max).min(p.w_max);
+            acts.push((v, w));
+            c = c + cost::smoothness_cost(p.w_smooth, v - pv, w - pw);
+            (pv, pw) = (v, w);
+            (x, y, sn, cs) = dynamics::step(x, y, sn, cs, v, w, dt);
+            let (dx, dy) = (x - p.gx, y - p.gy);
+            d = (dx * dx + dy * dy).sqrt();
+            c = c + cost::goal_cost(p.w_goal, d, dt);
+            let fx = ((x - p.origin_x) * p.inv_res).floor();
+            let fy = ((y - p.origin_y) * p.inv_res).floor();
+            let off = !(fx >= 0.0 && fy >= 0.0 && fx < p.map_w as f32 && fy < p.map_h as f32);
+            let cell = if off {
+                LETHAL
+            } else {
+                map.get(fx as usize, fy as usize)
+            } as usize;
+            let dist = v.abs() * dt;
+            c = c
+                + (cost::terrain_cost(cost::terrain_per_metre(lut, cell), dist)
+                    + cost::lethal_unknown_cost(lut, cell));
+        }
+        (acts, c + cost::terminal_cost(p.w_terminal, d))
+    }
+
+    fn bits(v: &[Control]) -> Vec<(u32, u32)> {
+        v.iter().map(|c| (c.v.to_bits(), c.w.to_bits())).collect()
+    }
+
+    #[test]
+    fn every_kernel_matches_the_scalar_reference_bitwise() {
+        let map = mixed_map();
+        for (variant, samples, horizon) in [(Variant::Smooth, 100, 37), (Variant::Vanilla, 77, 20)]
+        {
+            let base = match variant {
+                Variant::Smooth => PlannerConfig::default(),
+                Variant::Vanilla => PlannerConfig::vanilla(),
+            };
+            let cfg = PlannerConfig {
+                samples,
+                horizon,
+                seed: 9,
+                ..base
+            };
+            let mut plans: Vec<(Kernel, Vec<Vec<(u32, u32)>>)> = Vec::new();
+            for kernel in ALL.into_iter().filter(|k| k.available()) {
+                let mut pl = CpuPlanner::with_kernel(cfg.clone(), &map, kernel).unwrap();
+                assert_eq!(pl.kernel(), kernel);
+                let mut s = State {
+                    x: 0.2,
+                    y: 0.6,
+                    theta: 2.5,
+                };
+                let mut seq = Vec::new();
+                for cycle in 0..4 {
+                    let p = pl.host.params(&cfg, &map, s, [1.6, 1.4]);
+                    let nom = (pl.host.nom_v.clone(), pl.host.nom_w.clone());
+                    let plan = pl.plan(s, [1.6, 1.4]).unwrap();
+                    for k in 0..samples {
+                        let (acts, c) =
+                            scalar_rollout(&p, (&nom.0, &nom.1), &map, &pl.lut, k as u32);
+                        let got: Vec<(f32, f32)> =
+                            pl.sample_controls(k).iter().map(|u| (u.v, u.w)).collect();
+                        assert_eq!(
+                            pl.costs()[k].to_bits(),
+                            c.to_bits(),
+                            "{} cycle {cycle} sample {k}: {} vs {c}",
+                            kernel.name(),
+                            pl.costs()[k]
+                        );
+                        assert!(
+                            got.iter()
+                                .zip(&acts)
+                                .all(|(a, b)| a.0.to_bits() == b.0.to_bits()
+                                    && a.1.to_bits() == b.1.to_bits()),
+                            "{} cycle {cycle} sample {k}: actions differ",
+                            kernel.name()
+                        );
+                    }
+                    seq.push(bits(&plan.controls));
+                    s = plan.trajectory[1];
+                }
+                plans.push((kernel, seq));
+            }
+            for (k, seq) in &plans[1..] {
+                assert!(
+                    *seq == plans[0].1,
+                    "{} and {} plan differently",
+                    k.name(),
+                    plans[0].0.name()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_update_is_the_softmax_weighted_mean() {
+        let map = mixed_map();
+        for kernel in ALL.into_iter().filter(|k| k.available()) {
+            let cfg = PlannerConfig {
+                samples: 300,
+                horizon: 25,
+                lambda: 0.5,
+                ..PlannerConfig::default()
+            };
+            let mut pl = CpuPlanner::with_kernel(cfg.clone(), &map, kernel).unwrap();
+            let s = State {
+                x: 0.5,
+                y: 0.5,
+                theta: 0.0,
+            };
+            pl.plan(s, [1.5, 1.5]).unwrap();
+            let plan = pl.plan(s, [1.5, 1.5]).unwrap();
+            let c = pl.costs();
+            let cmin = c.iter().copied().fold(f32::INFINITY, f32::min) as f64;
+            let w: Vec<f64> = c
+                .iter()
+                .map(|&c| (-(c as f64 - cmin) / 0.5).exp())
+                .collect();
+            let sum: f64 = w.iter().sum();
+            assert_eq!(plan.min_cost as f64, cmin);
+            for t in 0..cfg.horizon {
+                let (mut v, mut om) = (0.0f64, 0.0f64);
+                for (k, wk) in w.iter().enumerate() {
+                    let u = pl.sample_controls(k)[t];
+                    v += wk * u.v as f64;
+                    om += wk * u.w as f64;
+                }
+                let (v, om) = (v / sum, om / sum);
+                let got = plan.controls[t];
+                assert!(
+                    (got.v as f64 - v).abs() < 1e-5 && (got.w as f64 - om).abs() < 1e-5,
+                    "{} step {t}: {got:?} vs ({v}, {om})",
+                    kernel.name()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_plan_does_not_depend_on_the_thread_count() {
+        let map = mixed_map();
+        let cfg = PlannerConfig {
+            samples: 1000,
+            horizon: 30,
+            ..PlannerConfig::default()
+        };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut pl = CpuPlanner::new(cfg.clone(), &map).unwrap();
+                let s = State {
+                    x: 0.3,
+                    y: 0.4,
+                    theta: 1.0,
+                };
+                (0..3)
+                    .map(|_| bits(&pl.plan(s, [1.7, 1.6]).unwrap().controls))
+                    .collect::<Vec<_>>()
+            })
+        };
+        let one = run(1);
+        assert_eq!(one, run(3));
+        assert_eq!(one, run(2));
+    }
+
+    #[test]
+    fn kernel_names_round_trip() {
+        for k in ALL {
+            assert_eq!(Kernel::from_name(k.name()), Some(k));
+        }
+        assert!(Kernel::Portable.available() && Kernel::detect().available());
+        assert_eq!(Kernel::from_name("sse"), None);
     }
 }
