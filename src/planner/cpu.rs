@@ -131,16 +131,80 @@ struct Ctx<'a> {
     nom_v: &'a [f32],
     nom_w: &'a [f32],
     /// The map with a one-cell `LETHAL` border, `(h + 2) × (w + 2)`, then [`MAP_SLACK`]
-    /// more bytes.
+    /// more bytes (empty when `coded` is used).
     map: &'a [u8],
+    /// The same cells as [`CellCode`]s (empty when the table cannot be coded).
+    coded: &'a [u32],
     lut: &'a [f32; 512],
+}
+
+/// The cost table's two entries of a cell in one word, so that the lookup is one load (one
+/// gather on AVX-512) instead of three dependent ones: `t` for a cell whose lethal/unknown
+/// entry is +0 and terrain entry `t` has a clear sign bit, `l | 2³¹` for one whose terrain
+/// entry is +0 and lethal/unknown entry `l` has a clear sign bit. Every table
+/// [`PlannerConfig::cell_cost_table`] makes with non-negative weights is such (terrain
+/// entries up to 252, lethal/unknown above); other tables (a weight of −0.0) keep the bytes.
+struct CellCode;
+
+impl CellCode {
+    /// Each cell value's code, or None when the table does not fit the scheme.
+    fn table(lut: &[f32; 512]) -> Option<[u32; 256]> {
+        let mut code = [0u32; 256];
+        for (c, e) in code.iter_mut().enumerate() {
+            let (tm, ts) = (lut[c].to_bits(), lut[256 + c].to_bits());
+            *e = if ts == 0 && tm >> 31 == 0 {
+                tm
+            } else if tm == 0 && ts >> 31 == 0 {
+                ts | 1 << 31
+            } else {
+                return None;
+            };
+        }
+        Some(code)
+    }
+
+    /// (terrain per metre, lethal/unknown) back from the codes: exactly the table's entries.
+    #[inline(always)]
+    fn decode<const N: usize>(code: U<N>) -> (F<N>, F<N>) {
+        let (mut tm, mut ts) = ([0.0f32; N], [0.0f32; N]);
+        for l in 0..N {
+            let u = code.0[l];
+            let obstacle = ((u as i32) >> 31) as u32;
+            tm[l] = f32::from_bits(u & !obstacle);
+            ts[l] = f32::from_bits(u & obstacle & 0x7fff_ffff);
+        }
+        (F(tm), F(ts))
+    }
+}
+
+/// The padded map as the kernels read it.
+enum Cells {
+    /// [`CellCode`]s.
+    Coded(Vec<u32>),
+    /// Cell bytes, then [`MAP_SLACK`] bytes.
+    Bytes(Vec<u8>),
+}
+
+impl Cells {
+    fn new(map: &CostMap, lut: &[f32; 512]) -> Cells {
+        let bytes = pad_map(map);
+        match CellCode::table(lut) {
+            Some(code) => Cells::Coded(
+                bytes[..bytes.len() - MAP_SLACK]
+                    .iter()
+                    .map(|&c| code[c as usize])
+                    .collect(),
+            ),
+            None => Cells::Bytes(bytes),
+        }
+    }
 }
 
 /// The CPU planner: owns a copy of the cost map and every scratch buffer.
 pub struct CpuPlanner {
     cfg: PlannerConfig,
     map: CostMap,
-    padded: Vec<u8>,
+    cells: Cells,
     lut: [f32; 512],
     pub(super) host: HostState,
     kernel: Kernel,
@@ -176,11 +240,12 @@ impl CpuPlanner {
         let blocks = cfg.samples.div_ceil(n);
         let parts = (blocks * n).div_ceil(PART);
         let t = cfg.horizon;
+        let lut = cfg.cell_cost_table();
         Ok(CpuPlanner {
-            lut: cfg.cell_cost_table(),
+            cells: Cells::new(map, &lut),
+            lut,
             host: HostState::new(&cfg),
             map: map.clone(),
-            padded: pad_map(map),
             kernel,
             act: vec![0.0; blocks * 2 * t * n],
             costs: vec![0.0; blocks * n],
@@ -227,23 +292,39 @@ impl CpuPlanner {
             p,
             nom_v: &self.host.nom_v,
             nom_w: &self.host.nom_w,
-            map: &self.padded,
+            map: match &self.cells {
+                Cells::Bytes(b) => b,
+                Cells::Coded(_) => &[],
+            },
+            coded: match &self.cells {
+                Cells::Coded(c) => c,
+                Cells::Bytes(_) => &[],
+            },
             lut: &self.lut,
         };
         let (act, costs) = (&mut self.act[..], &mut self.costs[..]);
         let k_total = self.cfg.samples;
-        match self.kernel {
+        let coded = matches!(self.cells, Cells::Coded(_));
+        match (self.kernel, coded) {
+            // SAFETY (all four): `with_kernel` checked that the CPU has the features.
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `with_kernel` checked that the CPU has AVX-512 F/BW/DQ/VL.
-            Kernel::Avx512 => run_blocks::<WIDE>(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
-                rollout_block_avx512(c, b, a, o)
+            (Kernel::Avx512, true) => run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                rollout_block_avx512::<true>(c, b, a, o)
             }),
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `with_kernel` checked that the CPU has AVX2.
-            Kernel::Avx2 => run_blocks::<LANES>(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
-                rollout_block_avx2(c, b, a, o)
+            (Kernel::Avx512, false) => run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                rollout_block_avx512::<false>(c, b, a, o)
             }),
-            _ => run_blocks::<LANES>(&ctx, act, costs, k_total, rollout_block_portable),
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2, true) => run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                rollout_block_avx2::<true>(c, b, a, o)
+            }),
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2, false) => run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                rollout_block_avx2::<false>(c, b, a, o)
+            }),
+            (_, true) => run_blocks(&ctx, act, costs, k_total, rollout_block_portable::<true>),
+            (_, false) => run_blocks(&ctx, act, costs, k_total, rollout_block_portable::<false>),
         }
     }
 
@@ -445,7 +526,7 @@ impl Planner for CpuPlanner {
 
     fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
         self.map = map.clone();
-        self.padded = pad_map(map);
+        self.cells = Cells::new(map, &self.lut);
         Ok(())
     }
 
@@ -473,30 +554,59 @@ fn pad_map(map: &CostMap) -> Vec<u8> {
     p
 }
 
-fn rollout_block_portable(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
-    rollout_block_impl(ctx, b, act, cost, |idx| lookup_scalar(ctx, idx))
+/// The kernels, each on the coded cells (`CODED`) or the bytes.
+fn rollout_block_portable<const CODED: bool>(
+    ctx: &Ctx,
+    b: usize,
+    act: &mut [f32],
+    cost: &mut [f32; LANES],
+) {
+    rollout_block_impl(ctx, b, act, cost, |idx| {
+        lookup_scalar::<CODED, LANES>(ctx, idx)
+    })
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn rollout_block_avx2(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; LANES]) {
-    rollout_block_impl(ctx, b, act, cost, |idx| lookup_scalar(ctx, idx))
+unsafe fn rollout_block_avx2<const CODED: bool>(
+    ctx: &Ctx,
+    b: usize,
+    act: &mut [f32],
+    cost: &mut [f32; LANES],
+) {
+    rollout_block_impl(ctx, b, act, cost, |idx| {
+        lookup_scalar::<CODED, LANES>(ctx, idx)
+    })
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl")]
-unsafe fn rollout_block_avx512(ctx: &Ctx, b: usize, act: &mut [f32], cost: &mut [f32; WIDE]) {
-    // SAFETY: this function's features are those `lookup_gather` needs, and every index
-    // the rollout makes is a cell of the padded map (see `rollout_block_impl`).
-    rollout_block_impl(ctx, b, act, cost, |idx| unsafe { lookup_gather(ctx, idx) })
+unsafe fn rollout_block_avx512<const CODED: bool>(
+    ctx: &Ctx,
+    b: usize,
+    act: &mut [f32],
+    cost: &mut [f32; WIDE],
+) {
+    // SAFETY: this function's features are those the gathers need, and every index the
+    // rollout makes is a cell of the padded map (see `rollout_block_impl`).
+    rollout_block_impl(ctx, b, act, cost, |idx| unsafe {
+        if CODED {
+            lookup_gather_coded(ctx, idx)
+        } else {
+            lookup_gather(ctx, idx)
+        }
+    })
 }
 
 /// (terrain per metre, lethal/unknown) of the cells `idx` of the padded map, lane by lane.
 #[inline(always)]
-fn lookup_scalar<const N: usize>(ctx: &Ctx, idx: U<N>) -> (F<N>, F<N>) {
+fn lookup_scalar<const CODED: bool, const N: usize>(ctx: &Ctx, idx: U<N>) -> (F<N>, F<N>) {
     // black_box materialises the index vector: otherwise LLVM sinks the whole index
     // computation into this scalar loop, lane by lane (measured 10 % slower).
     let idx = std::hint::black_box(idx);
+    if CODED {
+        return CellCode::decode(U(idx.0.map(|i| ctx.coded[i as usize])));
+    }
     let mut tm = [0.0f32; N];
     let mut ts = [0.0f32; N];
     for l in 0..N {
@@ -533,6 +643,26 @@ unsafe fn lookup_gather(ctx: &Ctx, idx: U<WIDE>) -> (F<WIDE>, F<WIDE>) {
             F(std::mem::transmute::<__m512, [f32; WIDE]>(ts)),
         )
     }
+}
+
+/// As [`lookup_scalar`] on the coded cells: one gather.
+///
+/// # Safety
+/// The CPU has AVX-512 F, and every index is below `(w + 2) · (h + 2)`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn lookup_gather_coded(ctx: &Ctx, idx: U<WIDE>) -> (F<WIDE>, F<WIDE>) {
+    use std::arch::x86_64::*;
+    debug_assert!(idx.0.iter().all(|&i| (i as usize) < ctx.coded.len()));
+    // SAFETY: [u32; 16] and __m512i are both 64 plain bytes; by the caller's guarantee each
+    // read lies inside `coded`.
+    let code = unsafe {
+        let vi: __m512i = std::mem::transmute(idx.0);
+        let raw = _mm512_i32gather_epi32::<4>(vi, ctx.coded.as_ptr().cast());
+        std::mem::transmute::<__m512i, [u32; WIDE]>(raw)
+    };
+    CellCode::decode(U(code))
 }
 
 /// One block of N samples over the whole horizon. Mirrors `mppi_rollout` in
@@ -722,8 +852,12 @@ mod tests {
     #[test]
     fn every_kernel_matches_the_scalar_reference_bitwise() {
         let map = mixed_map();
-        for (variant, samples, horizon) in [(Variant::Smooth, 100, 37), (Variant::Vanilla, 77, 20)]
-        {
+        // The last case's −0.0 terrain weight cannot be coded: the byte lookups run.
+        for (variant, samples, horizon, w_terrain) in [
+            (Variant::Smooth, 100, 37, 8.0),
+            (Variant::Vanilla, 77, 20, 3.0),
+            (Variant::Smooth, 50, 30, -0.0),
+        ] {
             let base = match variant {
                 Variant::Smooth => PlannerConfig::default(),
                 Variant::Vanilla => PlannerConfig::vanilla(),
@@ -732,12 +866,19 @@ mod tests {
                 samples,
                 horizon,
                 seed: 9,
+                w_terrain,
                 ..base
             };
             let mut plans: Vec<(Kernel, Vec<Vec<(u32, u32)>>)> = Vec::new();
             for kernel in ALL.into_iter().filter(|k| k.available()) {
                 let mut pl = CpuPlanner::with_kernel(cfg.clone(), &map, kernel).unwrap();
                 assert_eq!(pl.kernel(), kernel);
+                let coded = matches!(pl.cells, Cells::Coded(_));
+                assert_eq!(
+                    coded,
+                    w_terrain.to_bits() >> 31 == 0,
+                    "w_terrain {w_terrain}"
+                );
                 let mut s = State {
                     x: 0.2,
                     y: 0.6,
@@ -857,6 +998,27 @@ mod tests {
         let one = run(1);
         assert_eq!(one, run(3));
         assert_eq!(one, run(2));
+    }
+
+    #[test]
+    fn cell_codes_decode_to_the_table_entries() {
+        for cfg in [PlannerConfig::default(), PlannerConfig::vanilla()] {
+            let lut = cfg.cell_cost_table();
+            let code = CellCode::table(&lut).expect("a default table is codable");
+            let (tm, ts) = CellCode::decode(U::<WIDE>(std::array::from_fn(|l| code[l * 16 + 13])));
+            for l in 0..WIDE {
+                let c = l * 16 + 13;
+                assert_eq!(tm.0[l].to_bits(), lut[c].to_bits(), "cell {c}");
+                assert_eq!(ts.0[l].to_bits(), lut[256 + c].to_bits(), "cell {c}");
+            }
+            for c in [0, 1, 126, 252, 253, 254, 255] {
+                let (tm, ts) = CellCode::decode(U::<1>([code[c]]));
+                assert_eq!((tm.0[0], ts.0[0]), (lut[c], lut[256 + c]), "cell {c}");
+            }
+        }
+        let mut lut = PlannerConfig::default().cell_cost_table();
+        lut[256 + 7] = 1.0; // a cell with both entries non-zero
+        assert!(CellCode::table(&lut).is_none());
     }
 
     #[test]
