@@ -499,8 +499,12 @@ fn run_blocks<const N: usize>(
 impl Planner for CpuPlanner {
     fn plan(&mut self, state: State, goal: [f32; 2]) -> Result<Plan> {
         check_inputs(&self.map, state, goal)?;
-        self.rollout(state, goal);
-        let (cmin, best) = self.update();
+        // One hand-over to the pool for both parallel passes: called from outside it, each
+        // parallel iterator would wake a worker and put this thread to sleep on its own.
+        let (cmin, best) = rayon::scope(|_| {
+            self.rollout(state, goal);
+            self.update()
+        });
         let controls: Vec<Control> = self
             .new_v
             .iter()
