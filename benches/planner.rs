@@ -1,7 +1,8 @@
 //! Criterion benchmark of one Smooth-MPPI cycle (K = 1024, T = 100) on the benchmark problem
-//! (`rsnet bench planner` prints the same figure as JSON). The GPU case runs when an adapter
-//! exists.
+//! (`rsnet bench planner` prints the same figure as JSON), on the kernel the CPU planner picks
+//! and on each other one this CPU runs. The GPU case runs when an adapter exists.
 use criterion::{criterion_group, criterion_main, Criterion};
+use rsnet::planner::cpu::Kernel;
 use rsnet::planner::gridworld::{bench_map, bench_start_goal};
 use rsnet::planner::{CpuPlanner, GpuPlanner, Planner, PlannerConfig};
 
@@ -13,6 +14,17 @@ fn cycle(c: &mut Criterion) {
     c.bench_function("smppi_cycle_cpu_1024x100", |b| {
         b.iter(|| cpu.plan(start, goal).expect("plan"))
     });
+    // Every other rollout kernel this CPU runs (all plan the same; only the time differs).
+    for kernel in [Kernel::Avx512, Kernel::Avx2, Kernel::Portable] {
+        if !kernel.available() || kernel == cpu.kernel() {
+            continue;
+        }
+        let mut other = CpuPlanner::with_kernel(cfg.clone(), &map, kernel).expect("planner");
+        c.bench_function(
+            &format!("smppi_cycle_cpu_{}_1024x100", kernel.name()),
+            |b| b.iter(|| other.plan(start, goal).expect("plan")),
+        );
+    }
     match rsnet::gpu::GpuContext::shared() {
         Ok(ctx) => {
             let mut gpu = GpuPlanner::new(ctx, cfg, &map).expect("gpu planner");

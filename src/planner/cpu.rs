@@ -33,7 +33,8 @@ pub use super::lanes::{LANES, WIDE};
 pub const PART: usize = 128;
 /// Lane sums per step of the update's accumulators (`k mod ACC` picks the sum).
 pub const ACC: usize = 16;
-const _: () = assert!(PART % ACC == 0 && ACC % WIDE == 0 && ACC % LANES == 0);
+const _: () =
+    assert!(PART.is_multiple_of(ACC) && ACC.is_multiple_of(WIDE) && ACC.is_multiple_of(LANES));
 
 /// Extra bytes after the padded map: the AVX-512 lookup gathers 4 bytes at each cell index.
 const MAP_SLACK: usize = 3;
@@ -543,7 +544,11 @@ impl Planner for CpuPlanner {
     }
 
     fn backend(&self) -> String {
-        format!("cpu ({} threads)", rayon::current_num_threads())
+        format!(
+            "cpu ({} threads, {} kernel)",
+            rayon::current_num_threads(),
+            self.kernel.name()
+        )
     }
 }
 

@@ -191,6 +191,7 @@ impl<const N: usize> M<N> {
     /// select on u32 lanes. One pass per lane: at 16 lanes LLVM scalarises the
     /// three-pass form (xor, and, xor as separate lane loops).
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // the lane-index form is what vectorises
     pub fn select_u(self, a: U<N>, b: U<N>) -> U<N> {
         let mut r = [0u32; N];
         for i in 0..N {
