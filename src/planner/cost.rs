@@ -1,6 +1,6 @@
 //! The MPPI cost terms, one function each (Nav2's critics without the plugin machinery):
 //! goal (running and terminal), terrain, lethal/unknown and smoothness. The CPU rollout
-//! calls them on 8-lane vectors ([`super::lanes::F`]) and on scalars alike; the rollout
+//! calls them on 8- or 16-lane vectors ([`super::lanes::F`]) and on scalars alike; the rollout
 //! shader (`shaders/mppi_rollout.wgsl`) has a function of the same name for each, with the
 //! same operations in the same order, so both paths add up bit-identical step costs.
 //!

@@ -5,8 +5,11 @@
 //! state, so the step loop over lanes compiles to SIMD (the hot spots — hash, `ln_poly`,
 //! `sincos` — are branch-free f32/u32 arithmetic); blocks run in parallel on rayon. The
 //! block kernel is compiled three times, because the crate is built for generic x86-64, and
-//! chosen at run time ([`Kernel::detect`]): 16 lanes on AVX-512 with the map lookup as
-//! hardware gathers, 8 lanes on AVX2, 8 lanes portable. All three are the same arithmetic in
+//! chosen at run time ([`Kernel::detect`]): 16 lanes on AVX-512 with the map lookup as one
+//! gather of cell codes (`CellCode`), 8 lanes on AVX2, 8 lanes portable. A block draws the
+//! noise of all its steps before the state recurrence, so that the noise (independent of
+//! the state) overlaps instead of queueing behind the recurrence. All three are the same
+//! arithmetic in
 //! the same order: no FMA is enabled, so every variant rounds like the scalar reference and
 //! the WGSL (LLVM never contracts a·b + c on its own), and costs and actions are
 //! bit-identical whichever runs (tests below). All scratch buffers live in the planner.
@@ -53,7 +56,7 @@ pub enum Kernel {
 impl Kernel {
     /// The kernel for this CPU: `RSNET_PLANNER_KERNEL` (`avx512`, `avx2`, `portable`) when it
     /// names one that runs here; else AVX-512 on AMD (Zen 4/5: no clock penalty; measured
-    /// 1.9× the AVX2 kernel on Zen 5), AVX2 elsewhere (a 16-lane variant measured 30 %
+    /// 1.7× the AVX2 kernel on Zen 5), AVX2 elsewhere (a 16-lane variant measured 30 %
     /// slower than 8 lanes on the project's Xeon), portable without AVX2.
     pub fn detect() -> Kernel {
         let forced = std::env::var("RSNET_PLANNER_KERNEL").ok();
