@@ -3,8 +3,11 @@
 # OpenVINO f32 and bf16 (the reference module python/rsnet_ref.py exported to ONNX, same
 # seeded weights and input), rsnet f32 and bf16; same thread count, one warm-up, median of
 # the timed rounds. Prints one JSON line per engine, then a table with patches/s and each
-# engine's ratio to rsnet f32 and bf16. About 2–3 minutes on an idle 2-core machine.
-# Usage: scripts/bench_network_peers.sh [PYTHON] [BATCH] [THREADS]
+# engine's ratio to rsnet f32 and bf16. About 1 minute a round on an idle 2-core machine.
+# ROUNDS=N runs every engine N times, interleaved (one engine after another in each round),
+# and the table gives each engine's median over the rounds: a shared VM drifts by ±20 %
+# over a minute, which one engine alone in one stretch would take as its figure.
+# Usage: [ROUNDS=3] scripts/bench_network_peers.sh [PYTHON] [BATCH] [THREADS]
 #   PYTHON: a python with torch, onnxruntime and openvino (default .venv/bin/python)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -12,6 +15,7 @@ PY=${1:-.venv/bin/python}
 BATCH=${2:-16}
 THREADS=${3:-2}
 ITERS=${ITERS:-7}
+ROUNDS=${ROUNDS:-1}
 cargo build --release --quiet
 echo "load: $(uptime)" >&2
 results=()
@@ -30,20 +34,28 @@ mine() { # name, precision
   echo "$line"
   results+=("$1=$line")
 }
-mine "rsnet f32" f32
-mine "rsnet bf16" bf16
-peer "pytorch eager f32" --engine torch
-peer "onnxruntime f32" --engine onnxruntime
-peer "openvino f32" --engine openvino --precision f32
-peer "openvino bf16" --engine openvino --precision bf16
+for ((round = 1; round <= ROUNDS; round++)); do
+  echo "round $round of $ROUNDS: $(uptime)" >&2
+  mine "rsnet f32" f32
+  mine "rsnet bf16" bf16
+  peer "pytorch eager f32" --engine torch
+  peer "onnxruntime f32" --engine onnxruntime
+  peer "openvino f32" --engine openvino --precision f32
+  peer "openvino bf16" --engine openvino --precision bf16
+done
 python3 - "$BATCH" "${results[@]}" <<'PY'
-import json, sys
+import json, statistics, sys
 batch, rows = sys.argv[1], [a.split("=", 1) for a in sys.argv[2:]]
-got = {name: json.loads(line)["patches_per_s"] for name, line in rows}
+runs = {}
+for name, line in rows:
+    runs.setdefault(name, []).append(json.loads(line)["patches_per_s"])
+got = {name: statistics.median(v) for name, v in runs.items()}
 f32, bf16 = got["rsnet f32"], got["rsnet bf16"]
-print(f"\nbatch {batch}, 224², patches/s (ratio = rsnet / engine)")
-print(f"{'engine':<20} {'patches/s':>10} {'rsnet f32 ×':>12} {'rsnet bf16 ×':>13}")
+n = len(runs["rsnet f32"])
+print(f"\nbatch {batch}, 224², patches/s, median of {n} interleaved round(s) (ratio = rsnet / engine)")
+print(f"{'engine':<20} {'patches/s':>10} {'rsnet f32 ×':>12} {'rsnet bf16 ×':>13}  rounds")
 for name, v in got.items():
-    print(f"{name:<20} {v:>10.1f} {f32 / v:>12.2f} {bf16 / v:>13.2f}")
+    each = " ".join(f"{x:.1f}" for x in runs[name])
+    print(f"{name:<20} {v:>10.1f} {f32 / v:>12.2f} {bf16 / v:>13.2f}  {each}")
 PY
 echo "load: $(uptime)" >&2
