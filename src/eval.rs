@@ -5,7 +5,9 @@
 //! [`evaluate`] computes them all; the metric functions are usable on their own.
 //! `rsnet eval` prints them; `python/evaluate.py` computes the same figures in PyTorch.
 
-use crate::dataset::{predict_rescaled, Dataset};
+use crate::backend::BackendChoice;
+use crate::cpu::Precision;
+use crate::dataset::{predict_rescaled, Dataset, Predictions};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
 use crate::model::config::BANDS;
@@ -137,6 +139,19 @@ pub struct TerrainFigures {
     pub per_class_accuracy: BTreeMap<String, Option<f64>>,
 }
 
+/// How a reduced-precision evaluation compares with the f32 path on the same rows (what
+/// bf16 costs): `rsnet eval --precision bf16` reports it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct VsF32 {
+    /// Rows compared (the scored rows).
+    pub n: usize,
+    /// Share of them whose terrain class equals the f32 path's (weights with a terrain head).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_agreement: Option<f64>,
+    /// Largest |spectrum − f32 spectrum| over the rows, × the largest |f32 spectrum| value.
+    pub spectrum_max_err_rel: f64,
+}
+
 /// The figures of one evaluation (JSON field names as `python/evaluate.py`'s).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct EvalReport {
@@ -172,6 +187,36 @@ pub struct EvalReport {
     /// … per held-out class.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ood_auroc_per_class: Option<BTreeMap<String, f64>>,
+    /// The precision the network computed in ("f32" or "bf16").
+    pub precision: String,
+    /// Below f32: the same scored rows on the f32 CPU path, compared.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vs_f32: Option<VsF32>,
+}
+
+/// `p`'s first `n` rows against `r`'s (the f32 path's), as [`VsF32`].
+pub fn compare_to_f32(p: &Predictions, r: &Predictions, n: usize) -> VsF32 {
+    let (sp, sr) = (&p.spectra[..n * BANDS], &r.spectra[..n * BANDS]);
+    let ref_max = sr.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let err = sp
+        .iter()
+        .zip(sr)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    let label_agreement = match (&p.probs, &r.probs) {
+        (Some(a), Some(b)) if n > 0 => {
+            let k = p.k;
+            let same = (0..n)
+                .filter(|&j| argmax(&a[j * k..(j + 1) * k]) == argmax(&b[j * k..(j + 1) * k]))
+                .count();
+            Some(same as f64 / n as f64)
+        }
+        _ => None,
+    };
+    VsF32 {
+        n,
+        label_agreement,
+        spectrum_max_err_rel: (err / ref_max.max(f32::MIN_POSITIVE)) as f64,
+    }
 }
 
 /// Scores the engine's weights on dataset `ds`; `progress` is told how many patches each
@@ -258,7 +303,16 @@ pub fn evaluate(
         heldout_mse_mean: None,
         ood_auroc: None,
         ood_auroc_per_class: None,
+        precision: engine.precision().name().into(),
+        vs_f32: None,
     };
+    if engine.precision() != Precision::F32 {
+        // The same scored rows through the f32 CPU path: what the reduced precision costs.
+        let mut f32_engine = Engine::new(engine.weights().clone(), BackendChoice::Cpu)?;
+        let scored = &all[..nv];
+        let r32 = predict_rescaled(&mut f32_engine, ds, scored, opts.batch, opts.rescale, None)?;
+        r.vs_f32 = Some(compare_to_f32(&p, &r32, nv));
+    }
     if !ho.is_empty() {
         r.heldout_mse_mean = Some(mean_std(&errs[nv..]).0);
         if let Some(st) = &ood {
@@ -302,5 +356,28 @@ mod tests {
         let (m, s) = mean_std(&[1.0, 3.0]);
         assert_eq!((m, s), (2.0, 2f64.sqrt()));
         assert_eq!(argmax(&[0.5, 0.5, 0.1]), 0);
+    }
+
+    #[test]
+    fn compare_to_f32_counts_labels_and_scales_the_error() {
+        let pred = |spec: [f32; 2], probs: [f32; 4]| Predictions {
+            spectra: [spec[0]; BANDS]
+                .into_iter()
+                .chain([spec[1]; BANDS])
+                .collect(),
+            probs: Some(probs.to_vec()),
+            k: 2,
+            friction: None,
+            xf_stats: vec![],
+        };
+        // Row 0: same class, spectrum off by 0.1; row 1: classes differ.
+        let r = pred([2.0, -4.0], [0.9, 0.1, 0.2, 0.8]);
+        let p = pred([2.1, -4.0], [0.6, 0.4, 0.7, 0.3]);
+        let c = compare_to_f32(&p, &r, 2);
+        assert_eq!(c.n, 2);
+        assert_eq!(c.label_agreement, Some(0.5));
+        assert!((c.spectrum_max_err_rel - 0.1 / 4.0).abs() < 1e-6, "{}", c.spectrum_max_err_rel);
+        // Only the first row compared: it agrees.
+        assert_eq!(compare_to_f32(&p, &r, 1).label_agreement, Some(1.0));
     }
 }

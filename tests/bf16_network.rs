@@ -141,6 +141,41 @@ fn bf16_terrain_labels_match_f32_on_the_test_subset() {
     );
 }
 
+/// `rsnet eval --precision bf16` reports what bf16 costs against the f32 path on the
+/// scored rows (the val split: 48 of the subset's patches): the share of equal terrain
+/// classes and the spectrum's largest error, within the targets the library test above
+/// asserts.
+#[test]
+fn eval_bf16_reports_agreement_with_f32() {
+    if !bf16_here("eval --precision bf16") {
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(root)
+        .args(["eval", "data/test_subset", "--backend", "cpu", "--precision", "bf16"])
+        .args(["--json", "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8(o.stdout).unwrap();
+    let got: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let g = &got["rsnet"];
+    assert_eq!(g["precision"], "bf16");
+    let v = &g["vs_f32"];
+    assert_eq!(v["n"], g["n"]);
+    let (agree, err) = (
+        v["label_agreement"].as_f64().unwrap(),
+        v["spectrum_max_err_rel"].as_f64().unwrap(),
+    );
+    eprintln!("eval --precision bf16 vs f32: labels {agree:.3}, spectrum {err:.2e} x max|f32|");
+    assert!(agree >= 0.99, "label agreement {agree}");
+    // Not zero: a bf16 run that silently ran f32 would report 0.
+    assert!(err > 0.0 && err <= SUBSET_SPECTRUM_TOL as f64, "spectrum error {err}");
+}
+
 /// The stem runs on the bf16 kernel in plain bf16 (`STEM_SPLIT` in src/cpu/net.rs): its
 /// output (after the max pool) is its input's and weights' rounding away from the f32
 /// path's on the 224² golden input, within 1e-2 × max|ref| (each product is within 2⁻⁸ of

@@ -34,6 +34,9 @@ fn eval_matches_evaluate_py_on_the_subset() {
     .unwrap();
     let (g, w) = (&got["rsnet"], &want["rsnet"]);
     assert_eq!(g["trained"], true, "the bundled default must be trained");
+    // f32 is the reference: nothing to compare it with.
+    assert_eq!(g["precision"], "f32");
+    assert!(g.get("vs_f32").is_none());
     for key in ["mse_mean", "mse_std", "friction_mae", "heldout_mse_mean"] {
         let (a, b) = (g[key].as_f64().unwrap(), w[key].as_f64().unwrap());
         assert!(

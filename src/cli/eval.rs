@@ -130,6 +130,16 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(au) = rep.ood_auroc {
         text.push(format!("OOD score AUROC ({split} vs held-out): {au:.3}"));
     }
+    if let Some(v) = &rep.vs_f32 {
+        let labels = match v.label_agreement {
+            Some(f) => format!("terrain class equal to f32's on {:.1} % of them, ", 100.0 * f),
+            None => String::new(),
+        };
+        text.push(format!(
+            "{} against the f32 CPU path ({} patches): {labels}spectrum within {:.2e} × max|f32|",
+            rep.precision, v.n, v.spectrum_max_err_rel
+        ));
+    }
     if a.json {
         println!("{}", json!({ "rsnet": r }));
     } else {
