@@ -376,7 +376,11 @@ mod tests {
         let c = compare_to_f32(&p, &r, 2);
         assert_eq!(c.n, 2);
         assert_eq!(c.label_agreement, Some(0.5));
-        assert!((c.spectrum_max_err_rel - 0.1 / 4.0).abs() < 1e-6, "{}", c.spectrum_max_err_rel);
+        assert!(
+            (c.spectrum_max_err_rel - 0.1 / 4.0).abs() < 1e-6,
+            "{}",
+            c.spectrum_max_err_rel
+        );
         // Only the first row compared: it agrees.
         assert_eq!(compare_to_f32(&p, &r, 1).label_agreement, Some(1.0));
     }

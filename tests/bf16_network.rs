@@ -154,7 +154,14 @@ fn eval_bf16_reports_agreement_with_f32() {
     let out = tempfile::tempdir().unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
         .current_dir(root)
-        .args(["eval", "data/test_subset", "--backend", "cpu", "--precision", "bf16"])
+        .args([
+            "eval",
+            "data/test_subset",
+            "--backend",
+            "cpu",
+            "--precision",
+            "bf16",
+        ])
         .args(["--json", "--out"])
         .arg(out.path())
         .output()
@@ -173,7 +180,10 @@ fn eval_bf16_reports_agreement_with_f32() {
     eprintln!("eval --precision bf16 vs f32: labels {agree:.3}, spectrum {err:.2e} x max|f32|");
     assert!(agree >= 0.99, "label agreement {agree}");
     // Not zero: a bf16 run that silently ran f32 would report 0.
-    assert!(err > 0.0 && err <= SUBSET_SPECTRUM_TOL as f64, "spectrum error {err}");
+    assert!(
+        err > 0.0 && err <= SUBSET_SPECTRUM_TOL as f64,
+        "spectrum error {err}"
+    );
 }
 
 /// The stem runs on the bf16 kernel in plain bf16 (`STEM_SPLIT` in src/cpu/net.rs): its

@@ -132,7 +132,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     if let Some(v) = &rep.vs_f32 {
         let labels = match v.label_agreement {
-            Some(f) => format!("terrain class equal to f32's on {:.1} % of them, ", 100.0 * f),
+            Some(f) => format!(
+                "terrain class equal to f32's on {:.1} % of them, ",
+                100.0 * f
+            ),
             None => String::new(),
         };
         text.push(format!(
