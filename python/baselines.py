@@ -1,10 +1,11 @@
 """Paper Table I baselines: SRCNN and U-Net regression with their final layers replaced by a
 fully connected head to the 1550 bands, trained on the same terms as RS-Net (python/train.py):
-the same seeded train split, the same scale-augmented views (the patch and --views − 1
-random-scale crops per training patch, drawn with the same seeds; one view per patch each
-epoch), the same spectral loss (MSE + λ·band-slope term, --smooth), Adam with cosine decay,
-the same epoch budget (28 = RS-Net's 15 pretraining + 5 heads + 8 joint) and the same
-stopping rule (none: the last epoch's weights are kept, as for RS-Net).
+the same seeded train split (the μ_lo calibration rows held out too), the same views (a fresh
+random view of every patch at every step — offset anywhere, wrapped or mirrored, flips,
+transpose, scale — drawn by train.view_batch with the same seeds, so both see the same pixels),
+the same spectral loss (MSE + λ·band-slope term, --smooth), Adam with cosine decay, the same
+epoch budget (--epochs, default RS-Net's pretraining + joint epochs) and the same stopping rule
+(none: the last epoch's weights are kept, as for RS-Net).
 
 To keep the committed checkpoints small (< 1 MB each, f16) both pool their last feature map
 (adaptive average pooling: SRCNN to 32×3×3, U-Net to 16×4×4) before the FC head, and both
@@ -23,10 +24,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from train import init_mean_output, load_index, load_images, load_rgb, preprocess_array, random_view, select, spectral_loss
+from train import calib_rows, init_mean_output, load_index, load_images, load_rgb, select, spectral_loss, view_batch
 
 N_BANDS = 1550
 SIZE = 64
+EPOCHS = 50  # python/train.py's default --pretrain-epochs (10) + --joint-epochs (40)
 
 
 class SRCNN(nn.Module):
@@ -93,8 +95,9 @@ def main():
     ap.add_argument("--data", default="data/generated")
     ap.add_argument("--out", default="weights/baselines")
     ap.add_argument("--arch", choices=["srcnn", "unet", "all"], default="all")
-    ap.add_argument("--epochs", type=int, default=28, help="RS-Net's budget: 15 + 5 + 8 epochs")
-    ap.add_argument("--views", type=int, default=3, help="views per training patch, as python/train.py")
+    ap.add_argument("--epochs", type=int, default=EPOCHS, help="RS-Net's budget (python/train.py's pretrain + joint epochs)")
+    ap.add_argument("--scale-prob", type=float, default=0.5, help="as python/train.py")
+    ap.add_argument("--calib-frac", type=float, default=0.1, help="as python/train.py (rows held out of training)")
     ap.add_argument("--smooth", type=float, default=100.0, help="λ of the band-slope term, as python/train.py")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
@@ -106,14 +109,12 @@ def main():
     from tqdm import tqdm
 
     rows, spec, _ = load_index(a.data)
-    tr, va = select(rows, ("train",)), select(rows, ("val",))
+    tr_all, va = select(rows, ("train",)), select(rows, ("val",))
+    cal = set(calib_rows(rows, tr_all, a.calib_frac, a.seed))
+    tr = [i for i in tr_all if i not in cal]  # the rows RS-Net trains on
     x = load_images(a.data, rows, SIZE)
     y = torch.from_numpy(spec)
-    # training views exactly as python/train.py draws them (view 0: the patch itself)
     rgb = load_rgb(a.data, rows)
-    views = torch.stack([x[i] if k == 0 else preprocess_array(random_view(vr, rgb[i]), SIZE)
-                         for i in tr for vr in [np.random.default_rng([a.seed, i])] for k in range(a.views)])
-    views = views.view(len(tr), a.views, 3, SIZE, SIZE)
     os.makedirs(a.out, exist_ok=True)
     for arch in (["srcnn", "unet"] if a.arch == "all" else [a.arch]):
         torch.manual_seed(a.seed)
@@ -127,12 +128,13 @@ def main():
         for ep in bar:
             m.train()
             perm = torch.randperm(len(tr), generator=gen)
-            pick = torch.randint(0, a.views, (len(tr),), generator=gen)
             tot = 0.0
             for i in range(0, len(perm), a.batch):
-                pj = perm[i:i + a.batch]
-                b = torch.tensor(tr)[pj]
-                loss = spectral_loss(m(views[pj, pick[pj]]), y[b], a.smooth)
+                b = torch.tensor(tr)[perm[i:i + a.batch]]
+                if len(b) < 2:  # BatchNorm needs two samples (as train.py)
+                    continue
+                # the epoch index as train.py counts it, so the views are the same pixels
+                loss = spectral_loss(m(view_batch(a.seed, ep, b.tolist(), rgb, SIZE, a.scale_prob)), y[b], a.smooth)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -148,7 +150,8 @@ def main():
         save_file(sd, os.path.join(a.out, arch + ".safetensors"), metadata={
             "arch": arch, "input_size": str(SIZE), "bands": str(N_BANDS), "dtype": "f16",
             "training": json.dumps({"epochs": a.epochs, "batch": a.batch, "lr": a.lr, "seed": a.seed,
-                                    "loss": "mse + %g * band-slope mse" % a.smooth, "views": a.views,
+                                    "loss": "mse + %g * band-slope mse" % a.smooth,
+                                    "views": "python/train.py's view_batch (fresh random view per step, scale p=%g)" % a.scale_prob,
                                     "optimizer": "Adam + cosine decay", "stopping": "last epoch"}),
             "metrics": json.dumps(info)})
         print(arch, json.dumps(info))

@@ -65,17 +65,18 @@ def confusion_png(path, cm, labels, title):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 4.4), dpi=110)
+    fig, ax = plt.subplots(figsize=(6, 4.6), dpi=110)
     norm = cm / np.maximum(cm.sum(1, keepdims=True), 1)
-    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    im = ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    fig.colorbar(im, ax=ax, label="fraction of the true class's patches")
     for i in range(cm.shape[0]):
         for j in range(cm.shape[1]):
             ax.text(j, i, str(cm[i, j]), ha="center", va="center", color="white" if norm[i, j] > 0.5 else "black")
     ax.set_xticks(range(len(labels)), labels, rotation=30)
     ax.set_yticks(range(len(labels)), labels)
-    ax.set_xlabel("predicted")
-    ax.set_ylabel("true")
-    ax.set_title(title)
+    ax.set_xlabel("predicted class")
+    ax.set_ylabel("true class")
+    ax.set_title(title + " (numbers: patches)")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -134,12 +135,13 @@ def main():
     log = lambda *s: print(*s, file=sys.stderr if a.json else sys.stdout)  # noqa: E731
 
     model, wmeta, labels = load_rsnet(a.weights)
+    side = model.input_size  # the network's own input side (64 for the bundled default)
     if a.rescale == 1.0:
-        x224 = load_images(a.data, [rows[i] for i in va + ho], 224)
+        x_in = load_images(a.data, [rows[i] for i in va + ho], side)
     else:
-        x224 = torch.stack([preprocess_array(rescale_crop(img, a.rescale))
+        x_in = torch.stack([preprocess_array(rescale_crop(img, a.rescale), side)
                             for img in load_rgb(a.data, [rows[i] for i in va + ho])])
-    s_all, p_all, mu_all, f_all = run_rsnet(model, x224)
+    s_all, p_all, mu_all, f_all = run_rsnet(model, x_in)
     nv = len(va)
     y = spec[va]
     mse = ((s_all[:nv] - y) ** 2).mean(1)
@@ -218,6 +220,18 @@ def main():
                 "mean_rel_error": float((err[m] / mu_t[m]).mean()),
                 "mu_hat_median": float(np.median(mu_all[m])), "mu_hat_max": float(mu_all[m].max()),
                 "ratio_p90": float(np.percentile(ratio, 90)), "frac_ratio_le_1_6": float((ratio <= 1.6).mean())}
+        if "friction_lower" in wmeta and p_all is not None:
+            # mu_lo = max(0, mu_hat - m_k), k the predicted class (rsnet::friction_bound)
+            fl = json.loads(wmeta["friction_lower"])
+            marg = np.array(fl["class_margins"] or [fl["margin"]] * p_all.shape[1])
+            mu_lo = np.maximum(0.0, mu_all - marg[p_all.argmax(1)])
+            cov = mu_t >= mu_lo - 1e-6
+            r["friction_lo"] = {"coverage": float(cov[:nv].mean()), "target_coverage": fl["coverage"],
+                                "mean_gap": float((mu_all - mu_lo)[:nv].mean()),
+                                "per_class_coverage": {c: float(cov[[j for j, i in enumerate(va) if rows[i]["class"] == c]].mean())
+                                                       for c in (labels or []) if any(rows[i]["class"] == c for i in va)}}
+            log("mu_lo coverage (mu >= mu_lo) on %s: %.3f (target %.2f), mean mu_hat - mu_lo %.3f"
+                % (a.split, r["friction_lo"]["coverage"], fl["coverage"], r["friction_lo"]["mean_gap"]))
         log("Friction per class (mu_hat / mu <= 1.6: what the quadruped's estimated-mu controller survives):")
         for c, v in r["friction_per_class"].items():
             log("  %-11s mu %.2f  MAE %.3f  rel %.2f  mu_hat median %.3f max %.3f  ratio p90 %.2f  ratio<=1.6 %.3f (n %d)"

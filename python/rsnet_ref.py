@@ -58,6 +58,10 @@ class RSNet(nn.Module):
         self.fc2 = nn.Linear(N_BANDS, N_BANDS)
         self.head_terrain = _head(len(self.labels)) if self.labels is not None else None
         self.head_friction = _head(1) if friction else None
+        # Training only (python/train.py): negative slope of the ReLUs after reduce1, reduce2,
+        # fc1 and fc2 while it is > 0. 0, the default and what every exported network runs, is
+        # the reference's ReLU exactly.
+        self.leak = 0.0
 
     def forward_all(self, x):
         b = self.backbone
@@ -76,11 +80,12 @@ class RSNet(nn.Module):
             features.append(new)
         xf = torch.cat([x8, new], 1)
         out["xf"] = xf
-        y = F.relu(self.reduce1(xf))
-        y = F.relu(self.reduce2(y))
+        act = F.relu if self.leak == 0.0 else (lambda t: F.leaky_relu(t, self.leak))
+        y = act(self.reduce1(xf))
+        y = act(self.reduce2(y))
         y = torch.flatten(y, 1)
-        y = F.relu(self.fc1(y))
-        s = F.relu(self.fc2(y))
+        y = act(self.fc1(y))
+        s = act(self.fc2(y))
         out["spectrum"] = s
         if self.head_terrain is not None:
             logits = self.head_terrain(s)
