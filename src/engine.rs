@@ -15,6 +15,7 @@
 use crate::backend::{self, Network, NoteSink, Outputs};
 use crate::cpu::{CpuNet, CpuNetwork, Precision, Taps, Workspace};
 use crate::error::{Error, Result};
+use crate::friction_bound::FrictionBound;
 use crate::gpu::{GpuContext, GpuNet, GpuNetOptions, PassStats};
 use crate::model::config::BANDS;
 use crate::model::fold::Folded;
@@ -40,6 +41,8 @@ pub struct Engine {
     /// Preprocessed input of `run_images`, reused across calls.
     input_buf: Vec<f32>,
     precision: Precision,
+    /// The conservative friction bound stored with the weights (μ_lo), if any.
+    bound: Option<FrictionBound>,
 }
 
 /// Outputs of one batch with per-patch accessors.
@@ -51,6 +54,8 @@ pub struct BatchOutputs {
     pub backend: Backend,
     /// Set when `auto` redid this batch on the CPU after a GPU failure (says why).
     pub note: Option<String>,
+    /// The weights' conservative friction bound, which turns μ̂ into μ_lo.
+    pub bound: Option<FrictionBound>,
 }
 
 impl BatchOutputs {
@@ -80,6 +85,12 @@ impl BatchOutputs {
     /// Patch `i`'s friction coefficient, if the weights have a friction head.
     pub fn friction(&self, i: usize) -> Option<f32> {
         self.raw.friction.as_ref().map(|f| f[i])
+    }
+    /// Patch `i`'s conservative friction bound μ_lo ([`crate::friction_bound`]), if the
+    /// weights have a friction head and carry the bound.
+    pub fn friction_lo(&self, i: usize) -> Option<f32> {
+        let mu = self.friction(i)?;
+        Some(self.bound.as_ref()?.lower(mu, self.terrain_class(i)))
     }
     /// Patch `i`'s texture statistics of x_f (`XF_STATS` values: per-channel means, then
     /// standard deviations), the input of the OOD score ([`crate::ood`]).
@@ -115,6 +126,8 @@ impl Engine {
         ctx: Result<Arc<GpuContext>>,
         opts: GpuNetOptions,
     ) -> Result<Engine> {
+        let bound = FrictionBound::from_meta(&weights.meta)
+            .map_err(|e| Error::weights(std::path::Path::new(&weights.origin), e.to_string()))?;
         let folded = Folded::new(&weights.params);
         let sel = backend::select(choice, ctx, "the network", |ctx| {
             GpuNet::with_options(ctx, &folded, opts).map_err(Error::from)
@@ -134,6 +147,7 @@ impl Engine {
             sink: None,
             input_buf: Vec::new(),
             precision: Precision::F32,
+            bound,
         })
     }
 
@@ -224,6 +238,11 @@ impl Engine {
         &self.weights
     }
 
+    /// The conservative friction bound the weights carry (μ_lo), if any.
+    pub fn friction_bound(&self) -> Option<&FrictionBound> {
+        self.bound.as_ref()
+    }
+
     /// Network input side.
     pub fn input_size(&self) -> usize {
         self.weights.params.input_size
@@ -256,6 +275,7 @@ impl Engine {
                         raw,
                         backend: Backend::Gpu,
                         note: None,
+                        bound: self.bound.clone(),
                     })
                 }
                 Err(Error::Gpu(e)) => {
@@ -281,6 +301,7 @@ impl Engine {
             raw,
             backend: Backend::Cpu,
             note,
+            bound: self.bound.clone(),
         })
     }
 

@@ -29,6 +29,7 @@ pub mod engine;
 pub mod error;
 pub mod eval;
 pub mod finetune;
+pub mod friction_bound;
 pub mod gpu;
 pub mod gpu_loop;
 pub mod io;

@@ -359,6 +359,7 @@ fn cost_kernel_equals_the_cost_rules() {
                 label: l,
                 probabilities: None,
                 friction: None,
+                friction_lo: None,
                 ood: Some(o),
                 outlier: c > 0 && f64::from(o) > p99,
                 spread: None,

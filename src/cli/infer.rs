@@ -145,7 +145,9 @@ fn plot_spectrum(dir: &Path, index: usize, path: &Path, rec: &Record) -> Result<
         what.push(format!("{label} (p {p:.2})"));
     }
     if let Some(mu) = rec.friction {
-        what.push(format!("μ {mu:.2}"));
+        what.push(rec.friction_lo.map_or(format!("μ {mu:.2}"), |lo| {
+            format!("μ {mu:.2} (μ_lo {lo:.2})")
+        }));
     }
     if rec.ood.as_ref().is_some_and(|o| o.outlier) {
         what.push("OOD outlier".into());
@@ -172,6 +174,9 @@ struct Record<'a> {
     terrain: Option<Terrain<'a>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     friction: Option<f32>,
+    /// The conservative bound μ_lo (`crate::friction_bound`), when the weights carry one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    friction_lo: Option<f32>,
     #[serde(skip_serializing_if = "Option::is_none")]
     ood: Option<Ood>,
     spectrum: &'a [f32],
@@ -232,6 +237,7 @@ impl<'a> Record<'a> {
             trained,
             terrain,
             friction: out.friction(i),
+            friction_lo: out.friction_lo(i),
             ood,
             spectrum: out.spectrum(i),
         })
@@ -257,7 +263,9 @@ impl<'a> Record<'a> {
             parts.push(format!("{label} (p {p:.2})"));
         }
         if let Some(mu) = self.friction {
-            parts.push(format!("μ {mu:.2}"));
+            parts.push(self.friction_lo.map_or(format!("μ {mu:.2}"), |lo| {
+                format!("μ {mu:.2} (μ_lo {lo:.2})")
+            }));
         }
         if let Some(o) = &self.ood {
             let verdict = if o.outlier {

@@ -39,6 +39,7 @@ pub mod ops;
 use crate::backend::{self, Backend, BackendChoice, Outputs};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
+use crate::friction_bound::FrictionBound;
 use crate::gpu::failure::{read_mapped, scoped, staging};
 use crate::gpu::kernels::{self as gk, storage};
 use crate::gpu::net::OutputLayout;
@@ -118,6 +119,8 @@ pub struct GpuRobotLoop {
     opts: FrameOptions,
     iters: usize,
     ood: Option<OodStats>,
+    /// The weights' conservative friction bound (μ_lo in the saved frames' segments).
+    bound: Option<FrictionBound>,
     ood_buf: Option<wgpu::Buffer>,
     packed_ood: Option<PackedOod>,
     labels: Option<Vec<String>>,
@@ -171,6 +174,7 @@ impl GpuRobotLoop {
         }
         opts.planner.validate()?;
         let ood = OodStats::from_meta(&weights.meta)?;
+        let bound = FrictionBound::from_meta(&weights.meta)?;
         let packed_ood = ood.as_ref().map(PackedOod::new);
         let lookup = GroundLookup::new(&fo.projection, image_size.0, image_size.1)?;
         let net = GpuNet::new(ctx.clone(), &Folded::new(&weights.params))?;
@@ -224,6 +228,7 @@ impl GpuRobotLoop {
             opts: fo,
             iters: opts.iters,
             ood,
+            bound,
             ood_buf,
             packed_ood,
             image_size,
@@ -472,7 +477,8 @@ impl GpuRobotLoop {
             let vals: Vec<f32> =
                 bytemuck::pod_collect_to_vec(&bytes[out_at..][..at_bytes(at) as usize]);
             let outs = self.crop_outputs(&vals, at, &todo)?;
-            let spectra = fuse_segments(&mut segments, &outs, self.ood.as_ref());
+            let spectra =
+                fuse_segments(&mut segments, &outs, self.ood.as_ref(), self.bound.as_ref());
             let maps = self.maps(seg, segments, spectra);
             let mut f = finish_frame(maps, self.lookup.clone(), grid, &self.opts)?;
             f.ms.segment = segment_ms;

@@ -20,6 +20,8 @@ pub struct GroundLayers {
     pub label: Vec<f32>,
     /// μ per cell (NaN: none).
     pub friction: Vec<f32>,
+    /// The conservative bound μ_lo per cell (NaN: none, or weights without the bound).
+    pub friction_lo: Vec<f32>,
     /// OOD score per cell (NaN: none).
     pub ood: Vec<f32>,
     /// Cloud points per cell.
@@ -49,7 +51,7 @@ impl GroundLayers {
     pub fn save(&self, dir: &Path, labels: &[String]) -> Result<()> {
         let (w, h) = (self.cost.width(), self.cost.height());
         let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-        let files: [(&str, &str, Vec<u8>, &str, &str); 5] = [
+        let files: [(&str, &str, Vec<u8>, &str, &str); 6] = [
             (
                 "label",
                 "<f4",
@@ -63,6 +65,13 @@ impl GroundLayers {
                 f32s(&self.friction),
                 ".nan",
                 "friction coefficient mu",
+            ),
+            (
+                "friction_lo",
+                "<f4",
+                f32s(&self.friction_lo),
+                ".nan",
+                "conservative friction bound mu_lo (true mu >= mu_lo on ~90 % of validation patches)",
             ),
             (
                 "ood",

@@ -30,6 +30,7 @@ pub mod slic;
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};
+use crate::friction_bound::FrictionBound;
 use crate::ood::OodStats;
 use crate::planner::costmap::UNKNOWN;
 use crate::preprocess::Rgb8;
@@ -131,6 +132,8 @@ pub struct SegmentResult {
     pub probabilities: Option<Vec<f32>>,
     /// Predicted friction coefficient (mean over crops).
     pub friction: Option<f32>,
+    /// Its conservative bound μ_lo ([`crate::friction_bound`]), when the weights carry one.
+    pub friction_lo: Option<f32>,
     /// OOD score (mean over crops) of the crops' x_f texture statistics (see [`crate::ood`]).
     pub ood: Option<f32>,
     /// Whether the OOD score is above the training split's 99th percentile.
@@ -318,7 +321,7 @@ pub(crate) fn map_image_timed(
     }
     let infer_ms = t_infer.elapsed().as_secs_f64() * 1e3;
     let t_fuse = std::time::Instant::now();
-    let spectra = fuse_segments(&mut segments, &outs, ood.as_ref());
+    let spectra = fuse_segments(&mut segments, &outs, ood.as_ref(), engine.friction_bound());
     let maps = TerrainMaps {
         segmentation: seg,
         segments,
@@ -378,6 +381,7 @@ pub(crate) fn plan_crops(seg: &Segmentation, opts: &MapOptions) -> Vec<SegmentRe
                 label: None,
                 probabilities: None,
                 friction: None,
+                friction_lo: None,
                 ood: None,
                 outlier: false,
                 spread: None,
@@ -466,12 +470,13 @@ impl CropOutputs {
 }
 
 /// Fuses each classified segment's crop outputs ([`crops::fuse`]) into its result, flags OOD
-/// outliers (fused score above the training p99), and returns the fused spectra in
-/// `spectrum_index` order.
+/// outliers (fused score above the training p99), bounds the fused μ (μ_lo, with `bound`),
+/// and returns the fused spectra in `spectrum_index` order.
 pub(crate) fn fuse_segments(
     segments: &mut [SegmentResult],
     outs: &CropOutputs,
     ood: Option<&OodStats>,
+    bound: Option<&FrictionBound>,
 ) -> Vec<f32> {
     let b = crate::model::config::BANDS;
     let mut spectra = Vec::new();
@@ -496,6 +501,7 @@ pub(crate) fn fuse_segments(
         s.label = f.label;
         s.probabilities = f.probabilities;
         s.friction = f.friction;
+        s.friction_lo = bound.zip(f.friction).map(|(b, mu)| b.lower(mu, f.label));
         s.ood = f.ood;
         s.outlier = match (ood, f.ood) {
             (Some(st), Some(score)) => f64::from(score) > st.train_p99,

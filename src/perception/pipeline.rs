@@ -186,6 +186,7 @@ pub(crate) fn finish_frame(
         cost,
         label: vec![f32::NAN; n],
         friction: vec![f32::NAN; n],
+        friction_lo: vec![f32::NAN; n],
         ood: vec![f32::NAN; n],
         points: vec![0; n],
     };
@@ -197,6 +198,7 @@ pub(crate) fn finish_frame(
         if let Some(s) = maps.at(p % w, p / w) {
             layers.label[c] = s.label.map_or(f32::NAN, |l| l as f32);
             layers.friction[c] = s.friction.unwrap_or(f32::NAN);
+            layers.friction_lo[c] = s.friction_lo.unwrap_or(f32::NAN);
             layers.ood[c] = s.ood.unwrap_or(f32::NAN);
         }
     }
@@ -298,6 +300,7 @@ fn paint_cloud(
                         if let Some(s) = seg {
                             layers.label[c] = s.label.map_or(f32::NAN, |l| l as f32);
                             layers.friction[c] = s.friction.unwrap_or(f32::NAN);
+                            layers.friction_lo[c] = s.friction_lo.unwrap_or(f32::NAN);
                             layers.ood[c] = s.ood.unwrap_or(f32::NAN);
                         }
                     }

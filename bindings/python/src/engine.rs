@@ -80,6 +80,8 @@ struct Inferred {
     probs: Option<Vec<f32>>,
     classes: Vec<usize>,
     friction: Option<Vec<f32>>,
+    /// μ_lo per patch, when the weights carry the bound.
+    friction_lo: Option<Vec<f32>>,
     ood: Option<Vec<f32>>,
     backend: &'static str,
 }
@@ -165,6 +167,7 @@ fn run(
         probs: None,
         classes: Vec::new(),
         friction: None,
+        friction_lo: None,
         ood: ood.map(|_| Vec::with_capacity(n)),
         backend: "cpu",
     };
@@ -191,6 +194,9 @@ fn run(
         for i in 0..out.len() {
             if let Some(k) = out.terrain_class(i) {
                 r.classes.push(k);
+            }
+            if let Some(lo) = out.friction_lo(i) {
+                r.friction_lo.get_or_insert_with(Vec::new).push(lo);
             }
             if let (Some(st), Some(scores)) = (ood, r.ood.as_mut()) {
                 scores.push(st.score(out.xf_stats(i))?);
@@ -274,7 +280,8 @@ impl PyEngine {
     ///
     /// Returns a dict: "spectrum" (N, 1550) float32; with a terrain head "terrain_probs"
     /// (N, K) float32, "labels" (K names), "terrain" (N names); with a friction head
-    /// "friction" (N,) float32; with OOD statistics "ood_score" (N,) float32,
+    /// "friction" (N,) float32 (μ̂) and, when the weights carry the bound, "friction_lo"
+    /// (N,) float32 (the conservative μ_lo); with OOD statistics "ood_score" (N,) float32,
     /// "ood_outlier" (N,) bool and "ood_threshold" (the training split's 99th percentile);
     /// and "backend" ("cpu" or "gpu"), "trained" (bool). The GIL is released meanwhile.
     #[pyo3(signature = (images, batch_size=16))]
@@ -307,6 +314,9 @@ impl PyEngine {
         }
         if let Some(f) = r.friction {
             d.set_item("friction", PyArray1::from_vec(py, f))?;
+        }
+        if let Some(f) = r.friction_lo {
+            d.set_item("friction_lo", PyArray1::from_vec(py, f))?;
         }
         if let (Some(scores), Some(st)) = (r.ood, &self.ood) {
             let outlier: Vec<bool> = scores

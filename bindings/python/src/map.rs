@@ -201,11 +201,11 @@ fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
 /// "label_ids" uint8 (class index, 255 none), "segment_ids" uint16 (65535 none). The
 /// ground grid (rows, cols), row 0 the origin row (as rsnet.Planner takes it; costmap.png
 /// is this flipped), as layer_*.npy: "cost" uint8 (costmap_2d), "label" float32 (class
-/// index, NaN none), "friction" float32 (mu, NaN none), "ood" float32 (OOD score, NaN
-/// none), "points" uint32; with "resolution" (m per cell) and "origin" (x, y of cell
+/// index, NaN none), "friction" float32 (mu, NaN none), "friction_lo" float32 (the
+/// conservative bound mu_lo, NaN none), "ood" float32 (OOD score, NaN none), "points" uint32; with "resolution" (m per cell) and "origin" (x, y of cell
 /// (0, 0)'s lower-left corner). As segments.json: "segments" (one dict per segment:
 /// "id", "mask_value", "area", "square", "crops", "skipped", "spectrum_index", "label",
-/// "probabilities", "friction", "ood", "outlier", "spread"), "labels", "class_costs",
+/// "probabilities", "friction", "friction_lo", "ood", "outlier", "spread"), "labels", "class_costs",
 /// "classified", "ood_outliers", "ood_threshold", "ood_fraction", "warnings", "patch_px",
 /// "crops_per_segment", "backend", "trained", "ms"; "spectra" (M, 1550) float32 as
 /// spectra.f32 (row = a segment's "spectrum_index"); with points, "cloud" (counts and
@@ -435,6 +435,10 @@ pub fn map_image<'py>(
     d.set_item(
         "friction",
         grid(rows, cols, layers.friction.clone()).into_pyarray(py),
+    )?;
+    d.set_item(
+        "friction_lo",
+        grid(rows, cols, layers.friction_lo.clone()).into_pyarray(py),
     )?;
     d.set_item("ood", grid(rows, cols, layers.ood.clone()).into_pyarray(py))?;
     d.set_item(

@@ -24,7 +24,8 @@ class InferResult(TypedDict, total=False):
     terrain_probs: npt.NDArray[np.float32]   # (N, K), with a terrain head
     labels: List[str]                        # K class names, with a terrain head
     terrain: List[str]                       # N class names, with a terrain head
-    friction: npt.NDArray[np.float32]        # (N,), with a friction head
+    friction: npt.NDArray[np.float32]        # (N,), with a friction head (mu-hat)
+    friction_lo: npt.NDArray[np.float32]     # (N,), the conservative bound mu_lo, when the weights carry it
     ood_score: npt.NDArray[np.float32]       # (N,), with OOD statistics
     ood_outlier: npt.NDArray[np.bool_]       # (N,), score > ood_threshold
     ood_threshold: float                     # the training split's 99th percentile
@@ -115,6 +116,7 @@ class MapResult(TypedDict, total=False):
     cost: npt.NDArray[np.uint8]           # costmap_2d values (rsnet.Planner takes it)
     label: npt.NDArray[np.float32]        # class index, NaN = none
     friction: npt.NDArray[np.float32]     # mu, NaN = none
+    friction_lo: npt.NDArray[np.float32]  # conservative bound mu_lo, NaN = none
     ood: npt.NDArray[np.float32]          # OOD score, NaN = none
     points: npt.NDArray[np.uint32]        # point-cloud points per cell
     resolution: float                     # m per cell
