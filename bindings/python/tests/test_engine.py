@@ -22,6 +22,9 @@ def assert_matches_cli(out, i, row):
     )
     assert out["terrain"][i] == row["terrain"]["label"]
     assert abs(out["friction"][i] - row["friction"]) <= TOL
+    # the conservative bound beside mu-hat, as the CLI reports it; never above mu-hat
+    assert abs(out["friction_lo"][i] - row["friction_lo"]) <= TOL
+    assert 0.0 <= out["friction_lo"][i] <= out["friction"][i]
     assert abs(out["ood_score"][i] - row["ood"]["score"]) <= TOL * max(1.0, abs(row["ood"]["score"]))
     assert bool(out["ood_outlier"][i]) == row["ood"]["outlier"]
     assert out["ood_threshold"] == pytest.approx(row["ood"]["train_p99"], rel=1e-12)

@@ -47,7 +47,7 @@ def assert_equals_cli(out, d):
     np.testing.assert_array_equal(out["segment_ids"], read_png(d / "segment_ids.png"))
     # costmap.png's top row is the map's highest y; the array's row 0 is the origin row
     np.testing.assert_array_equal(np.flipud(out["cost"]), read_png(d / "costmap.png"))
-    for name in ("cost", "label", "friction", "ood", "points"):
+    for name in ("cost", "label", "friction", "friction_lo", "ood", "points"):
         layer = np.load(d / f"layer_{name}.npy")
         assert out[name].dtype == layer.dtype, name
         np.testing.assert_array_equal(out[name], layer, err_msg=name)  # NaN == NaN here
@@ -67,7 +67,7 @@ def assert_equals_cli(out, d):
         for k in ("id", "mask_value", "area", "square", "crops", "skipped", "spectrum_index",
                   "label", "outlier"):
             assert a[k] == b[k], (k, a["id"])
-        for k in ("friction", "ood"):
+        for k in ("friction", "friction_lo", "ood"):
             assert (a[k] is None) == (b[k] is None)
             if a[k] is not None:
                 assert abs(a[k] - b[k]) <= TOL * max(1.0, abs(b[k]))
