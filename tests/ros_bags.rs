@@ -446,6 +446,112 @@ fn a_corrupt_chunk_is_skipped_and_reading_goes_on() {
 }
 
 #[test]
+fn log_times_list_the_topics_messages_and_offset_a_range_read_to_whole_topic_indexes() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = picture(4, 4, 5);
+    // 9 frames on /cam, 7 ms apart, interleaved with another topic.
+    let mut msgs: Vec<Msg> = Vec::new();
+    let times: Vec<u64> = (0..9u64).map(|i| T0 + i * 7_000_000).collect();
+    for (i, &t) in times.iter().enumerate() {
+        msgs.push((
+            "/cam".into(),
+            IMAGE,
+            t,
+            image_msg((9, i as u32), &img, "rgb8", 0),
+        ));
+        msgs.push((
+            "/other".into(),
+            IMAGE,
+            t + 1,
+            image_msg((9, 0), &img, "rgb8", 0),
+        ));
+    }
+    let chunked = dir.path().join("chunked.mcap");
+    write_mcap(&chunked, &msgs, Some(300), true);
+    let db3 = dir.path().join("t.db3");
+    write_db3(&db3, &msgs);
+    for bag in [&chunked, &db3] {
+        let b = Bag::open(bag).unwrap();
+        assert_eq!(b.log_times("/cam").unwrap(), times, "{bag:?}");
+        // A read from the 4th message's time: its indexes plus the count before it are the
+        // whole topic's.
+        let start = times[3];
+        let before = b
+            .log_times("/cam")
+            .unwrap()
+            .iter()
+            .filter(|&&t| t < start)
+            .count() as u64;
+        assert_eq!(before, 3);
+        let mut got = Vec::new();
+        b.read(
+            "/cam",
+            rsnet::ros::bag::TimeRange {
+                start: Some(start),
+                end: Some(times[6]),
+            },
+            |ev| {
+                if let rsnet::ros::bag::BagEvent::Message(m) = ev {
+                    got.push((before + m.index, m.log_time));
+                }
+                true
+            },
+        )
+        .unwrap();
+        assert_eq!(
+            got,
+            vec![(3, times[3]), (4, times[4]), (5, times[5])],
+            "{bag:?}"
+        );
+        let err = b.log_times("/nope").unwrap_err().to_string();
+        assert!(err.contains("no topic \"/nope\""), "{err}");
+    }
+    // A corrupt chunk's messages are still listed (its message index is intact): the indexes
+    // that reading reports as lost are counted, so later messages keep their whole-topic index.
+    let cam: Vec<Msg> = msgs.iter().filter(|m| m.0 == "/cam").cloned().collect();
+    let path = dir.path().join("c.mcap");
+    write_mcap(&path, &cam, Some(64), false);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let c = summary
+        .chunk_indexes
+        .iter()
+        .find(|c| c.message_start_time == times[2])
+        .unwrap();
+    let at = (c.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + 8 + 1) as usize;
+    bytes[at + 5] = 0x7F;
+    std::fs::write(&path, &bytes).unwrap();
+    let b = Bag::open(&path).unwrap();
+    assert_eq!(b.log_times("/cam").unwrap(), times);
+    // Read from the 2nd message numbered as the whole topic: the lost chunk is named with the
+    // topic's indexes, and the messages after it keep theirs.
+    let (mut idx, mut skipped) = (Vec::new(), Vec::new());
+    b.read_indexed(
+        "/cam",
+        rsnet::ros::bag::TimeRange {
+            start: Some(times[1]),
+            end: Some(times[5]),
+        },
+        1,
+        |ev| {
+            match ev {
+                rsnet::ros::bag::BagEvent::Message(m) => idx.push(m.index),
+                rsnet::ros::bag::BagEvent::Skipped(s) => skipped.push(s),
+            }
+            true
+        },
+    )
+    .unwrap();
+    assert_eq!(idx, vec![1, 3, 4]);
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    assert!(
+        skipped[0].contains("messages 2..3 of the topic are lost"),
+        "{}",
+        skipped[0]
+    );
+}
+
+#[test]
 fn every_start_and_end_select_messages() {
     let dir = tempfile::tempdir().unwrap();
     let img = picture(4, 4, 4);

@@ -31,7 +31,8 @@ pub struct TopicInfo {
 /// A serialized message.
 #[derive(Clone, Debug)]
 pub struct RawMessage {
-    /// Position among the topic's messages read (0 = the first at or after the range start).
+    /// Position among the topic's messages read (0 = the first at or after the range start,
+    /// or the `first_index` given to [`Bag::read_indexed`]).
     pub index: u64,
     /// Receive time, ns since the epoch.
     pub log_time: u64,
@@ -277,14 +278,107 @@ impl Bag {
         }
     }
 
+    /// The log times (ns) of every message on `topic`, ascending: what splitting a bag into
+    /// time ranges of about equal message counts needs, and the count of messages before a
+    /// range's start (the `first_index` of [`Bag::read_indexed`] that numbers a range's
+    /// messages as the whole topic's, for a bag whose chunks do not overlap in time, as
+    /// rosbag2's and rsnet's do not). An indexed MCAP is answered from its message indexes without
+    /// decompressing a chunk (a chunk with no index of its own is read; one whose index is
+    /// unreadable is left out, as reading loses it too); a `.db3` from its timestamp column.
+    pub fn log_times(&self, topic: &str) -> Result<Vec<u64>> {
+        let mut times = Vec::new();
+        match &self.storage {
+            Storage::Mcap {
+                map,
+                summary: Some(s),
+            } if !s.chunk_indexes.is_empty() => {
+                let Some(ch) = s.channels.values().find(|c| c.topic == topic) else {
+                    return self.topic(topic).map(|_| Vec::new());
+                };
+                for c in &s.chunk_indexes {
+                    if c.message_index_offsets.is_empty() {
+                        // No index: read the chunk (checked first, as read() does).
+                        if c.uncompressed_size <= MAX_CHUNK
+                            && super::mcap_check::check_chunk_at(
+                                map,
+                                c.chunk_start_offset,
+                                c.chunk_length,
+                                MAX_CHUNK,
+                            )
+                            .is_ok()
+                        {
+                            if let Ok(it) = s.stream_chunk(map, c) {
+                                for m in it.map_while(|m| m.ok()) {
+                                    if m.channel.id == ch.id {
+                                        times.push(m.log_time);
+                                    }
+                                }
+                            }
+                        }
+                        release(map, c);
+                        continue;
+                    }
+                    if !c.message_index_offsets.contains_key(&ch.id) {
+                        continue;
+                    }
+                    if let Ok(ix) = s.read_message_indexes(map, c) {
+                        if let Some((_, v)) = ix.iter().find(|(k, _)| k.id == ch.id) {
+                            times.extend(v.iter().map(|e| e.log_time));
+                        }
+                    }
+                }
+            }
+            Storage::Mcap { .. } => {
+                self.read(topic, TimeRange::default(), |ev| {
+                    if let BagEvent::Message(m) = ev {
+                        times.push(m.log_time);
+                    }
+                    true
+                })?;
+            }
+            Storage::Sqlite(conn) => {
+                self.topic(topic)?;
+                let mut st = conn
+                    .prepare(
+                        "SELECT m.timestamp FROM messages m JOIN topics t ON m.topic_id = t.id \
+                         WHERE t.name = ?1 ORDER BY m.timestamp",
+                    )
+                    .map_err(|e| bag_err(&self.path, e))?;
+                let rows = st
+                    .query_map([topic], |r| r.get::<_, i64>(0))
+                    .map_err(|e| bag_err(&self.path, e))?;
+                for t in rows {
+                    times.push(t.map_err(|e| bag_err(&self.path, e))?.max(0) as u64);
+                }
+            }
+        }
+        times.sort_unstable();
+        Ok(times)
+    }
+
     /// Messages on `topic` in `range`, in log-time order, to `f` (return `false` to stop).
     pub fn read(
         &self,
         topic: &str,
         range: TimeRange,
+        f: impl FnMut(BagEvent) -> bool,
+    ) -> Result<()> {
+        self.read_indexed(topic, range, 0, f)
+    }
+
+    /// [`Bag::read`] with the first message in `range` numbered `first_index` instead of 0,
+    /// in [`RawMessage::index`] and in what [`BagEvent::Skipped`] says ("messages 5..6 of the
+    /// topic are lost"): with the count of the topic's messages before `range.start` (from
+    /// [`Bag::log_times`]), the whole topic's numbering, so a bag read in time-range pieces
+    /// (one per worker) names each message as a read of the whole bag does.
+    pub fn read_indexed(
+        &self,
+        topic: &str,
+        range: TimeRange,
+        first_index: u64,
         mut f: impl FnMut(BagEvent) -> bool,
     ) -> Result<()> {
-        let mut index = 0u64;
+        let mut index = first_index;
         match &self.storage {
             Storage::Mcap {
                 map,
