@@ -3,8 +3,10 @@
 //! layer only converts arrays and errors and releases the GIL while the crate computes.
 
 mod arrays;
+mod bag;
 mod engine;
 mod errors;
+mod images;
 mod map;
 mod planner;
 
@@ -20,5 +22,8 @@ fn _rsnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<engine::PyEngine>()?;
     m.add_class::<planner::PyPlanner>()?;
     m.add_function(wrap_pyfunction!(map::map_image, m)?)?;
+    m.add_class::<bag::PyBagReader>()?;
+    m.add_class::<bag::BagFrames>()?;
+    m.add_function(wrap_pyfunction!(images::read_image, m)?)?;
     Ok(())
 }

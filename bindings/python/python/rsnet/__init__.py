@@ -13,8 +13,21 @@ is its Python face, numpy in and out:
 network, the ground cost grid and its layers); ``rsnet.Planner`` plans over cost maps. Bad
 input raises ``ValueError``, files that cannot be read ``FileNotFoundError`` /
 ``PermissionError`` / ``OSError``, GPU failures ``rsnet.GpuError``.
+
+``rsnet.BagReader(path, topic)`` reads the image frames of a ROS 2 bag (MCAP or .db3) with
+the crate's reader; ``rsnet.read_image`` decodes an image file or its bytes as the CLI does.
+``rsnet.ray`` (needs ``ray[data]``) runs the engine over images and bags on Ray Data.
 """
 
-from ._rsnet import Engine, GpuError, Planner, __version__, map_image
+import os as _os
+import tempfile as _tempfile
 
-__all__ = ["Engine", "GpuError", "Planner", "__version__", "map_image"]
+# wgpu probes its GL backend (EGL over Wayland) when it looks for an adapter, and libwayland
+# prints "XDG_RUNTIME_DIR is invalid or not set" when that is unset (headless machines, Ray
+# workers); the package never presents to a window, so give it a harmless value, as the CLI
+# does.
+_os.environ.setdefault("XDG_RUNTIME_DIR", _tempfile.gettempdir())
+
+from ._rsnet import BagReader, Engine, GpuError, Planner, __version__, map_image, read_image  # noqa: E402
+
+__all__ = ["BagReader", "Engine", "GpuError", "Planner", "__version__", "map_image", "read_image"]

@@ -170,3 +170,39 @@ def map_image(
 ) -> MapResult:
     """One frame through ``rsnet map``'s pipeline (the same library code, the same
     defaults); see ``help(rsnet.map_image)``. The GIL is released while it runs."""
+
+def read_image(source: Union[StrPath, bytes], name: Optional[StrPath] = None) -> npt.NDArray[np.uint8]:
+    """An image file or its bytes decoded as the CLI decodes them, (H, W, 3) uint8;
+    ValueError for content that is not a readable PNG/JPEG within the crate's limits."""
+
+class BagFrame(TypedDict):
+    image: Optional[npt.NDArray[np.uint8]]   # (H, W, 3); None when error is set
+    index: Optional[int]                     # position among the topic's messages
+    log_time: Optional[int]                  # receive time, ns since the epoch
+    stamp: Optional[int]                     # header stamp, ns
+    frame_id: Optional[str]
+    error: Optional[str]                     # what could not be read and why
+
+class BagFrames:
+    def __iter__(self) -> "BagFrames": ...
+    def __next__(self) -> BagFrame: ...
+
+class BagReader:
+    """The image frames of one topic of a ROS 2 bag (.mcap, .db3 or a bag directory)."""
+    def __init__(self, path: StrPath, topic: str) -> None: ...
+    @property
+    def path(self) -> str: ...
+    @property
+    def topic(self) -> str: ...
+    @property
+    def type_name(self) -> str: ...
+    @property
+    def message_count(self) -> Optional[int]: ...
+    @property
+    def time_range(self) -> Optional[Tuple[int, int]]:
+        """(first, last) log time in ns of the topic's messages."""
+    def log_times(self) -> npt.NDArray[np.uint64]: ...
+    def read(self, start_ns: Optional[int] = None, end_ns: Optional[int] = None,
+             first_index: Optional[int] = None) -> BagFrames:
+        """Messages logged in start_ns <= t < end_ns, in log-time order."""
+    def __iter__(self) -> BagFrames: ...
