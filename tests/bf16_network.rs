@@ -247,7 +247,9 @@ fn bench_profile_counts_the_network_flops() {
     );
     let j: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     use rsnet::model::config::{BLOCK1_CH, TRANS1_CH};
-    let shapes = Params::seeded(0, 224, HeadSpec::default())
+    // the bundled default's side (the benchmark runs it)
+    let side = rsnet::weights::load_default().unwrap().meta.input_size;
+    let shapes = Params::seeded(0, side, HeadSpec::default())
         .unwrap()
         .shapes();
     let pooled_first = 0.75 * 2.0 * (BLOCK1_CH * TRANS1_CH * shapes.stem * shapes.stem) as f64;
