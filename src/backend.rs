@@ -142,7 +142,7 @@ pub fn select<T>(
         BackendChoice::Auto => match ctx {
             Err(e) => Ok(Selected {
                 gpu: None,
-                note: Some(format!("no usable GPU: {}; using the CPU", strip(&e))),
+                note: Some(format!("GPU: none usable — {}", short_reason(&strip(&e)))),
             }),
             Ok(ctx) => {
                 let name = ctx.describe();
@@ -164,6 +164,18 @@ pub fn select<T>(
             }
         },
     }
+}
+
+/// The head of a reason, up to its first details ("no GPU adapter found (…); install …" →
+/// "no GPU adapter found"): `Auto`'s note is printed once per run, so it stays one short
+/// line; `--backend gpu` reports the whole reason as its error.
+fn short_reason(reason: &str) -> &str {
+    let end = [" (", "; "]
+        .iter()
+        .filter_map(|sep| reason.find(sep))
+        .min()
+        .unwrap_or(reason.len());
+    &reason[..end]
 }
 
 /// What `Auto` does after a GPU failure during a run.
@@ -213,11 +225,21 @@ mod tests {
         let s = select(BackendChoice::Auto, no_adapter(), "x", |_| Ok(1)).unwrap();
         assert!(s.gpu.is_none());
         let note = s.note.unwrap();
-        assert!(
-            note.contains("no usable GPU: no GPU adapter found"),
-            "{note}"
-        );
+        assert_eq!(note, "GPU: none usable — no GPU adapter found");
         assert!(!note.contains("--"), "names a flag: {note}");
+    }
+
+    #[test]
+    fn the_auto_note_keeps_the_head_of_the_reason() {
+        assert_eq!(
+            short_reason("no GPU adapter found (NotFound); install a driver"),
+            "no GPU adapter found"
+        );
+        assert_eq!(
+            short_reason("llvmpipe is software (a CPU-emulated driver: slower)"),
+            "llvmpipe is software"
+        );
+        assert_eq!(short_reason("device lost"), "device lost");
     }
 
     #[test]

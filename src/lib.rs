@@ -42,6 +42,7 @@ pub mod preprocess;
 pub mod quadruped;
 pub mod rng;
 pub mod ros;
+pub mod spectrum;
 pub mod weights;
 
 pub use backend::{Backend, BackendChoice, Network, Outputs};

@@ -107,7 +107,9 @@ fn plan_bad_arguments_are_clear_errors() {
     let yaml = band_map(dir.path());
     let y = yaml.to_str().unwrap();
     for (args, expect, want_code) in [
-        (vec!["--start", "0.3,1.0", "--goal", "3,1"], "--start", 1),
+        // a value that does not parse is a usage error (exit 2), like any clap checks
+        (vec!["--start", "0.3,1.0", "--goal", "3,1"], "--start", 2),
+        (vec!["--start", "0.3,1,0", "--goal", "3,x"], "--goal", 2),
         (
             vec!["--start", "9,1,0", "--goal", "3,1"],
             "outside the map",

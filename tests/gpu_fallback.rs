@@ -43,7 +43,7 @@ fn auto_without_an_adapter_uses_the_cpu_and_says_why() {
     assert_eq!(e.backend(), Backend::Cpu);
     let note = e.note().unwrap();
     assert!(
-        note.contains("no usable GPU") && note.contains("CPU"),
+        note.starts_with("GPU: none usable — no GPU adapter found"),
         "{note}"
     );
     let out = e.run_tensor(&input(2), 2).unwrap();

@@ -99,12 +99,26 @@ pub fn open_engine_gpu(
     gpu: GpuArgs,
 ) -> Result<Engine> {
     let mut e = Engine::with_options(w, choice(b), precision, gpu.options())?;
+    let backend = e.backend().name();
     match e.note() {
-        Some(n) => eprintln!("rsnet: backend {} ({n})", e.backend().name()),
-        None => eprintln!("rsnet: backend {}", e.backend().name()),
+        Some(n) if first_time(n) => eprintln!("rsnet: backend {backend} ({n})"),
+        Some(_) => {}
+        None => eprintln!("rsnet: backend {backend}"),
     }
     e.set_note_sink(Box::new(|n| eprintln!("rsnet: {n}")));
     Ok(e)
+}
+
+/// Whether `note` is new to this process: why `auto` chose the CPU is said once per run,
+/// not once per engine or planner it opens.
+fn first_time(note: &str) -> bool {
+    static SAID: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
+    if said.iter().any(|s| s == note) {
+        return false;
+    }
+    said.push(note.to_string());
+    true
 }
 
 /// Opens a planner on the chosen backend and prints why `auto` chose the CPU, when it did;
@@ -116,8 +130,8 @@ pub fn open_planner(
 ) -> Result<Box<dyn crate::planner::Planner>> {
     let mut p = crate::planner::new_planner(b, cfg, map)?;
     if let Some(n) = p.note() {
-        if !n.starts_with("on ") {
-            eprintln!("rsnet: planner: {n}");
+        if !n.starts_with("on ") && first_time(n) {
+            eprintln!("rsnet: planner: backend cpu ({n})");
         }
     }
     p.set_note_sink(Box::new(|n| eprintln!("rsnet: planner: {n}")));
@@ -234,6 +248,22 @@ pub fn parse_floats(s: &str, n: usize, flag: &str) -> Result<Vec<f32>> {
     }
 }
 
+/// clap value parser for `N` comma-separated finite numbers (`--start x,y,theta`): a value
+/// that does not parse is a usage error, exit 2 with the usage line, like every value clap
+/// checks. Returns the text, which [`parse_floats`] then reads.
+pub fn numbers<const N: usize>(s: &str) -> std::result::Result<String, String> {
+    parse_floats(s, N, "")
+        .map(|_| s.to_string())
+        .map_err(|_| format!("must be {N} finite comma-separated numbers"))
+}
+
+/// clap value parser for `--ground`: `range,half_width,res` or `x_min,x_max,y_min,y_max,res`.
+pub fn ground_numbers(s: &str) -> std::result::Result<String, String> {
+    numbers::<3>(s)
+        .or_else(|_| numbers::<5>(s))
+        .map_err(|_| "must be 3 (range,half_width,res) or 5 (x_min,x_max,y_min,y_max,res) finite comma-separated numbers".to_string())
+}
+
 /// An f32 as a JSON number with the f32's shortest digits (`0.05`). `json!(x)` widens an
 /// f32 to f64 first and prints `0.05000000074505806`; serialising a struct with f32 fields
 /// through `serde_json::to_string` needs no help.
@@ -248,6 +278,18 @@ pub fn json_f32(x: f32) -> serde_json::Value {
 #[cfg(test)]
 mod tests {
     use super::json_f32;
+
+    #[test]
+    fn number_lists_are_checked_when_parsed() {
+        assert_eq!(super::numbers::<3>("1,-2,0.5").as_deref(), Ok("1,-2,0.5"));
+        for bad in ["1,1", "1,2,3,4", "1,x,0", "1,nan,0", ""] {
+            let e = super::numbers::<3>(bad).unwrap_err();
+            assert_eq!(e, "must be 3 finite comma-separated numbers", "{bad}");
+        }
+        assert!(super::ground_numbers("8,4,0.05").is_ok());
+        assert!(super::ground_numbers("0,8,-4,4,0.05").is_ok());
+        assert!(super::ground_numbers("8,4").is_err());
+    }
 
     #[test]
     fn gpu_memory_mb_takes_whole_mib_in_range() {

@@ -153,14 +153,22 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
-/// A confusion-matrix heat map (row-normalised colour, counts written in each cell).
+/// A confusion-matrix heat map (row-normalised colour, counts written in each cell), with
+/// the overall accuracy under the title and each true class's accuracy beside its row.
 pub fn confusion_png(path: &Path, cm: &[Vec<usize>], labels: &[String], title: &str) -> Result<()> {
     use plotters::prelude::*;
     crate::plot::ensure_fonts();
     let k = cm.len();
     let cell = 70u32;
-    let (left, top) = (110u32, 60u32);
-    let (w, h) = (left + cell * k as u32 + 20, top + cell * k as u32 + 80);
+    let (left, top, acc_w) = (110u32, 84u32, 110u32);
+    let (w, h) = (left + cell * k as u32 + acc_w, top + cell * k as u32 + 80);
+    let total: usize = cm.iter().flatten().sum();
+    let right: usize = (0..k).map(|i| cm[i].get(i).copied().unwrap_or(0)).sum();
+    let overall = match crate::eval::accuracy(cm) {
+        Some(a) => format!("accuracy {a:.3} ({right} of {total} patches on the diagonal)"),
+        None => "accuracy: no patches".to_string(),
+    };
+    let per_class = crate::eval::per_class_accuracy(cm);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -173,7 +181,29 @@ pub fn confusion_png(path: &Path, cm: &[Vec<usize>], labels: &[String], title: &
             ("sans-serif", 18).into_font(),
         ))
         .map_err(|x| e(x.to_string()))?;
+        root.draw(&Text::new(
+            overall,
+            (10, 40),
+            ("sans-serif", 16).into_font(),
+        ))
+        .map_err(|x| e(x.to_string()))?;
+        root.draw(&Text::new(
+            "class accuracy",
+            ((left + cell * k as u32 + 6) as i32, (top - 20) as i32),
+            ("sans-serif", 13).into_font(),
+        ))
+        .map_err(|x| e(x.to_string()))?;
         for (i, row) in cm.iter().enumerate() {
+            let acc = per_class[i].map_or("n/a".to_string(), |a| format!("{a:.2}"));
+            root.draw(&Text::new(
+                acc,
+                (
+                    (left + cell * k as u32 + 20) as i32,
+                    (top + cell * i as u32 + cell / 2 - 8) as i32,
+                ),
+                font.clone(),
+            ))
+            .map_err(|x| e(x.to_string()))?;
             let n = row.iter().sum::<usize>().max(1) as f64;
             for (j, &v) in row.iter().enumerate() {
                 let f = v as f64 / n;

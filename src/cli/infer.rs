@@ -5,7 +5,6 @@
 use super::common::EngineArgs;
 use crate::engine::BatchOutputs;
 use crate::error::{Error, Result};
-use crate::model::config::wavelength_nm;
 use crate::ood::OodStats;
 use crate::preprocess::load_image;
 use std::io::{IsTerminal, Write};
@@ -112,7 +111,7 @@ pub fn run(a: Args) -> Result<()> {
             if let Some(d) = &a.plot {
                 // Numbered by position on the command line, also when an earlier image failed.
                 let k = chunk.iter().position(|q| q == *p).unwrap_or(i);
-                plot_spectrum(d, chunk_i * a.batch as usize + k, p, &rec)?;
+                plot_spectrum(d, chunk_i * a.batch as usize + k, p, &rec, &imgs[i])?;
             }
         }
         bar.inc(chunk.len() as u64);
@@ -129,8 +128,15 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 /// Writes `DIR/NNNN_<stem>.spectrum.png`: the spectrum against wavelength, titled with the
-/// image and what the heads say about it.
-fn plot_spectrum(dir: &Path, index: usize, path: &Path, rec: &Record) -> Result<()> {
+/// image, beside the patch itself and what the heads say about it (class, μ, the OOD
+/// verdict, the spectrum's shape).
+fn plot_spectrum(
+    dir: &Path,
+    index: usize,
+    path: &Path,
+    rec: &Record,
+    patch: &crate::preprocess::Rgb8,
+) -> Result<()> {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -140,25 +146,35 @@ fn plot_spectrum(dir: &Path, index: usize, path: &Path, rec: &Record) -> Result<
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| rec.image.clone());
-    let mut what = vec![];
+    let mut lines = vec![];
     if let Some((label, p)) = rec.top_class() {
-        what.push(format!("{label} (p {p:.2})"));
+        lines.push(format!("class: {label} (p {p:.2})"));
     }
     if let Some(mu) = rec.friction {
-        what.push(format!("μ {mu:.2}"));
+        lines.push(format!("friction μ: {mu:.2}"));
     }
-    if rec.ood.as_ref().is_some_and(|o| o.outlier) {
-        what.push("OOD outlier".into());
+    if let Some(o) = &rec.ood {
+        lines.push(format!("OOD score {:.2}", o.score));
+        lines.push(if o.outlier {
+            format!("OUT OF DISTRIBUTION (> p99 {:.2})", o.train_p99)
+        } else {
+            format!("in distribution (≤ p99 {:.2})", o.train_p99)
+        });
     }
+    let shape = crate::spectrum::Shape::of(rec.spectrum);
+    lines.push(format!("VIS mean {:.3}", shape.visible));
+    lines.push(format!("NIR mean {:.3}", shape.nir));
+    lines.push(format!("shape: {}", shape.kind.describe()));
     if !rec.trained {
-        what.push("untrained weights".into());
+        lines.push("UNTRAINED weights: not meaningful".into());
     }
-    let title = if what.is_empty() {
-        format!("{name}: predicted spectrum")
-    } else {
-        format!("{name}: predicted spectrum — {}", what.join(", "))
-    };
-    crate::plot::spectra_png(&file, &title, &[("", rec.spectrum)])
+    crate::plot::spectrum_card_png(
+        &file,
+        &format!("{name}: predicted spectrum"),
+        rec.spectrum,
+        Some(patch),
+        &lines,
+    )
 }
 
 /// One image's result: the JSON line's fields, in the order they are printed (the spectrum
@@ -250,7 +266,7 @@ impl<'a> Record<'a> {
     }
 
     /// One line for a person: file, class and its probability, μ, OOD verdict, the
-    /// spectrum's range, mean and peak.
+    /// spectrum's range, its visible and near-infrared means and its shape.
     fn summary(&self) -> String {
         let mut parts = vec![];
         if let Some((label, p)) = self.top_class() {
@@ -267,17 +283,15 @@ impl<'a> Record<'a> {
             };
             parts.push(format!("OOD {:.2} ({verdict} {:.2})", o.score, o.train_p99));
         }
-        let (lo, hi, peak) = self.spectrum.iter().enumerate().fold(
-            (f32::INFINITY, f32::NEG_INFINITY, 0usize),
-            |(lo, hi, pk), (b, &v)| {
-                let pk = if v > hi { b } else { pk };
-                (lo.min(v), hi.max(v), pk)
-            },
-        );
-        let mean = self.spectrum.iter().sum::<f32>() / self.spectrum.len() as f32;
+        let (lo, hi) = self
+            .spectrum
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
         parts.push(format!(
-            "spectrum {lo:.3}–{hi:.3} (mean {mean:.3}, peak at {:.0} nm)",
-            wavelength_nm(peak)
+            "spectrum {lo:.3}–{hi:.3} ({})",
+            crate::spectrum::Shape::of(self.spectrum).summary()
         ));
         let untrained = if self.trained {
             ""

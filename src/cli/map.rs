@@ -120,7 +120,8 @@ pub struct PerceptionArgs {
         default_value = "8,4,0.05",
         value_name = "RANGE,HALF_WIDTH,RES",
         requires = "camera",
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        value_parser = super::common::ground_numbers
     )]
     ground: String,
     /// Point cloud (.pcd or .ply, robot frame) whose points take the label of the pixel they

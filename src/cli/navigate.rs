@@ -31,10 +31,10 @@ pub struct Args {
     #[arg(value_name = "IMAGE")]
     image: PathBuf,
     /// Goal `x,y` in the robot frame (m); must lie on the ground grid.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = super::common::numbers::<2>)]
     goal: String,
     /// Start pose `x,y,theta` (m, m, rad) in the robot frame.
-    #[arg(long, default_value = "0,0,0", allow_hyphen_values = true)]
+    #[arg(long, default_value = "0,0,0", allow_hyphen_values = true, value_parser = super::common::numbers::<3>)]
     start: String,
     /// MPPI iterations from the start pose.
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=10000))]

@@ -14,10 +14,10 @@ pub struct Args {
     #[arg(long)]
     pub map: PathBuf,
     /// Start pose `x,y,theta` (m, m, rad).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::common::numbers::<3>)]
     pub start: String,
     /// Goal position `x,y` (m).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::common::numbers::<2>)]
     pub goal: String,
     /// Where to compute.
     #[arg(long, value_enum, default_value_t = BackendArg::Auto)]

@@ -480,58 +480,7 @@ fn print_table(r: &montecarlo::Report, mu_fixed: f64, wall: f64, jobs: usize) {
         "{} episodes × controllers ({jobs} simulations) in {wall:.1} s",
         r.episodes
     );
-    println!(
-        "{:<28} {:>10} {:>10} {:>10}",
-        "metric",
-        format!("fixed {mu_fixed}"),
-        "estimated",
-        "oracle"
-    );
-    let row = |name: &str, f: &dyn Fn(&montecarlo::ControllerSummary) -> String| {
-        println!(
-            "{:<28} {:>10} {:>10} {:>10}",
-            name,
-            f(&r.fixed),
-            r.estimated.as_ref().map(f).unwrap_or_else(|| "n/a".into()),
-            f(&r.oracle)
-        );
-    };
-    row("success rate (%)", &|s| {
-        format!("{:.1}", 100.0 * s.success_rate)
-    });
-    row("slippage ratio |f_t|/f_n", &|s| {
-        format!("{:.3}", s.slippage_ratio)
-    });
-    row("feet sliding (% of contacts)", &|s| {
-        format!("{:.1}", 100.0 * s.slip_fraction)
-    });
-    row("tracking cost (÷ oracle)", &|s| {
-        format!("{:.2}±{:.2}", s.tracking_cost, s.tracking_cost_std)
-    });
-    row("effort cost (÷ oracle)", &|s| {
-        format!("{:.2}±{:.2}", s.effort_cost, s.effort_cost_std)
-    });
-    row("MPC solve failures", &|s| format!("{}", s.solver_failures));
-    println!(
-        "{:<14} {:>6} {:>5} {:>8} {:>8} {:>9} {:>8}",
-        "class", "μ", "n", "μ̂ mean", "fixed %", "estim. %", "oracle %"
-    );
-    for c in &r.classes {
-        println!(
-            "{:<14} {:>6.2} {:>5} {:>8} {:>8.1} {:>9} {:>8.1}",
-            c.class,
-            c.mu_class,
-            c.episodes,
-            c.mu_hat_mean
-                .map(|m| format!("{m:.3}"))
-                .unwrap_or_else(|| "n/a".into()),
-            100.0 * c.fixed,
-            c.estimated
-                .map(|e| format!("{:.1}", 100.0 * e))
-                .unwrap_or_else(|| "n/a".into()),
-            100.0 * c.oracle
-        );
-    }
+    print!("{}", r.table(mu_fixed));
 }
 
 /// Re-runs one episode of `o` with traces for each controller and plots them.

@@ -179,10 +179,11 @@ impl GpuContext {
             .map(|v| v == "1")
             .unwrap_or(false);
         if ctx.is_software() && !allow {
+            // Short, because `Auto` prints it on every run of a machine without a GPU; the
+            // adapter's name up to its details ("llvmpipe (LLVM 15.0.7, 256 bits)").
+            let name = ctx.info.name.split(" (").next().unwrap_or(&ctx.info.name);
             return Err(unavailable(format!(
-                "the only adapter, {}, is a software (CPU-emulated) driver, slower than the CPU path \
-                 (choosing the GPU backend explicitly uses it anyway)",
-                ctx.info.name
+                "{name} is software (a CPU-emulated driver: slower than the CPU path)"
             )));
         }
         Ok(ctx)

@@ -2,10 +2,12 @@
 //!
 //! Machine-readable: `segment_ids.png` (16-bit, segment id per pixel, 65535 none),
 //! `label_ids.png` (class index per pixel, 255 none), `spectra.f32` (little-endian f32, one
-//! 1550-band row per classified segment), `costmap.yaml` + `costmap.png` (map_server, `mode:
-//! raw`), `layers.yaml` + `layer_*.npy` ([`super::layers`]), `points_labelled.ply` (when a
-//! cloud was given) and `segments.json` (the summary plus every segment's result).
-//! Pictures: `labels.png`, `friction.png`, `ood.png`, `overview.png` ([`super::render`]).
+//! 1550-band row per classified segment), `costmap.yaml` + `costmap.png` (rsnet's lossless
+//! `mode: costmap_2d`: the grey byte is the cost), `layers.yaml` + `layer_*.npy`
+//! ([`super::layers`]), `points_labelled.ply` (when a cloud was given) and `segments.json`
+//! (the summary plus every segment's result).
+//! Pictures: `labels.png`, `friction.png`, `ood.png`, `overview.png`, `costmap_view.png`
+//! (the cost map in metres with its colour bar) ([`super::render`]).
 //! Every file is written atomically.
 
 use super::pipeline::FrameResult;
@@ -91,6 +93,7 @@ pub fn write_outputs(
         None => remove_stale(&dir.join("ood.png"))?,
     }
     render::overview_png(&dir.join("overview.png"), image, maps, maps.ood_threshold)?;
+    render::costmap_png(&dir.join("costmap_view.png"), cost)?;
 
     let mut per_class = vec![0usize; info.labels.len()];
     for y in 0..h {

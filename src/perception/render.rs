@@ -185,17 +185,19 @@ fn image_panel(
         .margin(6)
         .x_label_area_size(34)
         .y_label_area_size(46)
-        .build_cartesian_2d(0f64..w as f64, 0f64..h as f64)
+        // y runs from −h (the bottom row) to 0 (the top) and prints negated: the ticks fall
+        // on round rows counted from the top (0, 100, 200 …), as images count, rather
+        // than on round values of h − y (84, 184 … on a 384-px frame).
+        .build_cartesian_2d(0f64..w as f64, -(h as f64)..0f64)
         .map_err(|e| e.to_string())?;
-    let hh = h as f64;
     chart
         .configure_mesh()
         .disable_mesh()
         .x_desc("x (px)")
-        .y_desc("y (px)")
+        .y_desc("y (px, from the top)")
         .x_labels(5)
         .y_labels(5)
-        .y_label_formatter(&|v| format!("{:.0}", hh - v))
+        .y_label_formatter(&|v| format!("{:.0}", 0.0 - v))
         .x_label_formatter(&|v| format!("{v:.0}"))
         .label_style(("sans-serif", 12))
         .draw()
@@ -212,7 +214,19 @@ fn image_panel(
     Ok(rect)
 }
 
-/// A vertical colour bar over [lo, hi] labelled `label`, with an optional marked value.
+/// Digits a colour bar's tick labels need over a range of `span`.
+fn tick_digits(span: f64) -> usize {
+    if span >= 20.0 {
+        0
+    } else if span >= 2.0 {
+        1
+    } else {
+        2
+    }
+}
+
+/// A vertical colour bar over [lo, hi] titled `label` (lines split at `\n`, drawn above the
+/// bar so they cover no tick label), with an optional marked value.
 fn colour_bar(
     root: &Area,
     area: &Area,
@@ -222,11 +236,21 @@ fn colour_bar(
     colour: impl Fn(f64) -> [u8; 3],
     mark: Option<(f64, &str)>,
 ) -> std::result::Result<(), String> {
+    let lines: Vec<&str> = label.split('\n').collect();
+    let (xr, yr) = area.get_pixel_range();
+    for (k, line) in lines.iter().enumerate() {
+        root.draw(&Text::new(
+            line.to_string(),
+            (xr.start + 6, yr.start + 8 + 15 * k as i32),
+            ("sans-serif", 13).into_font(),
+        ))
+        .map_err(|e| e.to_string())?;
+    }
     let mut chart = ChartBuilder::on(area)
-        .margin_top(30)
+        .margin_top(16 + 15 * lines.len() as u32)
         .margin_bottom(40)
-        .margin_right(if mark.is_some() { 40 } else { 4 })
-        .y_label_area_size(52)
+        .margin_right(if mark.is_some() { 44 } else { 8 })
+        .y_label_area_size(50)
         .build_cartesian_2d(0f64..1f64, lo..hi)
         .map_err(|e| e.to_string())?;
     let n = 100;
@@ -245,15 +269,8 @@ fn colour_bar(
         .configure_mesh()
         .disable_mesh()
         .disable_x_axis()
-        .y_desc(label)
         .y_labels(6)
-        .y_label_formatter(&|v| {
-            if (hi - lo) > 50.0 {
-                format!("{v:.0}")
-            } else {
-                format!("{v:.1}")
-            }
-        })
+        .y_label_formatter(&|v| format!("{v:.*}", tick_digits(hi - lo)))
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(|e| e.to_string())?;
@@ -561,6 +578,31 @@ pub fn plan_png(
     start: State,
     goal: [f32; 2],
 ) -> Result<()> {
+    grid_png(
+        path,
+        map,
+        "plan over the ground cost grid (robot frame)",
+        Some((plan, best, start, goal)),
+    )
+}
+
+/// `costmap_view.png`: the ground cost grid as people read it — metres, robot frame, cost
+/// colour bar, unknown and lethal in the legend. (`costmap.png` beside it is the map file's
+/// data: one grey byte per cell, the cost, as map_server and `rsnet plan` read it.)
+pub fn costmap_png(path: &Path, map: &CostMap) -> Result<()> {
+    grid_png(
+        path,
+        map,
+        "ground cost grid (robot frame; costmap.png holds its bytes)",
+        None,
+    )
+}
+
+/// The plan, the best rollout, start and goal drawn over a grid picture.
+type PlanLayers<'a> = (&'a [State], Option<&'a [State]>, State, [f32; 2]);
+
+/// The cost grid in metres with its colour bar and legend, and a plan over it when given.
+fn grid_png(path: &Path, map: &CostMap, title: &str, plan: Option<PlanLayers>) -> Result<()> {
     crate::plot::ensure_fonts();
     let (mw, mh) = (map.width(), map.height());
     let (pw, ph) = panel_size(mw, mh, 640.0);
@@ -573,10 +615,7 @@ pub fn plan_png(
         let e = perr(path);
         let (left, bar) = root.split_horizontally(pw + 80);
         let mut chart = ChartBuilder::on(&left)
-            .caption(
-                "plan over the ground cost grid (robot frame)",
-                ("sans-serif", 18),
-            )
+            .caption(title, ("sans-serif", 18))
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(52)
@@ -602,42 +641,46 @@ pub fn plan_png(
                 .map(|p| (p.x as f64, p.y as f64))
                 .collect::<Vec<_>>()
         };
-        if let Some(b) = best {
+        if let Some((plan, best, start, goal)) = plan {
+            if let Some(b) = best {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        pts(b),
+                        BLUE.stroke_width(2),
+                    )))
+                    .map_err(|x| e(x.to_string()))?
+                    .label("best sampled rollout")
+                    .legend(|(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2))
+                    });
+            }
             chart
                 .draw_series(std::iter::once(PathElement::new(
-                    pts(b),
-                    BLUE.stroke_width(2),
+                    pts(plan),
+                    RED.stroke_width(3),
                 )))
                 .map_err(|x| e(x.to_string()))?
-                .label("best sampled rollout")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+                .label("plan (optimised controls)")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (start.x as f64, start.y as f64),
+                    6,
+                    WHITE.filled().stroke_width(2),
+                )))
+                .map_err(|x| e(x.to_string()))?
+                .label("start")
+                .legend(|(x, y)| Circle::new((x + 10, y), 5, WHITE.filled()));
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (goal[0] as f64, goal[1] as f64),
+                    6,
+                    YELLOW.filled(),
+                )))
+                .map_err(|x| e(x.to_string()))?
+                .label("goal")
+                .legend(|(x, y)| Circle::new((x + 10, y), 5, YELLOW.filled()));
         }
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                pts(plan),
-                RED.stroke_width(3),
-            )))
-            .map_err(|x| e(x.to_string()))?
-            .label("plan (optimised controls)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(3)));
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                (start.x as f64, start.y as f64),
-                6,
-                WHITE.filled().stroke_width(2),
-            )))
-            .map_err(|x| e(x.to_string()))?
-            .label("start")
-            .legend(|(x, y)| Circle::new((x + 10, y), 5, WHITE.filled()));
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                (goal[0] as f64, goal[1] as f64),
-                6,
-                YELLOW.filled(),
-            )))
-            .map_err(|x| e(x.to_string()))?
-            .label("goal")
-            .legend(|(x, y)| Circle::new((x + 10, y), 5, YELLOW.filled()));
         let grey = cost_rgb(UNKNOWN);
         chart
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
@@ -667,7 +710,7 @@ pub fn plan_png(
         colour_bar(
             &root,
             &bar,
-            "cost (costmap_2d, 0 free … 252)",
+            "cost byte\n(costmap_2d)\n0 free … 252",
             0.0,
             MAX_NON_OBSTACLE as f64,
             |v| cost_rgb(v as u8),

@@ -410,3 +410,125 @@ pub fn summarise(outcomes: &[Outcome]) -> Report {
         classes,
     }
 }
+
+/// Width of `s` in terminal columns: combining marks (the hat of μ̂) take none.
+fn columns(s: &str) -> usize {
+    s.chars()
+        .filter(|c| !('\u{0300}'..='\u{036F}').contains(c))
+        .count()
+}
+
+/// Rows of cells as aligned text: the first column left-aligned, the others right-aligned,
+/// each as wide as its widest cell (in columns, so `μ̂` and `±` do not shift a row).
+fn text_table(rows: &[Vec<String>]) -> String {
+    let n = rows.iter().map(Vec::len).max().unwrap_or(0);
+    let width: Vec<usize> = (0..n)
+        .map(|j| {
+            rows.iter()
+                .filter_map(|r| r.get(j))
+                .map(|c| columns(c))
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut out = String::new();
+    for r in rows {
+        let mut line = String::new();
+        for (j, c) in r.iter().enumerate() {
+            let pad = " ".repeat(width[j] - columns(c));
+            if j == 0 {
+                line.push_str(c);
+                line.push_str(&pad);
+            } else {
+                line.push_str("  ");
+                line.push_str(&pad);
+                line.push_str(c);
+            }
+        }
+        out.push_str(line.trim_end());
+        out.push('\n');
+    }
+    out
+}
+
+impl Report {
+    /// The controllers' table and the per-class table, aligned, for a terminal.
+    pub fn table(&self, mu_fixed: f64) -> String {
+        let na = || "n/a".to_string();
+        let row = |name: &str, f: &dyn Fn(&ControllerSummary) -> String| {
+            vec![
+                name.to_string(),
+                f(&self.fixed),
+                self.estimated.as_ref().map(f).unwrap_or_else(na),
+                f(&self.oracle),
+            ]
+        };
+        let controllers = vec![
+            vec![
+                "metric".to_string(),
+                format!("fixed μ = {mu_fixed}"),
+                "estimated μ̂".to_string(),
+                "oracle".to_string(),
+            ],
+            row("success rate (%)", &|s| {
+                format!("{:.1}", 100.0 * s.success_rate)
+            }),
+            row("slippage ratio |f_t|/f_n", &|s| {
+                format!("{:.3}", s.slippage_ratio)
+            }),
+            row("feet sliding (% of contacts)", &|s| {
+                format!("{:.1}", 100.0 * s.slip_fraction)
+            }),
+            row("tracking cost (÷ oracle)", &|s| {
+                format!("{:.2} ± {:.2}", s.tracking_cost, s.tracking_cost_std)
+            }),
+            row("effort cost (÷ oracle)", &|s| {
+                format!("{:.2} ± {:.2}", s.effort_cost, s.effort_cost_std)
+            }),
+            row("MPC solve failures", &|s| format!("{}", s.solver_failures)),
+        ];
+        let mut classes = vec![[
+            "class",
+            "μ",
+            "episodes",
+            "μ̂ mean",
+            "fixed %",
+            "estimated %",
+            "oracle %",
+        ]
+        .map(String::from)
+        .to_vec()];
+        for c in &self.classes {
+            classes.push(vec![
+                c.class.clone(),
+                format!("{:.2}", c.mu_class),
+                c.episodes.to_string(),
+                c.mu_hat_mean.map(|m| format!("{m:.3}")).unwrap_or_else(na),
+                format!("{:.1}", 100.0 * c.fixed),
+                c.estimated
+                    .map(|e| format!("{:.1}", 100.0 * e))
+                    .unwrap_or_else(na),
+                format!("{:.1}", 100.0 * c.oracle),
+            ]);
+        }
+        format!("{}\n{}", text_table(&controllers), text_table(&classes))
+    }
+}
+
+#[cfg(test)]
+mod table_tests {
+    use super::*;
+
+    #[test]
+    fn table_columns_line_up_in_terminal_columns() {
+        let rows = vec![
+            vec!["μ̂ mean".to_string(), "1.00 ± 0.10".to_string()],
+            vec!["a".to_string(), "12.50 ± 124.40".to_string()],
+        ];
+        let t = text_table(&rows);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(columns(lines[0]), columns(lines[1]), "{t}");
+        assert_eq!(lines[1], format!("a{}12.50 ± 124.40", " ".repeat(7)));
+        assert_eq!(columns("μ̂"), 1);
+    }
+}

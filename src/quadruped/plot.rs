@@ -94,8 +94,12 @@ pub fn traces_png(
                 .y_desc(ylab)
                 .draw()
                 .map_err(|x| e(x.to_string()))?;
-            for (name, ci, tr) in series.iter() {
+            for (order, (name, ci, tr)) in series.iter().enumerate() {
                 let c = COLOURS[ci % COLOURS.len()];
+                // Each later line is thinner than the one before, so where two controllers
+                // do the same (the estimated and the oracle on a well-estimated μ) the first
+                // shows around the second instead of hiding under it.
+                let width = line_width(order, series.len());
                 let pts: Vec<(f64, f64)> =
                     tr.t.iter()
                         .zip(get(tr))
@@ -103,11 +107,11 @@ pub fn traces_png(
                         .map(|(&t, &v)| (t, v.clamp(y0, y1)))
                         .collect();
                 chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .draw_series(LineSeries::new(pts, c.stroke_width(width)))
                     .map_err(|x| e(x.to_string()))?
                     .label(*name)
                     .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width))
                     });
             }
             if let Some(v) = line {
@@ -121,17 +125,28 @@ pub fn traces_png(
                     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
             }
             if pi == 0 {
+                // The line success is judged by: dashed, dark and labelled on the plot itself.
                 let fall = FALL_HEIGHT;
+                let dark = RGBColor(60, 60, 60);
                 chart
-                    .draw_series(LineSeries::new(
+                    .draw_series(DashedLineSeries::new(
                         vec![(0.0, fall), (t_max, fall)],
-                        RGBColor(120, 120, 120).stroke_width(1),
+                        10,
+                        6,
+                        dark.stroke_width(2),
                     ))
                     .map_err(|x| e(x.to_string()))?
-                    .label("fall threshold 0.25 m")
-                    .legend(|(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(120, 120, 120))
+                    .label(format!("fall threshold {fall:.2} m"))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], dark.stroke_width(2))
                     });
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        format!("fall below {fall:.2} m"),
+                        (t_max * 0.01, fall - 0.035),
+                        ("sans-serif", 13).into_font().color(&dark),
+                    )))
+                    .map_err(|x| e(x.to_string()))?;
             }
             chart
                 .configure_series_labels()
@@ -144,6 +159,12 @@ pub fn traces_png(
         root.present().map_err(|x| e(x.to_string()))?;
     }
     crate::io::write_atomic(path, &png_bytes(w, h, &buf)?)
+}
+
+/// Stroke width of the `order`-th of `n` lines: 2 px for the last, 2 px more for each
+/// before it.
+fn line_width(order: usize, n: usize) -> u32 {
+    2 + 2 * (n.saturating_sub(1).saturating_sub(order)) as u32
 }
 
 /// Grouped bars: success rate per class for each controller.
@@ -165,9 +186,11 @@ pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<
                 ("sans-serif", 20),
             )
             .margin(12)
-            .x_label_area_size(50)
+            .x_label_area_size(64)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n as f64, 0.0..145.0)
+            // Room above 100 % for the values over the bars and the legend; the ticks (drawn
+            // below) stop at 100, where the rates do.
+            .build_cartesian_2d(0.0..n as f64, 0.0..130.0)
             .map_err(|x| e(x.to_string()))?;
         let names: Vec<(String, String)> = report
             .classes
@@ -176,28 +199,52 @@ pub fn class_success_png(path: &Path, report: &Report, mu_fixed: f64) -> Result<
             .collect();
         chart
             .configure_mesh()
-            .disable_x_mesh()
+            .disable_mesh()
             .x_labels(0)
+            .y_labels(0)
             .x_desc("terrain class (class μ)")
             .y_desc("success rate (%)")
-            .y_label_formatter(&|v| {
-                if *v <= 100.0 {
-                    format!("{v:.0}")
-                } else {
-                    String::new()
-                }
-            })
             .draw()
             .map_err(|x| e(x.to_string()))?;
-        // Class names above their groups (the axis has no ticks of its own for them).
-        chart
-            .draw_series(names.iter().enumerate().flat_map(|(i, (name, mu))| {
-                [
-                    Text::new(name.clone(), (i as f64 + 0.08, 118.0), ("sans-serif", 13)),
-                    Text::new(mu.clone(), (i as f64 + 0.08, 111.0), ("sans-serif", 13)),
-                ]
-            }))
+        // The rate's ticks, 0 to 100 %, each with a light guide line across the plot.
+        for v in (0..=100).step_by(20).map(f64::from) {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(0.0, v), (n as f64, v)],
+                    RGBColor(225, 225, 225),
+                )))
+                .map_err(|x| e(x.to_string()))?;
+            let (px, py) = chart.backend_coord(&(0.0, v));
+            let label = format!("{v:.0}");
+            let style: TextStyle = ("sans-serif", 12).into();
+            let (tw, th) = root
+                .estimate_text_size(&label, &style)
+                .map_err(|x| e(x.to_string()))?;
+            root.draw(&PathElement::new(vec![(px - 5, py), (px, py)], BLACK))
+                .map_err(|x| e(x.to_string()))?;
+            root.draw(&Text::new(
+                label,
+                (px - 8 - tw as i32, py - th as i32 / 2),
+                style,
+            ))
             .map_err(|x| e(x.to_string()))?;
+        }
+        // Class names under their groups, centred, as the axis's tick labels.
+        for (i, (name, mu)) in names.iter().enumerate() {
+            let (px, py) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
+            for (k, (text, size)) in [(name, 14), (mu, 12)].into_iter().enumerate() {
+                let style: TextStyle = ("sans-serif", size).into();
+                let (tw, _) = root
+                    .estimate_text_size(text, &style)
+                    .map_err(|x| e(x.to_string()))?;
+                root.draw(&Text::new(
+                    text.clone(),
+                    (px - tw as i32 / 2, py + 6 + 16 * k as i32),
+                    style,
+                ))
+                .map_err(|x| e(x.to_string()))?;
+            }
+        }
         type Rate = Box<dyn Fn(&super::montecarlo::ClassSummary) -> Option<f64>>;
         let groups: [(String, Rate); 3] = [
             (format!("fixed μ = {mu_fixed}"), Box::new(|c| Some(c.fixed))),
