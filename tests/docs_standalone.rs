@@ -92,6 +92,22 @@ fn link_targets(text: &str) -> Vec<(usize, String)> {
     out
 }
 
+/// `line` without the markdown link targets that resolve inside the repository from `dir`.
+fn without_inner_links(line: &str, dir: &Path) -> String {
+    let mut out = line.to_string();
+    for (_, target) in link_targets(line) {
+        let path = target.split('#').next().unwrap_or("");
+        let inside = dir
+            .join(path)
+            .canonicalize()
+            .is_ok_and(|p| p.starts_with(root().canonicalize().unwrap()));
+        if inside {
+            out = out.replace(&format!("]({target})"), "]()");
+        }
+    }
+    out
+}
+
 /// Whether `pattern` (a path that may hold `*` in its last component) names something that
 /// exists under the repository root.
 fn exists(pattern: &str) -> bool {
@@ -130,8 +146,11 @@ fn documents_point_at_nothing_outside_the_repository() {
     let mut problems = Vec::new();
     for (file, text) in documents() {
         let name = file.strip_prefix(root()).unwrap().display().to_string();
+        let dir = file.parent().unwrap().to_path_buf();
         for (n, line) in text.lines().enumerate() {
-            if line.contains("../") {
+            // A link from docs/ up to the root's files (`[x](../BENCHMARKS.md)`) stays inside
+            // the repository; any other `../` leaves it.
+            if without_inner_links(line, &dir).contains("../") {
                 problems.push(format!(
                     "{name}:{}: a path outside the repository: {line}",
                     n + 1
@@ -222,4 +241,108 @@ fn the_path_checks_catch_what_they_should() {
     let spans: Vec<String> = inline_code(text).into_iter().map(|(_, s)| s).collect();
     assert_eq!(spans, vec!["src/a.rs", "c"]);
     assert_eq!(link_targets(text), vec![(5, "docs/x.md".to_string())]);
+    let docs = root().join("docs");
+    assert_eq!(
+        without_inner_links(
+            "see [b](../BENCHMARKS.md) and [s](../../shared/x.md)",
+            &docs
+        ),
+        "see [b]() and [s](../../shared/x.md)"
+    );
+}
+
+/// The backticked paths in the first column of README's "## Layout" table.
+fn layout_table_paths(readme: &str) -> Vec<String> {
+    let mut paths = Vec::new();
+    let mut inside = false;
+    for line in readme.lines() {
+        if line.starts_with("## ") {
+            inside = line.trim() == "## Layout";
+            continue;
+        }
+        if !inside || !line.starts_with('|') {
+            continue;
+        }
+        let first = line.trim_start_matches('|').split('|').next().unwrap_or("");
+        for (i, part) in first.split('`').enumerate() {
+            if i % 2 == 1 {
+                paths.push(part.trim_end_matches('/').to_string());
+            }
+        }
+    }
+    paths
+}
+
+/// What the tree has that the layout table must list: every top-level folder (not hidden,
+/// not ignored by `.gitignore`'s root entries such as `/target`; `src/` by its modules) and
+/// every `src/` module.
+fn layout_entries() -> Vec<String> {
+    let ignored: Vec<String> = std::fs::read_to_string(root().join(".gitignore"))
+        .unwrap_or_default()
+        .lines()
+        .map(|l| {
+            l.trim()
+                .trim_start_matches('/')
+                .trim_end_matches('/')
+                .to_string()
+        })
+        .filter(|l| !l.is_empty() && !l.contains(['*', '/']))
+        .collect();
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(root()).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().to_string_lossy().into_owned();
+        // `src/` itself is listed module by module below.
+        if e.path().is_dir() && !name.starts_with('.') && !ignored.contains(&name) && name != "src"
+        {
+            out.push(name);
+        }
+    }
+    for e in std::fs::read_dir(root().join("src")).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().to_string_lossy().into_owned();
+        if e.path().is_dir() || name.ends_with(".rs") {
+            out.push(format!("src/{name}"));
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn the_readme_layout_table_matches_the_tree() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let listed = layout_table_paths(&readme);
+    assert!(
+        listed.len() > 10,
+        "README.md has no \"## Layout\" table with backticked paths in its first column"
+    );
+    let mut problems = Vec::new();
+    for p in &listed {
+        if !root().join(p).exists() {
+            problems.push(format!(
+                "  listed but not in the tree: `{p}` (remove or rename its row)"
+            ));
+        }
+    }
+    for p in layout_entries() {
+        if !listed.contains(&p) {
+            problems.push(format!(
+                "  in the tree but not listed: `{p}` (add it to a row)"
+            ));
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "README.md's layout table (section \"## Layout\") is out of step with the tree; \
+         every top-level folder and every src/ module needs a row (several may share one, \
+         as `src/a.rs`, `src/b.rs`):\n{}",
+        problems.join("\n")
+    );
+}
+
+#[test]
+fn the_layout_check_reads_the_table() {
+    let text = "# x\n## Layout\n\n| path | what |\n|---|---|\n| `src/a.rs`, `src/b/` | two |\n| `docs/` | d `src/not.rs` |\n\n## Next\n| `src/c.rs` | after |\n";
+    assert_eq!(layout_table_paths(text), vec!["src/a.rs", "src/b", "docs"]);
 }
