@@ -7,6 +7,7 @@
 @group(0) @binding(3) var<storage, read> lut: array<f32, 512>;     // PlannerConfig::cell_cost_table
 @group(0) @binding(4) var<storage, read_write> actions: array<f32>;// [(ch*T + t)*K + k]
 @group(0) @binding(5) var<storage, read_write> costs: array<f32>;  // [k]
+@group(0) @binding(6) var<storage, read> path_field: array<f32>;   // [cell*4 + j], PathField
 
 const PI: f32 = 3.14159265358979;
 const HALF_PI: f32 = 1.57079632679490;
@@ -84,7 +85,9 @@ fn cell_at(idx: u32) -> u32 {
 
 // The cost terms, one function each (Nav2's critics without the plugins), mirrored by the
 // functions of the same names in src/planner/cost.rs. A step's cost is added in this order:
-// smoothness, goal, then (terrain + lethal/unknown); the terminal goal term once at the end.
+// smoothness, goal (until arrival), the critics (prefer-forward + twirling + stop-at-goal,
+// + goal heading with a goal yaw), then (terrain + lethal/unknown); the terminal goal term
+// once at the end, unless the rollout arrived.
 
 // Smoothness: w_smooth·‖a_t − a_{t−1}‖² of the action change (dv, dω).
 fn smoothness_cost(dv: f32, dw: f32) -> f32 {
@@ -111,6 +114,57 @@ fn lethal_unknown_cost(cell: u32) -> f32 {
     return lut[256u + cell];
 }
 
+// Prefer-forward: w_forward per metre driven backwards.
+fn prefer_forward_cost(v: f32) -> f32 {
+    return P.w_forward * (max(0.0 - v, 0.0) * P.dt);
+}
+
+// Twirling: w_twirl per radian turned.
+fn twirling_cost(w: f32) -> f32 {
+    return P.w_twirl * (abs(w) * P.dt);
+}
+
+// Goal heading: within heading_radius of the goal, w_heading per second of 1 − cos(θ − θ_goal).
+fn goal_heading_cost(d: f32, sn: f32, cs: f32) -> f32 {
+    let near = select(0.0, 1.0, d < P.heading_radius);
+    return P.w_heading * near * ((1.0 - (cs * P.goal_cos + sn * P.goal_sin)) * P.dt);
+}
+
+// The stop-at-goal latch: 1 from the first step within the goal tolerance on.
+fn arrival(arrived: f32, d: f32) -> f32 {
+    return max(arrived, select(0.0, 1.0, d < P.goal_tol));
+}
+
+// A goal term while the rollout has not arrived, nothing after.
+fn until_arrived(cost: f32, arrived: f32) -> f32 {
+    return cost * (1.0 - arrived);
+}
+
+// Stop at the goal: after arrival, w_stop per metre driven and per radian turned.
+fn stop_at_goal_cost(arrived: f32, v: f32, w: f32) -> f32 {
+    return arrived * (P.w_stop * ((abs(v) + abs(w)) * P.dt));
+}
+
+// Path follow (terminal): w_path_follow per metre of the global path's cost-to-go.
+fn path_follow_cost(ctg: f32) -> f32 {
+    return P.w_path_follow * ctg;
+}
+
+// Path align: w_path_align per second of 1 − cos between the heading and the path's
+// direction (dx, dy), over the span one check stands for.
+fn path_align_cost(sn: f32, cs: f32, dx: f32, dy: f32, span: f32) -> f32 {
+    return P.w_path_align * ((1.0 - (cs * dx + sn * dy)) * span);
+}
+
+// The critics a step adds after the goal term (cost::step_critics).
+fn step_critics(arrived: f32, v: f32, w: f32, d: f32, sn: f32, cs: f32) -> f32 {
+    var c = prefer_forward_cost(v) + twirling_cost(w) + stop_at_goal_cost(arrived, v, w);
+    if (P.w_heading != 0.0) {
+        c = c + goal_heading_cost(d, sn, cs);
+    }
+    return c;
+}
+
 @compute @workgroup_size(64)
 fn mppi_rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
     let k = gid.x;
@@ -134,6 +188,11 @@ fn mppi_rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
     var pw = P.a_prev_w;
     var c = 0.0;
     var d = 0.0;
+    var arrived = 0.0;
+    // The last step's cell (the path-follow term's) and the path-align counter.
+    var last_inside = false;
+    var last_idx = 0u;
+    var since = 0u;
     var nprev_v = P.a_prev_v;
     var nprev_w = P.a_prev_w;
     let fw = f32(P.map_w);
@@ -158,8 +217,9 @@ fn mppi_rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
             v = nv + ev;
             w = nw + ew;
         }
-        v = clamp(v, -P.v_max, P.v_max);
-        w = clamp(w, -P.w_max, P.w_max);
+        // The acceleration limits around the last action, then the speed limits.
+        v = clamp(clamp(v, pv - P.dv_max, pv + P.dv_max), P.v_min, P.v_max);
+        w = clamp(clamp(w, pw - P.dw_max, pw + P.dw_max), -P.w_max, P.w_max);
         actions[t * K + k] = v;
         actions[(T + t) * K + k] = w;
         let dv = v - pv;
@@ -177,16 +237,44 @@ fn mppi_rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
         let dx = x - P.gx;
         let dy = y - P.gy;
         d = sqrt(dx * dx + dy * dy);
-        c = c + goal_cost(d);
+        arrived = arrival(arrived, d);
+        c = c + until_arrived(goal_cost(d), arrived);
+        c = c + step_critics(arrived, v, w, d, sn, cs);
         let fx = floor((x - P.origin_x) * P.inv_res);
         let fy = floor((y - P.origin_y) * P.inv_res);
         let inside = fx >= 0.0 && fy >= 0.0 && fx < fw && fy < fh;
         var cell = 254u; // off the map is lethal
+        var idx = 0u;
         if (inside) {
-            cell = cell_at(u32(i32(fy)) * P.map_w + u32(i32(fx)));
+            idx = u32(i32(fy)) * P.map_w + u32(i32(fx));
+            cell = cell_at(idx);
         }
         let dist = abs(v) * dt;
         c = c + (terrain_cost(cell, dist) + lethal_unknown_cost(cell));
+        if (P.w_path_align != 0.0) {
+            since = since + 1u;
+            if (since == P.path_stride) {
+                since = 0u;
+                var pdx = 0.0;
+                var pdy = 0.0;
+                if (inside) {
+                    pdx = path_field[4u * idx + 1u];
+                    pdy = path_field[4u * idx + 2u];
+                }
+                let span = f32(P.path_stride) * dt;
+                c = c + until_arrived(path_align_cost(sn, cs, pdx, pdy, span), arrived);
+            }
+        }
+        last_inside = inside;
+        last_idx = idx;
     }
-    costs[k] = c + terminal_cost(d);
+    var total = c + until_arrived(terminal_cost(d), arrived);
+    if (P.w_path_follow != 0.0) {
+        var ctg = P.path_cap;
+        if (last_inside) {
+            ctg = path_field[4u * last_idx];
+        }
+        total = total + until_arrived(path_follow_cost(ctg), arrived);
+    }
+    costs[k] = total;
 }

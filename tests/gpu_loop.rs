@@ -84,6 +84,12 @@ fn options(w: &Weights) -> LoopOptions {
             horizon: 40,
             seed: 5,
             shift: false,
+            // The robot loop's map lives on the device: it returns the mean, so the CPU
+            // path compared with it must too.
+            best_sample_fallback: false,
+            // Nor can it free the blind zone or search a global path on the host.
+            blind_radius: 0.0,
+            w_path_follow: 0.0,
             ..PlannerConfig::default()
         },
         iters: 3,
@@ -216,8 +222,9 @@ fn gpu_loop_grid_and_control_equal_the_cpu_path() {
             }
         } else {
             assert!(got.frame.is_none());
-            // stats block + 2·T floats of controls + the status word.
-            assert_eq!(got.readback_bytes, 16 + 2 * 40 * 4 + 4);
+            // stats block + 2·T floats of controls + 2·T of the best sample's (the
+            // best-sample fallback) + the status word.
+            assert_eq!(got.readback_bytes, 16 + 4 * 40 * 4 + 4);
         }
         let (pc, pg) = (&want.plan, &got.plan);
         assert!(
@@ -524,6 +531,11 @@ fn navigate_on_the_gpu_writes_the_cpu_paths_cost_map() {
                 "40",
                 "--backend",
                 backend,
+                // What the robot loop (device map) cannot do, off on both paths.
+                "--no-best-sample-fallback",
+                "--blind-radius",
+                "0",
+                "--no-global-path",
                 "-o",
                 out.to_str().unwrap(),
             ])

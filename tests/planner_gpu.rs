@@ -392,11 +392,24 @@ fn each_wgsl_cost_term_equals_its_rust_twin() {
         w_goal: cfg.w_goal,
         w_terminal: cfg.w_terminal,
         w_smooth: 1.7,
+        w_forward: 5.0,
+        w_twirl: 0.3,
+        w_heading: 2.0,
+        goal_cos: 0.6,
+        goal_sin: -0.8,
+        heading_radius: 0.6,
+        goal_tol: 0.25,
+        w_stop: 4.5,
+        w_path_follow: 3.0,
+        w_path_align: 0.7,
+        path_stride: 10,
         ..GpuParams::default()
     };
     let (dv, dw, d, dist) = (0.3f32, -0.45f32, 2.75f32, 0.0731f32);
+    let (v, w, near, sn, cs) = (-0.37f32, 1.3f32, 0.41f32, 0.28f32, -0.96f32);
+    let vf = 0.52f32;
     let probe = format!(
-        "{}\n@group(0) @binding(6) var<storage, read_write> probe: array<f32>;
+        "{}\n@group(0) @binding(7) var<storage, read_write> probe: array<f32>;
 @compute @workgroup_size(1)
 fn probe_costs() {{
     probe[0] = smoothness_cost({dv:?}, {dw:?});
@@ -406,10 +419,21 @@ fn probe_costs() {{
         probe[3u + c] = terrain_cost(c, {dist:?});
         probe[259u + c] = lethal_unknown_cost(c);
     }}
+    probe[515] = prefer_forward_cost({v:?});
+    probe[516] = prefer_forward_cost({vf:?});
+    probe[517] = twirling_cost({w:?});
+    probe[518] = goal_heading_cost({near:?}, {sn:?}, {cs:?});
+    probe[519] = goal_heading_cost({d:?}, {sn:?}, {cs:?});
+    probe[520] = arrival(0.0, {near:?});
+    probe[521] = arrival(0.0, 0.2);
+    probe[522] = stop_at_goal_cost(1.0, {v:?}, {w:?});
+    probe[523] = until_arrived(2.5, 1.0);
+    probe[524] = path_follow_cost({d:?});
+    probe[525] = path_align_cost({sn:?}, {cs:?}, 0.6, 0.8, 0.5);
 }}",
         PipeKey::MppiRollout.source()
     );
-    let got = run_probe(&ctx, &probe, &p, &table, 3 + 512);
+    let got = run_probe(&ctx, &probe, &p, &table, 526);
     // Equal up to a few roundings: a driver may fuse a multiply-add, and in fast-math mode
     // (Metal) reassociate a three-factor product; 4 ulp (f32 ε = 1.19e-7) covers both.
     let same = |g: f32, w: f32, what: &str| {
@@ -432,6 +456,61 @@ fn probe_costs() {{
         let l = cost::lethal_unknown_cost(&table, c);
         assert_eq!(got[259 + c], l, "lethal/unknown, cell {c}");
     }
+    // The critics, each against its Rust twin, with values that make each one count.
+    same(
+        got[515],
+        cost::prefer_forward_cost(p.w_forward, v, p.dt),
+        "prefer forward",
+    );
+    assert!(got[515] > 0.0);
+    assert_eq!(got[516], 0.0, "driving forward costs nothing");
+    same(
+        got[517],
+        cost::twirling_cost(p.w_twirl, w, p.dt),
+        "twirling",
+    );
+    let heading = |d: f32| {
+        cost::goal_heading_cost(
+            p.w_heading,
+            d,
+            p.heading_radius,
+            sn,
+            cs,
+            p.goal_sin,
+            p.goal_cos,
+            p.dt,
+        )
+    };
+    same(got[518], heading(near), "goal heading");
+    assert!(got[518] > 0.0);
+    assert_eq!(got[519], heading(d), "goal heading far from the goal");
+    assert_eq!(got[519], 0.0);
+    assert_eq!(
+        (got[520], got[521]),
+        (
+            cost::arrival(0.0f32, near, p.goal_tol),
+            cost::arrival(0.0f32, 0.2, p.goal_tol)
+        )
+    );
+    assert_eq!((got[520], got[521]), (0.0, 1.0));
+    same(
+        got[522],
+        cost::stop_at_goal_cost(p.w_stop, 1.0, v, w, p.dt),
+        "stop",
+    );
+    assert!(got[522] > 0.0);
+    assert_eq!(got[523], 0.0);
+    same(
+        got[524],
+        cost::path_follow_cost(p.w_path_follow, d),
+        "path follow",
+    );
+    same(
+        got[525],
+        cost::path_align_cost(p.w_path_align, sn, cs, 0.6, 0.8, 0.5),
+        "path align",
+    );
+    assert!(got[525] > 0.0);
 }
 
 /// Runs a one-invocation probe kernel over the rollout's uniform block and cost table.
@@ -488,7 +567,7 @@ fn run_probe(
                 resource: lut.as_entire_binding(),
             },
             wgpu::BindGroupEntry {
-                binding: 6,
+                binding: 7,
                 resource: out.as_entire_binding(),
             },
         ],

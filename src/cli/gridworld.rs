@@ -48,6 +48,13 @@ pub struct Args {
     /// Print `{"baseline": {...}, "terrain_aware": {...}}` instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Exit with an error (status 1, after the results) when an episode does not reach the
+    /// goal.
+    #[arg(long)]
+    pub require_goal: bool,
+    /// Robot limits and critics.
+    #[command(flatten)]
+    pub robot: super::robot_args::RobotArgs,
 }
 
 /// Runs the grid world.
@@ -67,7 +74,7 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         PlannerConfig::default()
     };
-    let cfg = PlannerConfig {
+    let cfg = a.robot.apply(PlannerConfig {
         samples: a.samples,
         seed: a.seed,
         lambda: a.lambda.unwrap_or(d.lambda),
@@ -75,7 +82,7 @@ pub fn run(a: Args) -> Result<()> {
         sigma_w: a.sigma_w.unwrap_or(d.sigma_w),
         w_terrain: a.w_terrain.unwrap_or(d.w_terrain),
         ..d
-    };
+    });
     let free = CostMap::new(gw::WORLD_W, gw::WORLD_H, gw::WORLD_RES, [0.0, 0.0])?;
     let mut base = super::common::open_planner(a.backend, cfg.clone(), &free)?;
     let mut aware = super::common::open_planner(a.backend, cfg.clone(), &free)?;
@@ -176,10 +183,20 @@ pub fn run(a: Args) -> Result<()> {
             paths: &paths,
             start: Some(start),
             goal: Some(goal),
+            warning: None,
         };
         plot::render(&shown_map, &scene, 960, out)?;
     }
     let (sb, sa) = (Summary::of(&eb), Summary::of(&ea));
+    for (name, s) in [("geometry-only", &sb), ("terrain-aware", &sa)] {
+        if !s.reached_goal {
+            eprintln!(
+                "rsnet gridworld: warning: {name}: {:.0} % of episodes did not reach the goal (farthest end {:.2} m from it)",
+                100.0 * (1.0 - s.success_rate),
+                s.max_distance_to_goal_m
+            );
+        }
+    }
     if a.json {
         // A struct (not json!) keeps the field order, mean_cost last.
         #[derive(serde::Serialize)]
@@ -207,6 +224,11 @@ pub fn run(a: Args) -> Result<()> {
                 s.mean_cost
             );
         }
+    }
+    if a.require_goal && !(sb.reached_goal && sa.reached_goal) {
+        return Err(Error::Planner(
+            "an episode did not reach the goal (--require-goal)".into(),
+        ));
     }
     Ok(())
 }

@@ -14,6 +14,7 @@ pub mod map;
 pub mod navigate;
 pub mod plan;
 pub mod quadruped;
+pub mod robot_args;
 pub mod ros;
 pub mod ros2;
 

@@ -48,7 +48,17 @@ pub struct Args {
     /// Noise seed.
     #[arg(long, default_value_t = 0)]
     seed: u32,
+    /// Exit with an error (status 1, after the summary) when the plan does not end within
+    /// the goal tolerance.
+    #[arg(long)]
+    require_goal: bool,
+    /// Robot limits and critics.
+    #[command(flatten)]
+    robot: super::robot_args::RobotArgs,
 }
+
+/// The longest near field below the camera's view that the blind-zone rule frees (m).
+const MAX_BLIND_AHEAD_M: f32 = 3.0;
 
 /// A frame perceived and planned on, by either path.
 struct Navigated {
@@ -83,7 +93,12 @@ fn host_path(a: &Args, start: State, goal: [f32; 2], cfg: &PlannerConfig) -> Res
     let map = &per.frame.layers.cost;
     on_grid(map, start, goal)?;
     let t_plan = Instant::now();
-    let mut planner = planner::new_planner(a.p.engine.backend, cfg.clone(), map)?;
+    // The camera's blind zone: the unknown run straight ahead of the robot.
+    let cfg = PlannerConfig {
+        blind_ahead: planner::blind_zone::unknown_ahead(map, start, MAX_BLIND_AHEAD_M),
+        ..cfg.clone()
+    };
+    let mut planner = planner::new_planner(a.p.engine.backend, cfg, map)?;
     let mut plan = planner.plan(start, goal)?;
     for _ in 1..a.iters {
         plan = planner.plan(start, goal)?;
@@ -185,14 +200,14 @@ pub fn run(a: Args) -> Result<()> {
         theta: s[2],
     };
     let goal = [g[0], g[1]];
-    let cfg = PlannerConfig {
+    let cfg = a.robot.apply(PlannerConfig {
         samples: a.samples,
         horizon: a.horizon,
         seed: a.seed,
         best_trajectory: true,
         shift: false,
         ..PlannerConfig::default()
-    };
+    });
     let gpu_loop = choice(a.p.engine.backend) != BackendChoice::Cpu
         && a.p.engine.precision == super::common::PrecisionArg::F32
         && a.p.points.is_none();
@@ -205,13 +220,13 @@ pub fn run(a: Args) -> Result<()> {
     };
     let (map, plan) = (&nav.frame.layers.cost, &nav.plan);
     let out = &a.p.out;
-    render::plan_png(
+    planner::plot::plan_picture(
         &out.join("plan.png"),
         map,
-        &plan.trajectory,
-        plan.best_trajectory.as_deref(),
+        plan,
         start,
         goal,
+        "rsnet navigate: plan over the ground cost grid (robot frame)".into(),
     )?;
     let Projection::Camera { camera, .. } = &nav.projection else {
         unreachable!("navigate checked --camera")
@@ -225,8 +240,11 @@ pub fn run(a: Args) -> Result<()> {
         goal,
     )?;
     let plan_doc = json!({
-        "dt": cfg.dt, "min_cost": plan.min_cost, "control": plan.control,
-        "controls": plan.controls, "trajectory": plan.trajectory,
+        "dt": cfg.dt, "min_cost": plan.min_cost, "plan_cost": plan.plan_cost,
+        "plan_source": plan.source, "reached_goal": plan.reached_goal,
+        "distance_to_goal_m": plan.distance_to_goal_m, "turns_back": plan.turns_back,
+        "control": plan.control, "controls": plan.controls, "trajectory": plan.trajectory,
+        "global_path": plan.global_path,
     });
     crate::io::write_atomic(&out.join("plan.json"), plan_doc.to_string().as_bytes())?;
     let end = plan.trajectory.last().copied().unwrap_or(start);
@@ -247,6 +265,9 @@ pub fn run(a: Args) -> Result<()> {
         "goal": goal,
         "trajectory_end": end,
         "distance_to_goal_m": ((end.x - goal[0]).hypot(end.y - goal[1]) * 1000.0).round() / 1000.0,
+        "reached_goal": plan.reached_goal,
+        "turns_back": plan.turns_back,
+        "plan_source": plan.source,
         "min_cost": plan.min_cost,
         "ms": ms,
         "files": {"plan_png": out.join("plan.png").display().to_string(),
@@ -256,7 +277,7 @@ pub fn run(a: Args) -> Result<()> {
         "control": plan.control,
     });
     println!("{summary}");
-    Ok(())
+    super::robot_args::goal_verdict("navigate", plan, a.require_goal)
 }
 
 /// Arguments of `rsnet bench navigate`.

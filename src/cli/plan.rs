@@ -2,7 +2,6 @@
 
 use crate::cli::common::parse_floats;
 use crate::cli::BackendArg;
-use crate::planner::plot::{PathSpec, Scene};
 use crate::planner::{self, CostMap, PlannerConfig, State, Variant};
 use crate::{Error, Result};
 use std::path::PathBuf;
@@ -41,6 +40,13 @@ pub struct Args {
     /// plan, start and goal.
     #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
+    /// Exit with an error (status 1, after the JSON) when the plan does not end within the
+    /// goal tolerance.
+    #[arg(long)]
+    pub require_goal: bool,
+    /// Robot limits and critics.
+    #[command(flatten)]
+    pub robot: super::robot_args::RobotArgs,
 }
 
 /// Arguments of `rsnet bench planner`.
@@ -74,7 +80,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.iters == 0 {
         return Err(Error::Planner("--iters must be at least 1".into()));
     }
-    let cfg = PlannerConfig {
+    let cfg = a.robot.apply(PlannerConfig {
         samples: a.samples,
         horizon: a.horizon,
         seed: a.seed,
@@ -85,7 +91,7 @@ pub fn run(a: Args) -> Result<()> {
         } else {
             Variant::Smooth
         })
-    };
+    });
     let mut p = super::common::open_planner(a.backend, cfg.clone(), &map)?;
     eprintln!(
         "rsnet plan: {} on {}",
@@ -99,42 +105,20 @@ pub fn run(a: Args) -> Result<()> {
     let desc = p.backend();
     let backend = BackendFields::of(&desc);
     if let Some(out) = &a.plot {
-        let best = plan.best_trajectory.clone().unwrap_or_default();
-        let paths = [
-            PathSpec {
-                poses: &plan.trajectory,
-                rgb: [220, 30, 30],
-                width: 5,
-                label: "plan (the optimised controls)".into(),
-            },
-            PathSpec {
-                poses: &best,
-                rgb: [40, 80, 230],
-                width: 2,
-                label: format!("best sampled rollout (cost {:.1})", plan.min_cost),
-            },
-        ];
         let map_name = a
             .map
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let scene = Scene {
-            title: format!(
-                "rsnet plan on {map_name}: {}, K = {}, T = {} × {} s, {} iterations",
-                variant_title(cfg.variant),
-                cfg.samples,
-                cfg.horizon,
-                cfg.dt,
-                a.iters
-            ),
-            rollouts: &[],
-            rollout_label: String::new(),
-            paths: &paths,
-            start: Some(start),
-            goal: Some(goal),
-        };
-        planner::plot::render(&map, &scene, 800, out)?;
+        let title = format!(
+            "rsnet plan on {map_name}: {}, K = {}, T = {} × {} s, {} iterations",
+            variant_title(cfg.variant),
+            cfg.samples,
+            cfg.horizon,
+            cfg.dt,
+            a.iters
+        );
+        planner::plot::plan_picture(out, &map, &plan, start, goal, title)?;
     }
     // A struct keeps the field order; serde_json prints its f32 fields as f32 (`0.05`).
     #[derive(serde::Serialize)]
@@ -147,9 +131,16 @@ pub fn run(a: Args) -> Result<()> {
         iters: usize,
         dt: f32,
         min_cost: f32,
+        plan_cost: Option<f32>,
+        plan_source: planner::PlanSource,
+        reached_goal: bool,
+        distance_to_goal_m: f32,
+        turns_back: bool,
         control: planner::Control,
         controls: &'a [planner::Control],
         trajectory: &'a [State],
+        #[serde(skip_serializing_if = "Option::is_none")]
+        global_path: Option<&'a [[f32; 2]]>,
     }
     let out = Out {
         backend,
@@ -159,13 +150,19 @@ pub fn run(a: Args) -> Result<()> {
         iters: a.iters,
         dt: cfg.dt,
         min_cost: plan.min_cost,
+        plan_cost: Some(plan.plan_cost).filter(|c| c.is_finite()),
+        plan_source: plan.source,
+        reached_goal: plan.reached_goal,
+        distance_to_goal_m: plan.distance_to_goal_m,
+        turns_back: plan.turns_back,
         control: plan.control,
         controls: &plan.controls,
         trajectory: &plan.trajectory,
+        global_path: plan.global_path.as_deref(),
     };
     let json = serde_json::to_string(&out).expect("plain data");
     println!("{json}");
-    Ok(())
+    super::robot_args::goal_verdict("plan", &plan, a.require_goal)
 }
 
 /// Runs `rsnet bench planner`: the mean wall time of one full cycle (rollout, weights,

@@ -65,9 +65,6 @@ mod with_ros2 {
         /// Control cycles a second (each plans and publishes a Twist).
         #[arg(long, default_value_t = 10.0)]
         control_hz: f64,
-        /// Distance to the goal (m) within which the command is zero.
-        #[arg(long, default_value_t = 0.25)]
-        goal_tolerance: f32,
         /// Planner samples K.
         #[arg(long, default_value_t = 1024)]
         samples: usize,
@@ -80,6 +77,10 @@ mod with_ros2 {
         /// Exit after this many frames (default: run until interrupted).
         #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
         max_frames: Option<u64>,
+        /// Robot limits and critics; `--goal-tolerance` is also the distance (m) within
+        /// which the command is zero.
+        #[command(flatten)]
+        robot: crate::cli::robot_args::RobotArgs,
     }
 
     /// `rsnet map`'s session as the node's perception.
@@ -122,6 +123,12 @@ mod with_ros2 {
     /// Runs `rsnet ros2`.
     pub fn run(a: Args) -> Result<()> {
         let plan = Plan::new(&a.p)?;
+        let planner = a.robot.apply(PlannerConfig {
+            samples: a.samples,
+            horizon: a.horizon,
+            seed: a.seed,
+            ..PlannerConfig::default()
+        });
         let cfg = NodeConfig {
             name: a.node_name.clone(),
             domain_id: domain_id(a.domain_id)?,
@@ -139,13 +146,8 @@ mod with_ros2 {
             cmd_vel_topic: a.cmd_vel_topic.clone(),
             grid_frame: a.grid_frame.clone(),
             control_hz: a.control_hz,
-            goal_tolerance: a.goal_tolerance,
-            planner: PlannerConfig {
-                samples: a.samples,
-                horizon: a.horizon,
-                seed: a.seed,
-                ..PlannerConfig::default()
-            },
+            goal_tolerance: planner.goal_tolerance,
+            planner,
             planner_backend: super::super::common::choice(a.p.engine.backend),
             max_frames: a.max_frames,
         };

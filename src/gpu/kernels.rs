@@ -126,7 +126,7 @@ pub(crate) struct StatsParams {
 
 /// The largest parameter block (bytes) of any kernel, the planner's included; uniform
 /// slots are this, rounded to the offset alignment ([`uniform_slot`]).
-pub const MAX_PARAMS: usize = 128;
+pub const MAX_PARAMS: usize = 256;
 const _: () = assert!(std::mem::size_of::<ConvParams>() <= MAX_PARAMS);
 
 /// Bytes between two ops' parameter blocks in one uniform buffer on `device`.

@@ -287,7 +287,9 @@ impl PipeKey {
             PipeKey::ChannelStats => true,
             // mppi_rollout.wgsl: no workgroup memory; k < K, t < T over buffers sized 2·T·K
             // and 2·T; map reads only inside map_w × map_h (the packed map holds every
-            // cell); cell ≤ 255 into the 512-entry table. No integer division.
+            // cell); cell ≤ 255 into the 512-entry table; path-field reads 4·idx + j < 4·w·h
+            // for in-map cells only (the buffer holds 16 bytes per packed cell). No integer
+            // division.
             PipeKey::MppiRollout => true,
             // mppi_weights.wgsl: s_min / s_idx / s_sum are written by all 256 invocations
             // before each reduction's first barrier; k < K; the best index is clamped below

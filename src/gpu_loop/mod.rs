@@ -612,12 +612,8 @@ impl HostLoop {
             .total() as u64;
         }
         if self.planner.backend().starts_with("gpu") {
-            let t_n = self.planner.config().horizon as u64;
-            let words = if self.planner.config().best_trajectory {
-                4
-            } else {
-                2
-            } * t_n;
+            // The mean and the best sample's actions (the best-sample fallback reads both).
+            let words = 4 * self.planner.config().horizon as u64;
             readback += self.iters as u64 * (16 + 4 * words);
         }
         let ms_f = frame.ms;

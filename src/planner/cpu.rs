@@ -20,13 +20,16 @@
 
 use super::config::{GpuParams, PlannerConfig, Variant};
 use super::cost::{
-    goal_cost, lethal_unknown_cost, smoothness_cost, terminal_cost, terrain_cost, terrain_per_metre,
+    arrival, goal_cost, lethal_unknown_cost, path_align_cost, path_follow_cost, smoothness_cost,
+    step_critics, terminal_cost, terrain_cost, terrain_per_metre, until_arrived,
 };
 use super::costmap::{CostMap, LETHAL};
 use super::dynamics::{sincos, Control, State};
+use super::global_path::PathField;
 use super::lanes::{self, F, U};
 use super::noise::sample_prefix;
-use super::{check_inputs, check_plan, HostState, Plan, Planner};
+use super::{blind_zone, with_path, PathCache};
+use super::{check_inputs, check_plan, CycleResult, HostState, Plan, Planner};
 use crate::Result;
 use rayon::prelude::*;
 
@@ -140,6 +143,9 @@ struct Ctx<'a> {
     /// The same cells as [`CellCode`]s (empty when the table cannot be coded).
     coded: &'a [u32],
     lut: &'a [f32; 512],
+    /// The global path's field on the padded grid (the border and, when no path is
+    /// active, everything `[cap, 0, 0, 0]`; read only when a path weight is set).
+    path: &'a [[f32; 4]],
 }
 
 /// The cost table's two entries of a cell in one word, so that the lookup is one load (one
@@ -212,6 +218,10 @@ pub struct CpuPlanner {
     lut: [f32; 512],
     pub(super) host: HostState,
     kernel: Kernel,
+    /// The global path and its field padded as the map (empty until a path is searched).
+    path: PathCache,
+    path_padded: Vec<[f32; 4]>,
+    path_version: u64,
     /// Sampled actions, `[block][channel][t][lane]` (`kernel.lanes()` lanes).
     act: Vec<f32>,
     /// Rollout costs, `blocks · lanes` (padding lanes are +∞).
@@ -257,6 +267,9 @@ impl CpuPlanner {
             wsum: vec![0.0; parts],
             new_v: vec![0.0; t],
             new_w: vec![0.0; t],
+            path: PathCache::default(),
+            path_padded: Vec::new(),
+            path_version: 0,
             cfg,
         })
     }
@@ -290,8 +303,26 @@ impl CpuPlanner {
         super::dynamics::integrate(start, &self.sample_controls(k), self.cfg.dt)
     }
 
-    fn rollout(&mut self, state: State, goal: [f32; 2]) {
+    /// The blind zone and the global path before a cycle: frees the zone's unknown cells
+    /// (recoding the map when any changed), searches the path when the goal or map changed
+    /// and pads its field. Returns the cycle's uniform block.
+    fn prepare(&mut self, state: State, goal: [f32; 2]) -> GpuParams {
+        if blind_zone::clear(&mut self.map, state, &self.cfg) > 0 {
+            self.cells = Cells::new(&self.map, &self.lut);
+        }
+        self.path.update(&self.map, goal, &self.cfg);
+        if self.path.version != self.path_version {
+            self.path_version = self.path.version;
+            self.path_padded = match self.path.field.as_ref() {
+                Some(f) => pad_field(&self.map, f),
+                None => Vec::new(),
+            };
+        }
         let p = self.host.params(&self.cfg, &self.map, state, goal);
+        with_path(p, &self.cfg, self.path.active(state))
+    }
+
+    fn rollout(&mut self, p: GpuParams) {
         let ctx = Ctx {
             p,
             nom_v: &self.host.nom_v,
@@ -305,6 +336,7 @@ impl CpuPlanner {
                 Cells::Bytes(_) => &[],
             },
             lut: &self.lut,
+            path: &self.path_padded,
         };
         let (act, costs) = (&mut self.act[..], &mut self.costs[..]);
         let k_total = self.cfg.samples;
@@ -505,28 +537,37 @@ impl Planner for CpuPlanner {
         check_inputs(&self.map, state, goal)?;
         // One hand-over to the pool for both parallel passes: called from outside it, each
         // parallel iterator would wake a worker and put this thread to sleep on its own.
+        let p = self.prepare(state, goal);
         let (cmin, best) = rayon::scope(|_| {
-            self.rollout(state, goal);
+            self.rollout(p);
             self.update()
         });
-        let controls: Vec<Control> = self
+        let mean: Vec<Control> = self
             .new_v
             .iter()
             .zip(&self.new_w)
             .map(|(&v, &w)| Control { v, w })
             .collect();
-        let best_trajectory = self
-            .cfg
-            .best_trajectory
-            .then(|| self.sample_trajectory(best, state));
-        let plan = Plan::new(
+        let r = CycleResult {
+            mean,
+            best: self.sample_controls(best),
+            min_cost: cmin,
+        };
+        let field = self.path.active(state);
+        let mut plan = Plan::choose(
             state,
-            controls,
-            best_trajectory,
-            cmin,
+            goal,
+            r,
+            &p,
+            Some(&self.map),
+            &self.lut,
+            field,
             self.host.cycle,
             &self.cfg,
         );
+        if field.is_some() {
+            plan.global_path = self.path.path_from(state);
+        }
         check_plan(&plan)?;
         self.host.shift(&plan.controls, self.cfg.shift);
         Ok(plan)
@@ -535,6 +576,7 @@ impl Planner for CpuPlanner {
     fn set_costmap(&mut self, map: &CostMap) -> Result<()> {
         self.map = map.clone();
         self.cells = Cells::new(map, &self.lut);
+        self.path.invalidate();
         Ok(())
     }
 
@@ -564,6 +606,23 @@ fn pad_map(map: &CostMap) -> Vec<u8> {
         p[(iy + 1) * (w + 2) + 1..][..w].copy_from_slice(&map.data()[iy * w..][..w]);
     }
     p
+}
+
+/// The path field on the padded grid: the map's cells' entries inside a border of
+/// `[cap, 0, 0, 0]` (off the map), as [`pad_map`] pads the cells.
+fn pad_field(map: &CostMap, f: &PathField) -> Vec<[f32; 4]> {
+    let (w, h) = (map.width(), map.height());
+    let mut p = vec![[f.cap, 0.0, 0.0, 0.0]; (w + 2) * (h + 2)];
+    for iy in 0..h {
+        p[(iy + 1) * (w + 2) + 1..][..w].copy_from_slice(&f.cells[iy * w..][..w]);
+    }
+    p
+}
+
+/// Entry `j` of the path field at each lane's padded cell.
+#[inline(always)]
+fn path_entry<const N: usize>(ctx: &Ctx, idx: U<N>, j: usize) -> F<N> {
+    F(idx.0.map(|i| ctx.path[i as usize][j]))
 }
 
 /// The kernels, each on the coded cells (`CODED`) or the bytes.
@@ -710,6 +769,10 @@ fn rollout_block_impl<const N: usize>(
     let (mut pv, mut pw) = (sp(p.a_prev_v), sp(p.a_prev_w));
     let mut c = sp(0.0);
     let mut d = sp(0.0);
+    let mut arrived = sp(0.0);
+    // The last step's padded cell (the path-follow term's) and the path-align counter.
+    let mut last = U::<N>::splat(0);
+    let mut since = 0u32;
     let (mut nprev_v, mut nprev_w) = (p.a_prev_v, p.a_prev_w);
     let (fw, fh) = (p.map_w as f32, p.map_h as f32);
     let dt = sp(p.dt);
@@ -735,8 +798,13 @@ fn rollout_block_impl<const N: usize>(
         } else {
             (sp(nv) + ev, sp(nw) + ew)
         };
-        let v = v.clamp(-p.v_max, p.v_max);
-        let w = w.clamp(-p.w_max, p.w_max);
+        // The acceleration limits around the last action, then the speed limits.
+        let v = v
+            .clamp_lanes(pv - sp(p.dv_max), pv + sp(p.dv_max))
+            .clamp(p.v_min, p.v_max);
+        let w = w
+            .clamp_lanes(pw - sp(p.dw_max), pw + sp(p.dw_max))
+            .clamp(-p.w_max, p.w_max);
         av[t * N..][..N].copy_from_slice(&v.0);
         aw[t * N..][..N].copy_from_slice(&w.0);
         let (dv, dw) = (v - pv, w - pw);
@@ -752,7 +820,9 @@ fn rollout_block_impl<const N: usize>(
         sn = ns;
         let (dx, dy) = (x - sp(p.gx), y - sp(p.gy));
         d = (dx * dx + dy * dy).sqrt();
-        c = c + goal_cost(sp(p.w_goal), d, dt);
+        arrived = arrival(arrived, d, sp(p.goal_tol));
+        c = c + until_arrived(goal_cost(sp(p.w_goal), d, dt), arrived);
+        c = c + step_critics(p, arrived, v, w, d, sn, cs);
         let fx = ((x - sp(p.origin_x)) * sp(p.inv_res)).floor();
         let fy = ((y - sp(p.origin_y)) * sp(p.inv_res)).floor();
         // Index into the map padded with a lethal border: clamping to [-1, w] × [-1, h] sends
@@ -764,8 +834,23 @@ fn rollout_block_impl<const N: usize>(
         let dist = v.abs() * dt;
         let (tm, ts) = lookup(idx);
         c = c + (terrain_cost(tm, dist) + ts);
+        if p.w_path_align != 0.0 {
+            since += 1;
+            if since == p.path_stride {
+                since = 0;
+                let span = sp(p.path_stride as f32) * dt;
+                let (dx, dy) = (path_entry(ctx, idx, 1), path_entry(ctx, idx, 2));
+                let a = path_align_cost(sp(p.w_path_align), sn, cs, dx, dy, span);
+                c = c + until_arrived(a, arrived);
+            }
+        }
+        last = idx;
     }
-    let total = c + terminal_cost(sp(p.w_terminal), d);
+    let mut total = c + until_arrived(terminal_cost(sp(p.w_terminal), d), arrived);
+    if p.w_path_follow != 0.0 {
+        let ctg = path_entry(ctx, last, 0);
+        total = total + until_arrived(path_follow_cost(sp(p.w_path_follow), ctg), arrived);
+    }
     cost.copy_from_slice(&total.0);
 }
 
@@ -781,7 +866,7 @@ pub fn variant_name(v: Variant) -> &'static str {
 mod tests {
     use super::*;
     use crate::planner::costmap::{INSCRIBED, UNKNOWN};
-    use crate::planner::{cost, dynamics, noise};
+    use crate::planner::{cost, noise};
 
     const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
 
@@ -803,23 +888,23 @@ mod tests {
         m
     }
 
-    /// Sample `k`'s actions and cost, written from the scalar functions the WGSL mirrors
-    /// (with its bounds test for off-map cells instead of the padded border).
+    /// Sample `k`'s actions (the noise and clamps written out in scalar) and their cost
+    /// by [`cost::sequence_cost`] (the WGSL's bounds test for off-map cells instead of the
+    /// padded border).
     fn scalar_rollout(
         p: &GpuParams,
         nom: (&[f32], &[f32]),
         map: &CostMap,
         lut: &[f32; 512],
+        path: Option<&PathField>,
         k: u32,
     ) -> (Vec<(f32, f32)>, f32) {
         let prefix = noise::sample_prefix(p.seed, p.cycle, k);
         let scale = if k == 0 { 0.0 } else { 1.0 };
         let (sv, sw) = (scale * p.sigma_v, scale * p.sigma_w);
-        let (mut sn, mut cs) = dynamics::sincos(p.th0);
-        let (mut x, mut y) = (p.x0, p.y0);
         let (mut pv, mut pw) = (p.a_prev_v, p.a_prev_w);
         let (mut nprev_v, mut nprev_w) = (p.a_prev_v, p.a_prev_w);
-        let (mut c, mut d, dt) = (0.0f32, 0.0f32, p.dt);
+        let dt = p.dt;
         let mut acts = Vec::new();
         for t in 0..p.horizon as usize {
             let (nv, nw) = (nom.0[t], nom.1[t]);
@@ -832,29 +917,15 @@ mod tests {
             } else {
                 (nv + ev, nw + ew)
             };
-            let v = v.max(-p.v_max).min(p.v_max);
+            let v = v.max(pv - p.dv_max).min(pv + p.dv_max);
+            let w = w.max(pw - p.dw_max).min(pw + p.dw_max);
+            let v = v.max(p.v_min).min(p.v_max);
             let w = w.max(-p.w_max).min(p.w_max);
             acts.push((v, w));
-            c = c + cost::smoothness_cost(p.w_smooth, v - pv, w - pw);
             (pv, pw) = (v, w);
-            (x, y, sn, cs) = dynamics::step(x, y, sn, cs, v, w, dt);
-            let (dx, dy) = (x - p.gx, y - p.gy);
-            d = (dx * dx + dy * dy).sqrt();
-            c = c + cost::goal_cost(p.w_goal, d, dt);
-            let fx = ((x - p.origin_x) * p.inv_res).floor();
-            let fy = ((y - p.origin_y) * p.inv_res).floor();
-            let off = !(fx >= 0.0 && fy >= 0.0 && fx < p.map_w as f32 && fy < p.map_h as f32);
-            let cell = if off {
-                LETHAL
-            } else {
-                map.get(fx as usize, fy as usize)
-            } as usize;
-            let dist = v.abs() * dt;
-            c = c
-                + (cost::terrain_cost(cost::terrain_per_metre(lut, cell), dist)
-                    + cost::lethal_unknown_cost(lut, cell));
         }
-        (acts, c + cost::terminal_cost(p.w_terminal, d))
+        let controls: Vec<Control> = acts.iter().map(|&(v, w)| Control { v, w }).collect();
+        (acts, cost::sequence_cost(p, &controls, map, lut, path))
     }
 
     fn bits(v: &[Control]) -> Vec<(u32, u32)> {
@@ -864,11 +935,13 @@ mod tests {
     #[test]
     fn every_kernel_matches_the_scalar_reference_bitwise() {
         let map = mixed_map();
-        // The last case's −0.0 terrain weight cannot be coded: the byte lookups run.
-        for (variant, samples, horizon, w_terrain) in [
-            (Variant::Smooth, 100, 37, 8.0),
-            (Variant::Vanilla, 77, 20, 3.0),
-            (Variant::Smooth, 50, 30, -0.0),
+        // The last case's −0.0 terrain weight cannot be coded: the byte lookups run. The
+        // cases cover the goal-heading critic (a goal yaw), the path critics (on, with
+        // path align; off) and a goal near enough for rollouts to arrive.
+        for (variant, samples, horizon, w_terrain, goal_yaw, w_path_follow, goal) in [
+            (Variant::Smooth, 100, 37, 8.0, Some(1.0), 4.0, [1.6, 1.4]),
+            (Variant::Vanilla, 77, 20, 3.0, None, 0.0, [0.6, 0.7]),
+            (Variant::Smooth, 50, 30, -0.0, Some(-2.0), 2.0, [0.5, 0.5]),
         ] {
             let base = match variant {
                 Variant::Smooth => PlannerConfig::default(),
@@ -879,6 +952,9 @@ mod tests {
                 horizon,
                 seed: 9,
                 w_terrain,
+                goal_yaw,
+                w_path_follow,
+                w_path_align: w_path_follow * 0.5,
                 ..base
             };
             let mut plans: Vec<(Kernel, Vec<Vec<(u32, u32)>>)> = Vec::new();
@@ -898,12 +974,23 @@ mod tests {
                 };
                 let mut seq = Vec::new();
                 for cycle in 0..4 {
-                    let p = pl.host.params(&cfg, &map, s, [1.6, 1.4]);
+                    // The block, blind zone and path the cycle will use (preparing twice
+                    // changes nothing).
+                    let p = pl.prepare(s, goal);
+                    let seen = pl.map.clone();
+                    let field = pl.path.active(s).cloned();
+                    assert_eq!(field.is_some(), cfg.w_path_follow > 0.0, "path active");
                     let nom = (pl.host.nom_v.clone(), pl.host.nom_w.clone());
-                    let plan = pl.plan(s, [1.6, 1.4]).unwrap();
+                    let plan = pl.plan(s, goal).unwrap();
                     for k in 0..samples {
-                        let (acts, c) =
-                            scalar_rollout(&p, (&nom.0, &nom.1), &map, &pl.lut, k as u32);
+                        let (acts, c) = scalar_rollout(
+                            &p,
+                            (&nom.0, &nom.1),
+                            &seen,
+                            &pl.lut,
+                            field.as_ref(),
+                            k as u32,
+                        );
                         let got: Vec<(f32, f32)> =
                             pl.sample_controls(k).iter().map(|u| (u.v, u.w)).collect();
                         assert_eq!(
@@ -972,7 +1059,11 @@ mod tests {
                     om += wk * u.w as f64;
                 }
                 let (v, om) = (v / sum, om / sum);
-                let got = plan.controls[t];
+                // The mean itself (the plan may be the best sample instead).
+                let got = Control {
+                    v: pl.new_v[t],
+                    w: pl.new_w[t],
+                };
                 assert!(
                     (got.v as f64 - v).abs() < 1e-5 && (got.w as f64 - om).abs() < 1e-5,
                     "{} step {t}: {got:?} vs ({v}, {om})",

@@ -5,15 +5,18 @@
 //! does not answer is an [`Error::Gpu`] — never a plan of zeros.
 //!
 //! Buffers, pipelines and bind groups are created once in [`GpuPlanner::new`]; the cost map
-//! is uploaded by `new`/`set_costmap` and stays on the GPU. One cycle writes the 112-byte
+//! is uploaded by `new`/`set_costmap` and stays on the GPU. One cycle writes the 176-byte
 //! uniform block (into each kernel's slot), records three dispatches (rollout, weights,
 //! update) and two copies, and reads back the 16-byte stats block plus the new control
 //! sequence (and the best sample's actions when [`PlannerConfig::best_trajectory`] is set).
 
 use super::config::{GpuParams, PlannerConfig};
 use super::costmap::CostMap;
-use super::dynamics::{integrate, Control, State};
-use super::{check_inputs, check_plan, HostState, Plan, Planner};
+use super::dynamics::{Control, State};
+use super::{
+    blind_zone, check_inputs, check_plan, with_path, CycleResult, HostState, PathCache, Plan,
+    PlanSource, Planner,
+};
 use crate::gpu::failure::{read_mapped, scoped, staging};
 use crate::gpu::kernels::{self, Dispatch, OpSpec};
 use crate::gpu::pipelines::{PipeKey, Pipelines};
@@ -56,6 +59,17 @@ pub struct GpuPlanner {
     /// Several cycles in one pass ([`GpuPlanner::record_cycles`]): their count, parameter
     /// slots and dispatches (three per cycle), built on first use.
     chain: Option<(usize, wgpu::Buffer, Vec<Dispatch>)>,
+    /// The cost table (the fallback's host-side costing reads it).
+    lut: [f32; 512],
+    /// The goal of the cycles last recorded.
+    goal: [f32; 2],
+    /// Whether the map is bound in place ([`GpuPlanner::with_device_map`]): `map` then
+    /// holds only its geometry (no blind zone, no global path: their cells are on the
+    /// device).
+    device_map: bool,
+    /// The global path, and the field version on the device.
+    path: PathCache,
+    path_version: u64,
 }
 
 /// The planner's device buffers.
@@ -69,6 +83,18 @@ struct Buffers {
     stats: wgpu::Buffer,
     out: wgpu::Buffer,
     readback: wgpu::Buffer,
+    /// The global path's field, 4 floats per cell ([`super::global_path::PathField`]).
+    path: wgpu::Buffer,
+}
+
+/// Bytes of the path field buffer for `map`: 16 per cell of the packed map (at least every
+/// cell's) when `cfg` plans a global path on it, else a placeholder that is never read.
+fn path_bytes(map: &CostMap, cfg: &PlannerConfig) -> u64 {
+    if PathCache::wanted(map, cfg) {
+        packed_len(map) as u64 * 16
+    } else {
+        16
+    }
 }
 
 fn storage(dev: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -118,6 +144,7 @@ fn ops(b: &Buffers, cfg: &PlannerConfig, map_bytes: u64) -> Vec<OpSpec> {
                 (&b.lut, 512 * 4),
                 (&b.actions, actions),
                 (&b.costs, per_k),
+                (&b.path, b.path.size()),
             ],
             (cfg.samples as u32).div_ceil(ROLLOUT_WG),
         ),
@@ -241,6 +268,17 @@ impl GpuPlanner {
                 stats: storage(dev, "mppi stats", STATS_BYTES, wgpu::BufferUsages::COPY_SRC),
                 out: storage(dev, "mppi out", out_bytes, wgpu::BufferUsages::COPY_SRC),
                 readback: staging(dev, (STATS_BYTES + out_bytes).max(k * 4)),
+                // A device map is never searched (its cells are not on the host).
+                path: storage(
+                    dev,
+                    "mppi path",
+                    if device_map.is_some() {
+                        16
+                    } else {
+                        path_bytes(map, &cfg)
+                    },
+                    none,
+                ),
             };
             for key in PipeKey::MPPI {
                 pipes.get(dev, key);
@@ -265,13 +303,41 @@ impl GpuPlanner {
             map: map.clone(),
             slot: kernels::uniform_slot(&ctx.device),
             ctx,
-            cfg,
             pipes,
             bufs,
             uniforms,
             dispatches,
             chain: None,
+            lut: cfg.cell_cost_table(),
+            goal: [0.0, 0.0],
+            device_map: device_map.is_some(),
+            path: PathCache::default(),
+            path_version: 0,
+            cfg,
         })
+    }
+
+    /// The blind zone and the global path before a cycle (as the CPU planner's): frees the
+    /// zone's unknown cells and uploads the map when any changed, searches the path when
+    /// the goal or map changed and uploads its field. Not with a device map.
+    fn prepare(&mut self, state: State, goal: [f32; 2]) {
+        if self.device_map {
+            return;
+        }
+        if blind_zone::clear(&mut self.map, state, &self.cfg) > 0 {
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.map, 0, &pack_map(&self.map));
+        }
+        self.path.update(&self.map, goal, &self.cfg);
+        if self.path.version != self.path_version {
+            self.path_version = self.path.version;
+            if let Some(f) = &self.path.field {
+                self.ctx
+                    .queue
+                    .write_buffer(&self.bufs.path, 0, bytemuck::cast_slice(&f.cells));
+            }
+        }
     }
 
     /// The device context.
@@ -291,14 +357,10 @@ impl GpuPlanner {
         Ok(bytemuck::pod_collect_to_vec(&bytes))
     }
 
-    /// Floats of `out` a cycle reads back: the new sequence, and the best sample's actions
-    /// when [`PlannerConfig::best_trajectory`] is set.
+    /// Floats of `out` a cycle reads back: the new sequence and the best sample's actions
+    /// (the best-sample fallback needs them).
     fn out_words(&self) -> usize {
-        if self.cfg.best_trajectory {
-            4 * self.cfg.horizon
-        } else {
-            2 * self.cfg.horizon
-        }
+        4 * self.cfg.horizon
     }
 
     /// Bytes [`GpuPlanner::record_cycles`] copies out: the stats block and the result.
@@ -324,6 +386,8 @@ impl GpuPlanner {
     ) -> Result<()> {
         check_inputs(&self.map, state, goal)?;
         assert!(iters >= 1, "at least one cycle");
+        self.goal = goal;
+        self.prepare(state, goal);
         let ctx = self.ctx.clone();
         let psize = std::mem::size_of::<GpuParams>();
         if iters > 1 && self.chain.as_ref().is_none_or(|c| c.0 != iters) {
@@ -337,8 +401,13 @@ impl GpuPlanner {
         }
         let mut host = self.host.clone();
         let mut slots = vec![0u8; self.slot * 3 * iters];
+        let field = self.path.active(state);
         for i in 0..iters {
-            let mut p = host.params(&self.cfg, &self.map, state, goal);
+            let mut p = with_path(
+                host.params(&self.cfg, &self.map, state, goal),
+                &self.cfg,
+                field,
+            );
             if i + 1 < iters {
                 p.shift = 0;
             }
@@ -379,36 +448,59 @@ impl GpuPlanner {
         let out: Vec<f32> = bytemuck::pod_collect_to_vec(
             &bytes[STATS_BYTES as usize..self.result_bytes() as usize],
         );
-        let controls: Vec<Control> = (0..t_n)
-            .map(|t| Control {
-                v: out[2 * t],
-                w: out[2 * t + 1],
-            })
-            .collect();
-        let best_trajectory = self.cfg.best_trajectory.then(|| {
-            let b = &out[2 * t_n..];
-            let best: Vec<Control> = (0..t_n)
+        let seq = |b: &[f32]| -> Vec<Control> {
+            (0..t_n)
                 .map(|t| Control {
                     v: b[2 * t],
                     w: b[2 * t + 1],
                 })
-                .collect();
-            integrate(state, &best, self.cfg.dt)
-        });
+                .collect()
+        };
         // The cycles before the last refined the sequence in place (no shift): only the
         // counter moved.
         self.host.cycle = self.host.cycle.wrapping_add(iters as u32 - 1);
-        let plan = Plan::new(
+        let goal = self.goal;
+        let field = self.path.active(state);
+        let p = with_path(
+            self.host.params(&self.cfg, &self.map, state, goal),
+            &self.cfg,
+            field,
+        );
+        let r = CycleResult {
+            mean: seq(&out[..2 * t_n]),
+            best: seq(&out[2 * t_n..4 * t_n]),
+            min_cost: stats.min_cost,
+        };
+        let mut plan = Plan::choose(
             state,
-            controls,
-            best_trajectory,
-            stats.min_cost,
+            goal,
+            r,
+            &p,
+            (!self.device_map).then_some(&self.map),
+            &self.lut,
+            field,
             self.host.cycle,
             &self.cfg,
         );
+        if field.is_some() {
+            plan.global_path = self.path.path_from(state);
+        }
         check_plan(&plan)?;
-        // The GPU already holds the shifted nominal; keep the host mirror in step.
+        // The GPU already holds the shifted mean as the next nominal; keep the host mirror in
+        // step, and when the best sample was returned, give the GPU its shifted sequence.
         self.host.shift(&plan.controls, self.cfg.shift);
+        if plan.source == PlanSource::BestSample {
+            let nominal: Vec<f32> = self
+                .host
+                .nom_v
+                .iter()
+                .zip(&self.host.nom_w)
+                .flat_map(|(&v, &w)| [v, w])
+                .collect();
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.nominal, 0, bytemuck::cast_slice(&nominal));
+        }
         Ok(plan)
     }
 }
@@ -439,11 +531,17 @@ impl Planner for GpuPlanner {
             )));
         }
         scoped(&ctx, || {
-            if bytes.len() as u64 != self.bufs.map.size() {
+            if bytes.len() as u64 != self.bufs.map.size() || self.device_map {
                 self.bufs.map = storage(
                     &ctx.device,
                     "mppi map",
                     bytes.len() as u64,
+                    wgpu::BufferUsages::empty(),
+                );
+                self.bufs.path = storage(
+                    &ctx.device,
+                    "mppi path",
+                    path_bytes(map, &self.cfg),
                     wgpu::BufferUsages::empty(),
                 );
                 let (u, d) = kernels::build(
@@ -454,10 +552,14 @@ impl Planner for GpuPlanner {
                 );
                 self.uniforms = u;
                 self.dispatches = d;
+                // The chained cycles' bind groups name the old buffers.
+                self.chain = None;
             }
             ctx.queue.write_buffer(&self.bufs.map, 0, &bytes);
         })?;
         self.map = map.clone();
+        self.device_map = false;
+        self.path.invalidate();
         Ok(())
     }
 
@@ -511,6 +613,7 @@ pub fn weights_and_update(
         stats: storage(dev, "stats", STATS_BYTES, wgpu::BufferUsages::COPY_SRC),
         out: storage(dev, "out", out_bytes, wgpu::BufferUsages::COPY_SRC),
         readback: staging(dev, STATS_BYTES + out_bytes),
+        path: storage(dev, "path", 16, none),
     };
     let p = GpuParams {
         samples: k as u32,
@@ -586,7 +689,23 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
                 w_goal,
                 w_terminal,
                 w_smooth,
-                _pad1,
+                v_min,
+                dv_max,
+                dw_max,
+                w_forward,
+                w_twirl,
+                w_heading,
+                goal_cos,
+                goal_sin,
+                heading_radius,
+                goal_tol,
+                w_stop,
+                w_path_follow,
+                w_path_align,
+                path_stride,
+                path_cap,
+                _pad2,
+                _pad3,
             }
         ),
         host_layout!(
@@ -607,7 +726,7 @@ mod tests {
 
     #[test]
     fn params_and_stats_sizes() {
-        assert_eq!(std::mem::size_of::<GpuParams>(), 112);
+        assert_eq!(std::mem::size_of::<GpuParams>(), 176);
         assert_eq!(std::mem::size_of::<GpuParams>() % 16, 0);
         assert_eq!(STATS_BYTES, 16);
     }

@@ -96,6 +96,8 @@ pub struct Episode {
     pub path_cost: f32,
     /// Whether a lethal/inscribed cell (or the outside) was entered.
     pub entered_lethal: bool,
+    /// Distance from the last pose to the goal (m).
+    pub distance_to_goal_m: f32,
     /// The poses driven, start first.
     pub path: Vec<State>,
 }
@@ -147,6 +149,7 @@ pub fn run_episode(
     }
     let n = reached.unwrap_or(path.len() - 1);
     Ok(Episode {
+        distance_to_goal_m: (s.x - goal[0]).hypot(s.y - goal[1]),
         success: reached.is_some() && !lethal,
         time_s: n as f32 * cfg.dt,
         patch_distance_m: patch,
@@ -163,6 +166,10 @@ pub struct Summary {
     pub episodes: usize,
     /// Fraction that reached the goal.
     pub success_rate: f64,
+    /// Whether every episode reached the goal.
+    pub reached_goal: bool,
+    /// The largest distance to the goal at an episode's end (m).
+    pub max_distance_to_goal_m: f64,
     /// Mean time to goal over successful episodes (s).
     pub mean_time_to_goal_s: f64,
     /// Mean distance on the patch over all episodes (m).
@@ -186,6 +193,11 @@ impl Summary {
         Summary {
             episodes: eps.len(),
             success_rate: ok.len() as f64 / n,
+            reached_goal: ok.len() == eps.len(),
+            max_distance_to_goal_m: eps
+                .iter()
+                .map(|e| e.distance_to_goal_m as f64)
+                .fold(0.0, f64::max),
             mean_time_to_goal_s: m(&|e| e.time_s, &ok),
             mean_patch_distance_m: eps.iter().map(|e| e.patch_distance_m as f64).sum::<f64>() / n,
             mean_cost: m(&|e| e.path_cost, &ok),

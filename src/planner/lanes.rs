@@ -97,6 +97,17 @@ impl<const N: usize> F<N> {
     pub fn clamp(self, lo: f32, hi: f32) -> F<N> {
         F(map1!(self.0, |a| a.max(lo).min(hi)))
     }
+    /// Lane-wise max(a, b) (f32::max).
+    #[inline(always)]
+    pub fn max(self, o: F<N>) -> F<N> {
+        F(map2!(self.0, o.0, |a, b| a.max(b)))
+    }
+    /// Lane-wise clamp between lane bounds, min(max(a, lo), hi) (as WGSL's clamp).
+    #[inline(always)]
+    pub fn clamp_lanes(self, lo: F<N>, hi: F<N>) -> F<N> {
+        let above: [f32; N] = map2!(self.0, lo.0, |a, l| a.max(l));
+        F(map2!(above, hi.0, |a, h| a.min(h)))
+    }
     /// a > b.
     #[inline(always)]
     pub fn gt(self, o: F<N>) -> M<N> {

@@ -25,11 +25,13 @@
 //! # Ok::<(), rsnet::Error>(())
 //! ```
 
+pub mod blind_zone;
 pub mod config;
 pub mod cost;
 pub mod costmap;
 pub mod cpu;
 pub mod dynamics;
+pub mod global_path;
 pub mod gpu;
 pub mod gridworld;
 pub(crate) mod lanes;
@@ -37,17 +39,30 @@ pub mod map_image;
 pub mod noise;
 #[cfg(feature = "cli")]
 pub mod plot;
+pub mod quality;
 
 pub use config::{PlannerConfig, Variant};
 pub use costmap::{CostMap, MapFormat, TerrainCostTable};
 pub use cpu::CpuPlanner;
 pub use dynamics::{Control, State};
+pub use global_path::GlobalPlanner;
 pub use gpu::GpuPlanner;
 
 use crate::backend::{self, BackendChoice, NoteSink};
 use crate::gpu::GpuContext;
 use crate::{Error, Result};
 use std::sync::Arc;
+
+/// Which control sequence a [`Plan`] returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanSource {
+    /// The MPPI update: the softmax-weighted mean of the sampled sequences.
+    WeightedMean,
+    /// The lowest-cost sample, because the weighted mean cost more (an average of good
+    /// rollouts that go round an obstacle on either side can go through it).
+    BestSample,
+}
 
 /// The result of one planning cycle.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -62,6 +77,23 @@ pub struct Plan {
     pub best_trajectory: Option<Vec<State>>,
     /// The lowest rollout cost of this cycle.
     pub min_cost: f32,
+    /// The cost of `controls` (the rollout's sum for that sequence); NaN (JSON null) without
+    /// [`PlannerConfig::best_sample_fallback`] or where the map's cells are only on the GPU
+    /// (the robot loop), which then return the mean.
+    pub plan_cost: f32,
+    /// Whether `controls` is the weighted mean or the best sample.
+    pub source: PlanSource,
+    /// Whether the trajectory ends within [`PlannerConfig::goal_tolerance`] of the goal.
+    pub reached_goal: bool,
+    /// Distance from the trajectory's last pose to the goal (m).
+    pub distance_to_goal_m: f32,
+    /// Whether the trajectory came closer to the goal than where it ends, by more than the
+    /// goal tolerance (it hooks back).
+    pub turns_back: bool,
+    /// The global path from the pose to the goal (cell centres, m) the path critics
+    /// followed this cycle, when there was one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub global_path: Option<Vec<[f32; 2]>>,
     /// The cycle counter that keyed this cycle's noise.
     pub cycle: u32,
     /// Set when `Auto` redid this cycle on the CPU after a GPU failure (says why).
@@ -69,23 +101,129 @@ pub struct Plan {
     pub note: Option<String>,
 }
 
+/// What a cycle's update produced, for [`Plan::choose`].
+pub(crate) struct CycleResult {
+    /// The weighted mean.
+    pub mean: Vec<Control>,
+    /// The lowest-cost sample's actions.
+    pub best: Vec<Control>,
+    /// Its cost.
+    pub min_cost: f32,
+}
+
+/// How much more than the best sample the weighted mean must cost, relatively, before the
+/// best sample is returned instead: above the float rounding by which the CPU and a GPU
+/// may differ, so both choose alike.
+pub const FALLBACK_MARGIN: f32 = 1e-4;
+
 impl Plan {
-    fn new(
+    /// The plan of a cycle: the weighted mean, or the best sample when the mean costs more
+    /// (both costed by [`cost::sequence_cost`] with this cycle's block `p`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn choose(
         state: State,
-        controls: Vec<Control>,
-        best_trajectory: Option<Vec<State>>,
-        min_cost: f32,
+        goal: [f32; 2],
+        r: CycleResult,
+        p: &config::GpuParams,
+        map: Option<&CostMap>,
+        lut: &[f32; 512],
+        path: Option<&global_path::PathField>,
         cycle: u32,
         cfg: &PlannerConfig,
     ) -> Plan {
+        // Without the fallback, or without the map's cells on the host (the GPU robot loop
+        // paints them on the device), the mean is returned uncosted (NaN).
+        let Some(map) = map.filter(|_| cfg.best_sample_fallback) else {
+            let trajectory = dynamics::integrate(state, &r.mean, cfg.dt);
+            let check = GoalCheck::of(&trajectory, goal, cfg.goal_tolerance);
+            return Plan {
+                control: r.mean[0],
+                trajectory,
+                best_trajectory: cfg
+                    .best_trajectory
+                    .then(|| dynamics::integrate(state, &r.best, cfg.dt)),
+                controls: r.mean,
+                min_cost: r.min_cost,
+                plan_cost: f32::NAN,
+                source: PlanSource::WeightedMean,
+                reached_goal: check.reached,
+                distance_to_goal_m: check.distance_m,
+                turns_back: check.turns_back,
+                global_path: None,
+                cycle,
+                note: None,
+            };
+        };
+        let mean_cost = cost::sequence_cost(p, &r.mean, map, lut, path);
+        let fallback = mean_cost.is_finite()
+            && r.min_cost.is_finite()
+            && mean_cost > r.min_cost + FALLBACK_MARGIN * r.min_cost.abs().max(1.0);
+        let best_trajectory = cfg
+            .best_trajectory
+            .then(|| dynamics::integrate(state, &r.best, cfg.dt));
+        let (controls, source, plan_cost) = if fallback {
+            let c = cost::sequence_cost(p, &r.best, map, lut, path);
+            (r.best, PlanSource::BestSample, c)
+        } else {
+            (r.mean, PlanSource::WeightedMean, mean_cost)
+        };
+        let trajectory = dynamics::integrate(state, &controls, cfg.dt);
+        let check = GoalCheck::of(&trajectory, goal, cfg.goal_tolerance);
         Plan {
             control: controls[0],
-            trajectory: dynamics::integrate(state, &controls, cfg.dt),
+            trajectory,
             controls,
             best_trajectory,
-            min_cost,
+            min_cost: r.min_cost,
+            plan_cost,
+            source,
+            reached_goal: check.reached,
+            distance_to_goal_m: check.distance_m,
+            turns_back: check.turns_back,
+            global_path: None,
             cycle,
             note: None,
+        }
+    }
+
+    /// A one-line warning when the plan does not end at the goal or turns back (what the
+    /// CLI prints on stderr and draws in the picture), else None.
+    pub fn goal_warning(&self) -> Option<String> {
+        if self.reached_goal {
+            return None;
+        }
+        let mut w = format!(
+            "the plan ends {:.2} m from the goal (not reached)",
+            self.distance_to_goal_m
+        );
+        if self.turns_back {
+            w.push_str(", after turning back");
+        }
+        Some(w)
+    }
+}
+
+/// Where a trajectory ends against the goal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalCheck {
+    /// The last pose is within the tolerance.
+    pub reached: bool,
+    /// The last pose's distance to the goal (m).
+    pub distance_m: f32,
+    /// The closest pose was closer than the last by more than the tolerance.
+    pub turns_back: bool,
+}
+
+impl GoalCheck {
+    /// Checks `trajectory` (at least one pose) against `goal` with `tolerance` (m).
+    pub fn of(trajectory: &[State], goal: [f32; 2], tolerance: f32) -> GoalCheck {
+        let dist = |s: &State| (s.x - goal[0]).hypot(s.y - goal[1]);
+        let end = trajectory.last().map_or(f32::INFINITY, dist);
+        let closest = trajectory.iter().map(dist).fold(f32::INFINITY, f32::min);
+        GoalCheck {
+            reached: end <= tolerance,
+            distance_m: end,
+            turns_back: end > tolerance && end - closest > tolerance,
         }
     }
 }
@@ -318,6 +456,79 @@ fn check_plan(plan: &Plan) -> Result<()> {
     Ok(())
 }
 
+/// The global path of the planner's map and goal ([`global_path`]), searched again when
+/// the goal's cell or the map changes; off when both path weights are 0.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct PathCache {
+    goal_cell: Option<(usize, usize)>,
+    planner: Option<global_path::GlobalPlanner>,
+    field: Option<global_path::PathField>,
+    /// Counts the fields computed (a planner re-uploads when it moves).
+    version: u64,
+}
+
+impl PathCache {
+    /// Forgets the search (the map changed).
+    pub(crate) fn invalidate(&mut self) {
+        self.goal_cell = None;
+        self.planner = None;
+        self.field = None;
+    }
+
+    /// Whether `cfg` asks for a global path on `map` (a path weight set, and the map at
+    /// most [`global_path::MAX_PATH_CELLS`]).
+    pub(crate) fn wanted(map: &CostMap, cfg: &PlannerConfig) -> bool {
+        (cfg.w_path_follow != 0.0 || cfg.w_path_align != 0.0)
+            && map.width() * map.height() <= global_path::MAX_PATH_CELLS
+    }
+
+    /// Searches `map` from `goal` unless that is done already (or the path is off).
+    pub(crate) fn update(&mut self, map: &CostMap, goal: [f32; 2], cfg: &PlannerConfig) {
+        if !PathCache::wanted(map, cfg) {
+            return;
+        }
+        let cell = map.world_to_cell(goal[0], goal[1]);
+        if cell.is_some() && cell == self.goal_cell {
+            return;
+        }
+        self.goal_cell = cell;
+        self.planner = global_path::GlobalPlanner::new(map, goal, cfg);
+        self.field = self.planner.as_ref().map(|g| g.field());
+        self.version += 1;
+    }
+
+    /// The field, when the goal can be reached from `state` (else the path critics are off
+    /// this cycle and the straight-line terminal term counts).
+    pub(crate) fn active(&self, state: State) -> Option<&global_path::PathField> {
+        let g = self.planner.as_ref()?;
+        g.cost_to_go(state.x, state.y)?;
+        self.field.as_ref()
+    }
+
+    /// The global path from `state`, when active.
+    pub(crate) fn path_from(&self, state: State) -> Option<Vec<[f32; 2]>> {
+        self.planner.as_ref()?.path_from(state.x, state.y)
+    }
+}
+
+/// The uniform block's path fields: the path weights, the cap, and the straight-line
+/// terminal term dropped (path follow takes its place) while a path is active.
+pub(crate) fn with_path(
+    mut p: config::GpuParams,
+    cfg: &PlannerConfig,
+    field: Option<&global_path::PathField>,
+) -> config::GpuParams {
+    if let Some(f) = field {
+        p.w_path_follow = cfg.w_path_follow;
+        p.w_path_align = cfg.w_path_align;
+        p.path_cap = f.cap;
+        if cfg.w_path_follow != 0.0 {
+            p.w_terminal = 0.0;
+        }
+    }
+    p
+}
+
 /// The warm start both backends keep on the host: the shifted nominal sequence, the last
 /// command and the cycle counter.
 #[derive(Clone, Debug)]
@@ -346,6 +557,7 @@ impl HostState {
         state: State,
         goal: [f32; 2],
     ) -> config::GpuParams {
+        let yaw = dynamics::sincos(cfg.goal_yaw.unwrap_or(0.0));
         config::GpuParams {
             samples: cfg.samples as u32,
             horizon: cfg.horizon as u32,
@@ -374,7 +586,27 @@ impl HostState {
             w_goal: cfg.w_goal,
             w_terminal: cfg.w_terminal,
             w_smooth: cfg.w_smooth,
-            _pad1: 0.0,
+            v_min: cfg.v_min,
+            dv_max: cfg.accel_v_max * cfg.dt,
+            dw_max: cfg.accel_w_max * cfg.dt,
+            w_forward: cfg.w_forward,
+            w_twirl: cfg.w_twirl,
+            w_heading: if cfg.goal_yaw.is_some() {
+                cfg.w_heading
+            } else {
+                0.0
+            },
+            goal_cos: yaw.1,
+            goal_sin: yaw.0,
+            heading_radius: cfg.heading_radius,
+            goal_tol: cfg.goal_tolerance,
+            w_stop: cfg.w_stop,
+            w_path_follow: 0.0,
+            w_path_align: 0.0,
+            path_stride: config::PATH_ALIGN_STRIDE,
+            path_cap: 0.0,
+            _pad2: 0.0,
+            _pad3: 0.0,
         }
     }
 
@@ -391,5 +623,90 @@ impl HostState {
             self.prev = controls[0];
         }
         self.cycle = self.cycle.wrapping_add(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_best_sample_is_returned_when_the_weighted_mean_costs_more() {
+        // A block straight ahead: the "mean" drives into it, the "best sample" goes round.
+        let mut map = CostMap::new(60, 40, 0.05, [0.0, 0.0]).unwrap();
+        map.fill_rect(1.2, 0.8, 1.6, 1.2, costmap::LETHAL);
+        let cfg = PlannerConfig {
+            horizon: 40,
+            ..PlannerConfig::default()
+        };
+        let (start, goal) = (
+            State {
+                x: 0.5,
+                y: 1.0,
+                theta: 0.0,
+            },
+            [2.5, 1.0],
+        );
+        let p = HostState::new(&cfg).params(&cfg, &map, start, goal);
+        let lut = cfg.cell_cost_table();
+        let straight = vec![Control { v: 1.0, w: 0.0 }; 40];
+        let detour: Vec<Control> = (0..40)
+            .map(|t| Control {
+                v: 1.0,
+                w: if t < 10 || t >= 30 { 1.5 } else { -1.5 },
+            })
+            .collect();
+        let cost_of = |c: &[Control]| cost::sequence_cost(&p, c, &map, &lut, None);
+        assert!(cost_of(&straight) > cost_of(&detour) + cfg.w_lethal);
+        let choose = |mean: &[Control], best: &[Control], cfg: &PlannerConfig| {
+            let r = CycleResult {
+                mean: mean.to_vec(),
+                best: best.to_vec(),
+                min_cost: cost_of(best),
+            };
+            Plan::choose(start, goal, r, &p, Some(&map), &lut, None, 3, cfg)
+        };
+        let plan = choose(&straight, &detour, &cfg);
+        assert_eq!(plan.source, PlanSource::BestSample);
+        assert_eq!(plan.controls, detour);
+        assert_eq!(plan.plan_cost, cost_of(&detour));
+        assert_eq!(plan.min_cost, cost_of(&detour));
+        assert_eq!(plan.cycle, 3);
+        // The mean when it costs no more than the best sample.
+        let plan = choose(&detour, &detour, &cfg);
+        assert_eq!(plan.source, PlanSource::WeightedMean);
+        // Turned off: the mean, uncosted.
+        let off = PlannerConfig {
+            best_sample_fallback: false,
+            ..cfg.clone()
+        };
+        let plan = choose(&straight, &detour, &off);
+        assert_eq!(
+            (plan.source, plan.controls.clone()),
+            (PlanSource::WeightedMean, straight)
+        );
+        assert!(plan.plan_cost.is_nan());
+    }
+
+    #[test]
+    fn the_goal_check_says_reached_short_or_turned_back() {
+        let line = |xs: &[f32]| -> Vec<State> {
+            xs.iter()
+                .map(|&x| State {
+                    x,
+                    y: 0.0,
+                    theta: 0.0,
+                })
+                .collect()
+        };
+        let g = [4.0, 0.0];
+        let reached = GoalCheck::of(&line(&[0.0, 2.0, 3.9]), g, 0.25);
+        assert!(reached.reached && !reached.turns_back);
+        assert!((reached.distance_m - 0.1).abs() < 1e-6);
+        let short = GoalCheck::of(&line(&[0.0, 1.0, 2.0]), g, 0.25);
+        assert!(!short.reached && !short.turns_back);
+        assert_eq!(short.distance_m, 2.0);
+        let back = GoalCheck::of(&line(&[0.0, 3.5, 2.0]), g, 0.25);
+        assert!(!back.reached && back.turns_back);
     }
 }

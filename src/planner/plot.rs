@@ -37,6 +37,8 @@ pub struct Scene<'a> {
     pub start: Option<State>,
     /// Goal position (yellow dot).
     pub goal: Option<[f32; 2]>,
+    /// A warning printed in red under the legend (e.g. the plan ends short of the goal).
+    pub warning: Option<String>,
 }
 
 /// The colour of a cost cell: green (0, free) to brown (252), black lethal/inscribed, grey
@@ -279,5 +281,95 @@ fn draw_panel(scene: &Scene, area: &Area, ph: u32) -> std::result::Result<(), St
             y += 20;
         }
     }
+    if let Some(w) = &scene.warning {
+        let red = ("sans-serif", 13).into_font().color(&RED);
+        for (i, line) in wrap(&format!("warning: {w}"), 40).iter().enumerate() {
+            area.draw(&Text::new(
+                line.clone(),
+                (0, y + 10 + 16 * i as i32),
+                red.clone(),
+            ))
+            .map_err(|x| e(&x))?;
+        }
+    }
     Ok(())
+}
+
+/// `s` broken into lines of at most `width` characters at spaces.
+fn wrap(s: &str, width: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in s.split(' ') {
+        let cur = lines.last_mut().expect("one line at least");
+        if !cur.is_empty() && cur.chars().count() + 1 + word.chars().count() > width {
+            lines.push(word.to_string());
+        } else {
+            if !cur.is_empty() {
+                cur.push(' ');
+            }
+            cur.push_str(word);
+        }
+    }
+    lines
+}
+
+/// The plan picture of `rsnet plan` and `navigate`: the map, the plan (saying whether it is
+/// the weighted mean or the best sample), the best sampled rollout, start, goal, and the
+/// plan's goal warning.
+pub fn plan_picture(
+    out: &Path,
+    map: &CostMap,
+    plan: &super::Plan,
+    start: State,
+    goal: [f32; 2],
+    title: String,
+) -> Result<()> {
+    let best = plan.best_trajectory.clone().unwrap_or_default();
+    let global: Vec<State> = plan
+        .global_path
+        .iter()
+        .flatten()
+        .map(|p| State {
+            x: p[0],
+            y: p[1],
+            theta: 0.0,
+        })
+        .collect();
+    let mut paths = Vec::new();
+    if !global.is_empty() {
+        paths.push(PathSpec {
+            poses: &global,
+            rgb: [150, 60, 200],
+            width: 2,
+            label: "global path (Dijkstra on the grid)".into(),
+        });
+    }
+    paths.push(PathSpec {
+        poses: &plan.trajectory,
+        rgb: [220, 30, 30],
+        width: 5,
+        label: match plan.source {
+            super::PlanSource::WeightedMean => "plan (the weighted mean)".into(),
+            super::PlanSource::BestSample => {
+                "plan (the best sample: the\nweighted mean cost more)".into()
+            }
+        },
+    });
+    if !best.is_empty() {
+        paths.push(PathSpec {
+            poses: &best,
+            rgb: [40, 80, 230],
+            width: 2,
+            label: format!("best sampled rollout (cost {:.1})", plan.min_cost),
+        });
+    }
+    let scene = Scene {
+        title,
+        rollouts: &[],
+        rollout_label: String::new(),
+        paths: &paths,
+        start: Some(start),
+        goal: Some(goal),
+        warning: plan.goal_warning(),
+    };
+    render(map, &scene, 800, out)
 }

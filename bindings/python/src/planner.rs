@@ -122,8 +122,10 @@ fn floats(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<f32>> {
 ///     row at the origin (lowest y) and column 0 the lowest x; then resolution (m per cell)
 ///     and origin (x, y of cell (0, 0)'s lower-left corner, m) are required.
 /// config: dict of planner settings replacing the defaults (samples, horizon, dt, v_max,
-///     w_max, lambda, sigma_v, sigma_w, variant "smooth"|"vanilla", w_goal, w_terminal,
-///     w_terrain, w_lethal, w_unknown, w_smooth, seed, best_trajectory, shift). The
+///     v_min, w_max, accel_v_max, accel_w_max, lambda, sigma_v, sigma_w, variant
+///     "smooth"|"vanilla", w_goal, w_terminal, w_terrain, w_lethal, w_unknown, w_smooth,
+///     w_forward, w_twirl, w_heading, goal_yaw, heading_radius, goal_tolerance, w_stop,
+///     best_sample_fallback, seed, best_trajectory, shift; docs/planner.md). The
 ///     defaults are the library's PlannerConfig for the variant, the ones `rsnet plan`
 ///     starts from too (the paper's K = 1024, T = 100, dt = 0.05 s; "vanilla" changes the
 ///     noise and drops the smoothness cost); `rsnet plan` then sets shift False and
@@ -174,8 +176,12 @@ impl PyPlanner {
     ///
     /// Returns a dict: "control" (2,) float32 [v, w] to apply now, "controls" (T, 2)
     /// float32 [v, w] per step, "trajectory" (T + 1, 3) float32 [x, y, theta] from the
-    /// state, "min_cost" (the lowest rollout cost), "cycle" (the noise cycle counter) and,
-    /// with config "best_trajectory", "best_trajectory" (T + 1, 3).
+    /// state, "min_cost" (the lowest rollout cost), "plan_cost" (the cost of "controls"),
+    /// "plan_source" ("weighted_mean", or "best_sample" when the mean cost more),
+    /// "reached_goal" (the trajectory ends within config "goal_tolerance"),
+    /// "distance_to_goal_m" (from its last pose), "turns_back" (it came closer than it
+    /// ends by more than the tolerance), "cycle" (the noise cycle counter) and, with config
+    /// "best_trajectory", "best_trajectory" (T + 1, 3).
     fn plan<'py>(
         &self,
         py: Python<'py>,
@@ -215,6 +221,17 @@ impl PyPlanner {
             d.set_item("best_trajectory", poses(b).into_pyarray(py))?;
         }
         d.set_item("min_cost", plan.min_cost)?;
+        d.set_item("plan_cost", Some(plan.plan_cost).filter(|c| c.is_finite()))?;
+        d.set_item(
+            "plan_source",
+            match plan.source {
+                planner::PlanSource::WeightedMean => "weighted_mean",
+                planner::PlanSource::BestSample => "best_sample",
+            },
+        )?;
+        d.set_item("reached_goal", plan.reached_goal)?;
+        d.set_item("distance_to_goal_m", plan.distance_to_goal_m)?;
+        d.set_item("turns_back", plan.turns_back)?;
         d.set_item("cycle", plan.cycle)?;
         Ok(d)
     }

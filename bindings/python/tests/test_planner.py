@@ -164,3 +164,18 @@ def test_bad_planner_input_raises(map_yaml):
         p.plan((0.0, 0.0), (1.0, 1.0))
     with pytest.raises(ValueError, match="cost map resolution"):
         p.set_costmap(arr, resolution=0.0, origin=(0.0, 0.0))
+
+
+def test_the_plan_says_whether_it_reaches_the_goal_and_which_sequence_it_is(map_yaml):
+    cfg = dict(samples=256, horizon=40, seed=5, shift=False, v_min=0.0, goal_tolerance=0.3)
+    p = rsnet.Planner(map_yaml, config=cfg, backend="cpu")
+    assert p.config["v_min"] == 0.0 and p.config["goal_yaw"] is None
+    for _ in range(10):
+        out = p.plan((-0.8, 0.9, 0.3), (2.7, 1.2))
+    end = out["trajectory"][-1]
+    d = float(np.hypot(end[0] - 2.7, end[1] - 1.2))
+    assert out["distance_to_goal_m"] == pytest.approx(d, abs=1e-5)
+    assert out["reached_goal"] == (d <= 0.3)
+    assert out["plan_source"] in ("weighted_mean", "best_sample")
+    assert out["plan_cost"] <= out["min_cost"] * (1 + 2e-4) + 1e-3
+    assert (out["controls"][:, 0] >= 0.0).all(), "v_min 0 forbids reversing"

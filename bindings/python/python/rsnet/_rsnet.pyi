@@ -71,6 +71,11 @@ class PlanResult(TypedDict, total=False):
     trajectory: npt.NDArray[np.float32]       # (T + 1, 3) [x, y, theta] from the state
     best_trajectory: npt.NDArray[np.float32]  # (T + 1, 3), with config best_trajectory
     min_cost: float
+    plan_cost: Optional[float]                # cost of `controls` (None without the fallback)
+    plan_source: str                          # "weighted_mean" or "best_sample"
+    reached_goal: bool                        # ends within config goal_tolerance
+    distance_to_goal_m: float                 # from the last pose
+    turns_back: bool                          # came closer than it ends, by > the tolerance
     cycle: int
 
 CostMapInput = Union[StrPath, npt.NDArray[np.uint8]]
