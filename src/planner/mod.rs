@@ -599,7 +599,9 @@ impl HostState {
             goal_cos: yaw.1,
             goal_sin: yaw.0,
             heading_radius: cfg.heading_radius,
-            goal_tol: cfg.goal_tolerance,
+            // Rollouts arrive at half the tolerance: arriving exactly at its edge saves so
+            // little running cost that the closed loop would creep up to it and never in.
+            goal_tol: 0.5 * cfg.goal_tolerance,
             w_stop: cfg.w_stop,
             w_path_follow: 0.0,
             w_path_align: 0.0,
