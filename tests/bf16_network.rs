@@ -247,13 +247,18 @@ fn bench_profile_counts_the_network_flops() {
     );
     let j: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     use rsnet::model::config::{BLOCK1_CH, TRANS1_CH};
-    // the bundled default's side (the benchmark runs it)
-    let side = rsnet::weights::load_default().unwrap().meta.input_size;
-    let shapes = Params::seeded(0, side, HeadSpec::default())
+    // the bundled default's side (the benchmark runs it), and its heads: 1550→512→128→K, a
+    // few MFLOP a patch that the profile counts and flops_per_patch (the trunk) does not; at
+    // 64² they are 0.5 % of the work
+    let w = rsnet::weights::load_default().unwrap();
+    let shapes = Params::seeded(0, w.meta.input_size, HeadSpec::default())
         .unwrap()
         .shapes();
+    let k = w.meta.labels.as_ref().map_or(0, |l| l.len());
+    let head = |k: usize| 2.0 * (1550 * 512 + 512 * 128 + 128 * k) as f64;
+    let heads = if k > 0 { head(k) } else { 0.0 } + head(1);
     let pooled_first = 0.75 * 2.0 * (BLOCK1_CH * TRANS1_CH * shapes.stem * shapes.stem) as f64;
-    let want = (shapes.flops_per_patch() - pooled_first) * 2.0;
+    let want = (shapes.flops_per_patch() - pooled_first + heads) * 2.0;
     let mut precisions = vec!["f32"];
     if Bf16Kernel::detect().is_some() {
         precisions.push("bf16");

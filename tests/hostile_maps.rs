@@ -61,8 +61,9 @@ fn goals_off_the_map_are_refused_with_its_extent() {
     // Far off: f32 overflow in the goal cost once made every command NaN, exit 0.
     plan(&m, "1e20,1e20", &[])
         .refused(&["goal (100000000000000000000, 100000000000000000000) is outside the map"]);
-    plan(&m, "nan,1", &[]).refused(&["--goal must be 2 finite"]);
-    plan(&m, "inf,1", &[]).refused(&["--goal must be 2 finite"]);
+    // a non-finite value does not parse: a usage error (exit 2), as every bad flag value
+    plan(&m, "nan,1", &[]).usage_error(&["'nan,1' for '--goal", "must be 2 finite"]);
+    plan(&m, "inf,1", &[]).usage_error(&["'inf,1' for '--goal", "must be 2 finite"]);
 }
 
 #[test]

@@ -604,7 +604,7 @@ mod tests {
     }
 
     /// Storage buffers each kernel binds (counted in the module): none needs more than
-    /// `tiling::STORAGE_BUFFERS_NEEDED` (5), which the adapter check requires — within the
+    /// `tiling::STORAGE_BUFFERS_NEEDED` (6), which the adapter check requires — within the
     /// 8 per stage of WebGPU's defaults and a Raspberry Pi 5, above OpenGL ES 3.1's 4.
     #[test]
     fn storage_buffers_per_kernel_fit_the_adapter_check() {

@@ -100,9 +100,9 @@ impl TileSet {
 }
 
 /// Storage buffers per shader stage the kernels need: the most any network or planner
-/// kernel binds (the conv and the planner's update bind 5; counted from the modules by a
-/// test in `pipelines`).
-pub const STORAGE_BUFFERS_NEEDED: u32 = 5;
+/// kernel binds (the planner's rollout binds 6 since it reads the global path's field; the
+/// conv and the planner's update 5; counted from the modules by a test in `pipelines`).
+pub const STORAGE_BUFFERS_NEEDED: u32 = 6;
 /// The storage binding size the kernels need (WebGPU's default, 128 MiB, is far more).
 pub const MIN_STORAGE_BINDING: u64 = 16 << 20;
 
@@ -580,7 +580,7 @@ mod tests {
             tile_set_for(&with(|l| l.max_storage_buffers_per_shader_stage = 4), None).unwrap_err();
         assert_eq!(
             (s.limit, s.need),
-            ("max_storage_buffers_per_shader_stage", 5)
+            ("max_storage_buffers_per_shader_stage", 6)
         );
         assert!(tile_set_for(&wgpu::Limits::downlevel_webgl2_defaults(), None).is_err());
     }

@@ -30,6 +30,22 @@ pub struct Outcome {
 }
 
 impl Outcome {
+    /// Asserts a usage error: exit 2 (clap's), no signal, no panic, every one of `needles`
+    /// on stderr. Returns stderr.
+    pub fn usage_error(&self, needles: &[&str]) -> &str {
+        assert_eq!(
+            (self.code, self.signal),
+            (Some(2), None),
+            "expected exit 2; stderr: {}",
+            self.stderr
+        );
+        assert!(!self.stderr.contains("panicked"), "{}", self.stderr);
+        for n in needles {
+            assert!(self.stderr.contains(n), "{n:?} not in: {}", self.stderr);
+        }
+        &self.stderr
+    }
+
     /// Asserts a clean refusal: exit 1, no signal, no panic, `rsnet: error:` with every one
     /// of `needles`, and a peak memory under [`PEAK_LIMIT_KIB`]. Returns stderr.
     pub fn refused(&self, needles: &[&str]) -> &str {
