@@ -116,8 +116,9 @@ def test_version_is_the_crates():
         (np.zeros((0, 64, 3), np.uint8), "H, W >= 1"),
         ([], "empty"),
         ([np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8), np.uint8)], "images[1]"),
-        (np.zeros((2, 3, 32, 32), np.float32), "(N, 3, 224, 224)"),
-        (np.full((1, 3, 224, 224), np.nan, np.float32), "is NaN"),
+        # the bundled default's input side is 64
+        (np.zeros((2, 3, 32, 32), np.float32), "(N, 3, 64, 64)"),
+        (np.full((1, 3, 64, 64), np.nan, np.float32), "is NaN"),
         ("patch.png", "a str"),
         (None, "NoneType"),
     ],
