@@ -230,3 +230,51 @@ fn bad_inputs_are_clear_errors() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn mc_walks_on_mu_lo_when_asked_and_it_is_below_mu_hat() {
+    // The same episodes with μ̂ and with μ_lo: every class's mean estimate with μ_lo is at
+    // most μ̂'s (μ_lo = max(0, μ̂ − m) ≥ clamped to the MPC's range), and the JSON says which.
+    let mc = |which: &str| {
+        let (rc, out, err) = run(&[
+            "quadruped-mc",
+            "--episodes",
+            "12",
+            "--terrain",
+            "asphalt,slick_plate,sand",
+            "--duration",
+            "0.5",
+            "--seed",
+            "5",
+            "--mu-estimate",
+            which,
+            "--json",
+        ]);
+        assert_eq!(rc, 0, "{err}");
+        assert!(
+            err.contains(if which == "lo" { "μ_lo" } else { "μ̂" }),
+            "{err}"
+        );
+        last_json(&out)
+    };
+    let (hat, lo) = (mc("hat"), mc("lo"));
+    assert_eq!(hat["mu_estimate"], "hat");
+    assert_eq!(lo["mu_estimate"], "lo");
+    let means = |v: &serde_json::Value| -> Vec<(String, f64)> {
+        v["classes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|c| Some((c["class"].as_str()?.to_string(), c["mu_hat_mean"].as_f64()?)))
+            .collect()
+    };
+    let (h, l) = (means(&hat), means(&lo));
+    assert_eq!(h.len(), 3, "{hat}");
+    let mut lower = 0;
+    for ((ch, mh), (cl, ml)) in h.iter().zip(&l) {
+        assert_eq!(ch, cl);
+        assert!(ml <= &(mh + 1e-9), "{ch}: μ_lo mean {ml} above μ̂ mean {mh}");
+        lower += usize::from(*ml < mh - 1e-3);
+    }
+    assert!(lower >= 1, "μ_lo equals μ̂ everywhere: {h:?} {l:?}");
+}

@@ -112,6 +112,15 @@ pub struct RunArgs {
     pub weights: WeightsArgs,
 }
 
+/// `--mu-estimate` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum MuEstimateArg {
+    /// The friction head's μ̂.
+    Hat,
+    /// The conservative bound μ_lo.
+    Lo,
+}
+
 /// Arguments of `rsnet quadruped-mc`.
 #[derive(clap::Args, Debug)]
 pub struct McArgs {
@@ -131,6 +140,10 @@ pub struct McArgs {
     /// μ of the fixed controller.
     #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
     pub mu_fixed: f64,
+    /// What the estimated controller walks on: the network's μ̂ (`hat`) or its conservative
+    /// bound μ_lo (`lo`, from the weights' `friction_lower` margins).
+    #[arg(long, value_enum, default_value_t = MuEstimateArg::Hat)]
+    pub mu_estimate: MuEstimateArg,
     /// Relative spread s of the true μ: class μ × (1 + s·N(0,1)), clamped to [0.05, 1].
     #[arg(long, default_value_t = 0.1)]
     pub spread: f64,
@@ -416,8 +429,19 @@ pub fn run_mc(a: McArgs) -> Result<()> {
             engine.weights().origin.clone(),
             engine.weights().meta.trained,
         ));
-        eprintln!("rsnet: estimating μ̂ for the episodes' patches on the CPU");
-        montecarlo::estimate_mu(&mut engine, &mut specs, 16)?;
+        let which = match a.mu_estimate {
+            MuEstimateArg::Hat => montecarlo::MuEstimate::Hat,
+            MuEstimateArg::Lo => montecarlo::MuEstimate::Lo,
+        };
+        eprintln!(
+            "rsnet: estimating {} for the episodes' patches on the CPU",
+            if which == montecarlo::MuEstimate::Lo {
+                "μ_lo"
+            } else {
+                "μ̂"
+            }
+        );
+        montecarlo::estimate_mu(&mut engine, &mut specs, 16, which)?;
     }
     let cfg = McConfig {
         mu_fixed: a.mu_fixed,
@@ -461,6 +485,7 @@ pub fn run_mc(a: McArgs) -> Result<()> {
             "oracle": report.oracle,
             "classes": report.classes,
             "mu_fixed": a.mu_fixed,
+            "mu_estimate": format!("{:?}", a.mu_estimate).to_lowercase(),
             "spread": a.spread,
             "duration_s": a.duration,
             "cone": Cone::from(a.cone).name(),

@@ -140,10 +140,31 @@ pub fn sample_episodes(
         .collect()
 }
 
+/// Which of the network's friction figures the estimated controller walks on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MuEstimate {
+    /// μ̂, the friction head's estimate (right on average).
+    Hat,
+    /// μ_lo, the conservative bound the weights carry ([`crate::friction_bound`]).
+    Lo,
+}
+
 /// Runs the network once over the distinct patches of `specs` (in batches of `batch`) and
-/// sets each episode's μ̂, clamped to [`MU_RANGE`]. An error when the weights have no
-/// friction head.
-pub fn estimate_mu(engine: &mut Engine, specs: &mut [EpisodeSpec], batch: usize) -> Result<()> {
+/// sets each episode's estimate (μ̂ or μ_lo, `which`), clamped to [`MU_RANGE`]. An error
+/// when the weights have no friction head, or no bound for [`MuEstimate::Lo`].
+pub fn estimate_mu(
+    engine: &mut Engine,
+    specs: &mut [EpisodeSpec],
+    batch: usize,
+    which: MuEstimate,
+) -> Result<()> {
+    if which == MuEstimate::Lo && engine.friction_bound().is_none() {
+        return Err(crate::Error::Input(format!(
+            "weights {}: no friction bound (metadata \"{}\"), so there is no μ_lo to walk on",
+            engine.weights().origin,
+            crate::friction_bound::META_KEY
+        )));
+    }
     let mut files: Vec<PathBuf> = specs.iter().filter_map(|s| s.patch.clone()).collect();
     files.sort();
     files.dedup();
@@ -155,7 +176,11 @@ pub fn estimate_mu(engine: &mut Engine, specs: &mut [EpisodeSpec], batch: usize)
             .collect::<Result<Vec<_>>>()?;
         let out = engine.run_images(&imgs)?;
         for (j, f) in chunk.iter().enumerate() {
-            let m = out.friction(j).ok_or_else(|| {
+            let m = match which {
+                MuEstimate::Hat => out.friction(j),
+                MuEstimate::Lo => out.friction_lo(j),
+            }
+            .ok_or_else(|| {
                 crate::Error::Input(format!(
                     "weights {}: no friction head, so the network cannot estimate μ",
                     engine.weights().origin
