@@ -134,7 +134,11 @@ fn fusing_identical_crops_equals_one_crop() {
     let mut frame = Rgb8::new(128, 128, vec![0; 128 * 128 * 3]).unwrap();
     tile_into(&mut frame, &t, 0, 0, 128, 128);
     let seg = Segmentation::grid(128, 128, 128).unwrap();
-    let maps = map_image(&mut e, &frame, seg, &MapOptions::default(), |_, _| {}).unwrap();
+    let opts = MapOptions {
+        crops: 4,
+        ..MapOptions::default()
+    };
+    let maps = map_image(&mut e, &frame, seg, &opts, |_, _| {}).unwrap();
     let s = &maps.segments[0];
     // the 128-px square holds four 64-px crops, each exactly the patch
     assert_eq!(s.crops.len(), 4);

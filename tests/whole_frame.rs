@@ -11,7 +11,7 @@
 //! 0.94 and gets 0.80 right (10 of the 12 regions; one of the two asphalt patches reads as
 //! soil on its own, one grass region's crops read otherwise): below the 0.85 goal (the model
 //! card says so), so the test holds what the default reaches, 0.78, and prints every
-//! region's figures for the next retrain to beat.
+//! region's figures, and those with 1 and 4 crops, for the next retrain to beat.
 
 use rsnet::engine::{BackendChoice, Engine};
 use rsnet::perception::segmenter::SegmenterOptions;
@@ -109,8 +109,8 @@ fn irregular_regions_of_tiled_patches_are_labelled_right() {
 
     let seg = rsnet::perception::segmenter::segment(&frame, &SegmenterOptions::default()).unwrap();
     // accuracy against crops per segment (what `rsnet bench map --crops N` trades for
-    // frames/s), printed for the record; the default is what is asserted below
-    for crops in [1, 2] {
+    // frames/s), printed for the record; the default (2) is what is asserted below
+    for crops in [1, 4] {
         let opts = MapOptions {
             crops,
             ..MapOptions::default()

@@ -8,14 +8,17 @@
 //! spectrum, mean OOD score, with their spread across crops reported. This is also the
 //! improvement the RS-Net paper proposes in its future work (several patches per region).
 //!
-//! Why 4 crops by default: the standard error of a mean falls as 1/√n, so four crops halve
-//! the crop-to-crop noise of a single one, for four times the network work; at the default
-//! budget of 32 segments that is at most 128 patches a frame.
+//! Why 2 crops by default, measured: with the 64² default, 1, 2 and 4 crops a segment give
+//! the same pixel accuracy on the whole-frame test (0.802, `tests/whole_frame.rs`), and the
+//! network is most of a frame's time — 1280×720, 32 segments, 2-core Zen 3: 1.09 frames/s
+//! at 4 crops, 1.99 at 2, 3.02 at 1 (`BENCHMARKS.md`). Two keep a crop-to-crop spread and
+//! agreement for each segment (`SegmentResult::spread`), which one crop cannot give; `--crops`
+//! trades the rest (the noise of a mean falls as 1/√n).
 
 use super::segments::Square;
 
 /// Default crops per segment (see the module docs).
-pub const DEFAULT_CROPS: usize = 4;
+pub const DEFAULT_CROPS: usize = 2;
 
 /// Up to `n` squares of side `patch` inside `sq`, without overlap, spread evenly over it
 /// (empty when `sq` is smaller than one patch). With `m` = min(⌈√n⌉, ⌊side / patch⌋) tiles a
