@@ -188,7 +188,7 @@ fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
 /// segments: a mask path (a folder of binary PNGs, or one index image) or an integer
 ///     (H, W) array, each distinct value one segment; `background` belongs to none.
 /// max_segments: the network's budget of segments (None: 32). crops: crops per segment
-///     (None: 4). patch_px: crop side (None: the weights' patch_px, else 64). batch:
+///     (None: 2). patch_px: crop side (None: the weights' patch_px, else 64). batch:
 ///     patches per network pass (None: 64).
 /// costs: {class: cost} overrides of the traversal costs (costmap_2d 0..=255).
 /// outliers: what OOD-outlier segments cost: "unknown" (255) or "class".
