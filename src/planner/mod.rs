@@ -133,39 +133,23 @@ impl Plan {
     ) -> Plan {
         // Without the fallback, or without the map's cells on the host (the GPU robot loop
         // paints them on the device), the mean is returned uncosted (NaN).
-        let Some(map) = map.filter(|_| cfg.best_sample_fallback) else {
-            let trajectory = dynamics::integrate(state, &r.mean, cfg.dt);
-            let check = GoalCheck::of(&trajectory, goal, cfg.goal_tolerance);
-            return Plan {
-                control: r.mean[0],
-                trajectory,
-                best_trajectory: cfg
-                    .best_trajectory
-                    .then(|| dynamics::integrate(state, &r.best, cfg.dt)),
-                controls: r.mean,
-                min_cost: r.min_cost,
-                plan_cost: f32::NAN,
-                source: PlanSource::WeightedMean,
-                reached_goal: check.reached,
-                distance_to_goal_m: check.distance_m,
-                turns_back: check.turns_back,
-                global_path: None,
-                cycle,
-                note: None,
-            };
-        };
-        let mean_cost = cost::sequence_cost(p, &r.mean, map, lut, path);
-        let fallback = mean_cost.is_finite()
-            && r.min_cost.is_finite()
-            && mean_cost > r.min_cost + FALLBACK_MARGIN * r.min_cost.abs().max(1.0);
         let best_trajectory = cfg
             .best_trajectory
             .then(|| dynamics::integrate(state, &r.best, cfg.dt));
-        let (controls, source, plan_cost) = if fallback {
-            let c = cost::sequence_cost(p, &r.best, map, lut, path);
-            (r.best, PlanSource::BestSample, c)
-        } else {
-            (r.mean, PlanSource::WeightedMean, mean_cost)
+        let (controls, source, plan_cost) = match map.filter(|_| cfg.best_sample_fallback) {
+            None => (r.mean, PlanSource::WeightedMean, f32::NAN),
+            Some(map) => {
+                let mean_cost = cost::sequence_cost(p, &r.mean, map, lut, path);
+                let fallback = mean_cost.is_finite()
+                    && r.min_cost.is_finite()
+                    && mean_cost > r.min_cost + FALLBACK_MARGIN * r.min_cost.abs().max(1.0);
+                if fallback {
+                    let c = cost::sequence_cost(p, &r.best, map, lut, path);
+                    (r.best, PlanSource::BestSample, c)
+                } else {
+                    (r.mean, PlanSource::WeightedMean, mean_cost)
+                }
+            }
         };
         let trajectory = dynamics::integrate(state, &controls, cfg.dt);
         let check = GoalCheck::of(&trajectory, goal, cfg.goal_tolerance);
