@@ -33,6 +33,40 @@ pub fn png_bytes(w: u32, h: u32, rgb: &[u8]) -> Result<Vec<u8>> {
 }
 use image::ImageEncoder;
 
+/// The axes every spectrum plot draws on: wavelength (nm) against reflectance 0..`ymax`,
+/// captioned `title`, inside `area`.
+fn spectrum_axes<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    ymax: f32,
+) -> std::result::Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>,
+    >,
+    String,
+> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(48)
+        .y_label_area_size(70)
+        .build_cartesian_2d(wavelength_nm(0)..wavelength_nm(BANDS - 1), 0f32..ymax)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("wavelength (nm)")
+        .y_desc("predicted reflectance (normalised counts, 0–1)")
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.2}"))
+        .axis_desc_style(("sans-serif", 15))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
 /// Plots one or more spectra (label, 1550 values) against wavelength and writes a PNG
 /// atomically.
 pub fn spectra_png(path: &Path, title: &str, series: &[(&str, &[f32])]) -> Result<()> {
@@ -49,23 +83,7 @@ pub fn spectra_png(path: &Path, title: &str, series: &[(&str, &[f32])]) -> Resul
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         let draw = |e: String| Error::Other(format!("plot {}: {e}", path.display()));
         root.fill(&WHITE).map_err(|e| draw(e.to_string()))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(48)
-            .y_label_area_size(70)
-            .build_cartesian_2d(wavelength_nm(0)..wavelength_nm(BANDS - 1), 0f32..ymax)
-            .map_err(|e| draw(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("wavelength (nm)")
-            .y_desc("predicted reflectance (normalised counts, 0–1)")
-            .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| format!("{v:.2}"))
-            .axis_desc_style(("sans-serif", 15))
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(|e| draw(e.to_string()))?;
+        let mut chart = spectrum_axes(&root, title, ymax).map_err(draw)?;
         for (i, (name, s)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
@@ -117,23 +135,7 @@ pub fn spectrum_card_png(
         let draw = |e: String| Error::Other(format!("plot {}: {e}", path.display()));
         root.fill(&WHITE).map_err(|e| draw(e.to_string()))?;
         let (left, right) = root.split_horizontally(cw);
-        let mut chart = ChartBuilder::on(&left)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(48)
-            .y_label_area_size(70)
-            .build_cartesian_2d(wavelength_nm(0)..wavelength_nm(BANDS - 1), 0f32..ymax)
-            .map_err(|e| draw(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("wavelength (nm)")
-            .y_desc("predicted reflectance (normalised counts, 0–1)")
-            .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| format!("{v:.2}"))
-            .axis_desc_style(("sans-serif", 15))
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(|e| draw(e.to_string()))?;
+        let mut chart = spectrum_axes(&left, title, ymax).map_err(draw)?;
         chart
             .draw_series(LineSeries::new(
                 spectrum
