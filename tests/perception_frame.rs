@@ -8,6 +8,7 @@
 //!   of the pixel that sees them, ground points their terrain, a box lethal, skipped points
 //!   counted, and the layer files say what they hold.
 
+mod common;
 use rsnet::engine::{BackendChoice, Engine};
 use rsnet::perception::camera::{rotation_rpy, Camera, Intrinsics, PlumbBob};
 use rsnet::perception::ground::{GroundRect, Projection};
@@ -17,29 +18,12 @@ use rsnet::perception::segmenter::SegmenterOptions;
 use rsnet::perception::segments::Segmentation;
 use rsnet::perception::{map_image, CostRules, MapOptions};
 use rsnet::preprocess::{load_image, Rgb8};
-use std::path::{Path, PathBuf};
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn engine() -> Engine {
     Engine::new(rsnet::weights::load_default().unwrap(), BackendChoice::Cpu).unwrap()
 }
 
-/// Test-subset patches of `class` (by the index's class column), in index order.
-fn patches(class: &str) -> Vec<PathBuf> {
-    let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
-    idx.lines()
-        .skip(1)
-        .filter(|l| l.split(',').nth(1) == Some(class))
-        .map(|l| {
-            root()
-                .join("data/test_subset")
-                .join(l.split(',').next().unwrap())
-        })
-        .collect()
-}
+use common::subset_patches as patches;
 
 fn label_index(e: &Engine, class: &str) -> usize {
     let labels = e.weights().meta.labels.clone().unwrap();

@@ -13,29 +13,13 @@
 //! card says so), so the test holds what the default reaches, 0.78, and prints every
 //! region's figures, and those with 1 and 4 crops, for the next retrain to beat.
 
+mod common;
 use rsnet::engine::{BackendChoice, Engine};
 use rsnet::perception::segmenter::SegmenterOptions;
 use rsnet::perception::{map_image, MapOptions};
 use rsnet::preprocess::{load_image, Rgb8};
-use std::path::{Path, PathBuf};
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Test-subset patches of `class`, in index order.
-fn patches(class: &str) -> Vec<PathBuf> {
-    let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
-    idx.lines()
-        .skip(1)
-        .filter(|l| l.split(',').nth(1) == Some(class))
-        .map(|l| {
-            root()
-                .join("data/test_subset")
-                .join(l.split(',').next().unwrap())
-        })
-        .collect()
-}
+use common::subset_patches as patches;
 
 /// A small deterministic generator (SplitMix64), so the frame is the same on every machine.
 struct Rng(u64);

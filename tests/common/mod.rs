@@ -77,3 +77,15 @@ pub fn golden64_params() -> rsnet::model::Params {
     )
     .unwrap()
 }
+
+/// The committed test subset's patches of `class` (by the index's class column), in index
+/// order.
+pub fn subset_patches(class: &str) -> Vec<std::path::PathBuf> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset");
+    let idx = std::fs::read_to_string(root.join("index.csv")).unwrap();
+    idx.lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1) == Some(class))
+        .map(|l| root.join(l.split(',').next().unwrap()))
+        .collect()
+}
