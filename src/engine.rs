@@ -41,8 +41,9 @@ pub struct Engine {
     /// Preprocessed input of `run_images`, reused across calls.
     input_buf: Vec<f32>,
     precision: Precision,
-    /// The conservative friction bound stored with the weights (μ_lo), if any.
-    bound: Option<FrictionBound>,
+    /// The conservative friction bound stored with the weights (μ_lo), if any; shared with
+    /// every batch's outputs (no copy per batch).
+    bound: Option<Arc<FrictionBound>>,
 }
 
 /// Outputs of one batch with per-patch accessors.
@@ -55,7 +56,7 @@ pub struct BatchOutputs {
     /// Set when `auto` redid this batch on the CPU after a GPU failure (says why).
     pub note: Option<String>,
     /// The weights' conservative friction bound, which turns μ̂ into μ_lo.
-    pub bound: Option<FrictionBound>,
+    pub bound: Option<Arc<FrictionBound>>,
 }
 
 impl BatchOutputs {
@@ -127,7 +128,8 @@ impl Engine {
         opts: GpuNetOptions,
     ) -> Result<Engine> {
         let bound = FrictionBound::from_meta(&weights.meta)
-            .map_err(|e| Error::weights(std::path::Path::new(&weights.origin), e.to_string()))?;
+            .map_err(|e| Error::weights(std::path::Path::new(&weights.origin), e.to_string()))?
+            .map(Arc::new);
         let folded = Folded::new(&weights.params);
         let sel = backend::select(choice, ctx, "the network", |ctx| {
             GpuNet::with_options(ctx, &folded, opts).map_err(Error::from)
@@ -240,7 +242,7 @@ impl Engine {
 
     /// The conservative friction bound the weights carry (μ_lo), if any.
     pub fn friction_bound(&self) -> Option<&FrictionBound> {
-        self.bound.as_ref()
+        self.bound.as_deref()
     }
 
     /// Network input side.
