@@ -70,6 +70,23 @@ fn translate(line: &str, bin: &Path, examples: &Path) -> Result<String, &'static
     Ok(line.to_string())
 }
 
+/// The example `name`'s binary, built now. `cargo test --all-targets` compiles examples only
+/// as test harnesses, so the binary the README runs (`examples/NAME`) exists after
+/// `cargo build --example`, not after the test command on a clean target: the test builds it
+/// with the cargo running it (a no-op when it is current), never trusting a stale copy.
+fn example_binary(examples: &Path, name: &str) -> PathBuf {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--release", "--quiet", "--example", name])
+        .current_dir(root())
+        .status();
+    assert!(
+        status.is_ok_and(|s| s.success()),
+        "cargo build --release --example {name} failed"
+    );
+    examples.join(name)
+}
+
 /// Lines of the docs that are not run here, and why: too slow for a test, a build, a node
 /// that runs until stopped, or placeholders for the reader's own files.
 fn docs_skip(line: &str) -> Option<&'static str> {
@@ -128,6 +145,7 @@ fn run_all(source: &str, lines: &[String], at_least: usize) {
     let require_gpu = std::env::var("RSNET_REQUIRE_GPU").is_ok_and(|v| v == "1");
     let mut ran = 0;
     let mut failures = Vec::new();
+    let mut built: Vec<String> = Vec::new();
     for line in lines {
         let cmd = match translate(line, &bin, &examples) {
             Ok(c) => c,
@@ -136,6 +154,13 @@ fn run_all(source: &str, lines: &[String], at_least: usize) {
                 continue;
             }
         };
+        if let Some(rest) = line.strip_prefix("cargo run --release --example ") {
+            let name = rest.split(' ').next().unwrap_or(rest);
+            if !built.iter().any(|b| b == name) {
+                example_binary(&examples, name);
+                built.push(name.to_string());
+            }
+        }
         let o = Command::new("sh")
             .arg("-c")
             .arg(&cmd)
