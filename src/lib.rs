@@ -41,6 +41,7 @@ pub mod planner;
 pub mod plot;
 pub mod preprocess;
 pub mod quadruped;
+pub mod record;
 pub mod rng;
 pub mod ros;
 pub mod spectrum;

@@ -3,22 +3,21 @@
 //! reads, and its layers. The work is `perception::pipeline`; this file parses and prints.
 
 use super::common::{parse_floats, EngineArgs};
-use crate::engine::Engine;
 use crate::error::{Error, Result};
 use crate::perception::camera::Camera;
 use crate::perception::felzenszwalb::FelzenszwalbParams;
 use crate::perception::ground::{GroundRect, Projection};
-use crate::perception::outputs::{self, RunInfo};
+use crate::perception::outputs::write_frame_outputs;
 use crate::perception::pipeline::{self, FrameOptions, FrameResult, Segments};
 use crate::perception::points::GroundParams;
 use crate::perception::segmenter::{Method, SegmenterOptions};
-use crate::perception::segments::Segmentation;
+use crate::perception::session::{
+    self, CameraSpec, MapPlan, MapRequest, MapSession, MaskSource, PointSource, SegmenterChoice,
+};
 use crate::perception::slic::SlicParams;
 use crate::perception::{self, CostRules, MapOptions};
 use crate::planner::MapFormat;
 use crate::preprocess::{load_image, Rgb8};
-use crate::ros::image_msg::CameraIntrinsics;
-use crate::ros::mapping::write_frame_outputs;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -79,20 +78,20 @@ pub struct PerceptionArgs {
     merge_delta_e: f32,
     /// Most segments a frame: slic/felzenszwalb merge down to it; with grid or masks, the
     /// segments with the smallest squares beyond it stay unknown. The network's budget.
-    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..65535))]
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=session::MAX_SEGMENTS as i64))]
     max_segments: u32,
     /// Long side of the image the segmenter works on (pixels; 0: full size).
     #[arg(long, default_value_t = 640)]
     work_side: usize,
     /// Crops per segment, each --patch-px square inside the segment; outputs are fused.
-    #[arg(long, default_value_t = perception::crops::DEFAULT_CROPS as u32, value_parser = clap::value_parser!(u32).range(1..=64))]
+    #[arg(long, default_value_t = perception::crops::DEFAULT_CROPS as u32, value_parser = clap::value_parser!(u32).range(1..=session::MAX_CROPS as i64))]
     crops: u32,
     /// Crop side in image pixels: the patch scale the weights were trained at. Default: the
     /// weights' `patch_px` metadata, else 64 (the bundled stand-in's patches).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=session::MAX_PATCH_PX as i64))]
     patch_px: Option<u32>,
     /// Patches per network batch.
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=session::MAX_BATCH as i64))]
     batch: u32,
     /// Traversal cost overrides `class=cost` (costmap_2d 0..=252, 253/254 lethal, 255
     /// unknown); other classes use the built-in table (see the README).
@@ -167,6 +166,7 @@ pub enum OutlierCost {
     Class,
 }
 
+/// `--costs CLASS=N,...` as (class, cost) pairs.
 fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
     items
         .iter()
@@ -185,337 +185,65 @@ fn parse_costs(items: &[String]) -> Result<Vec<(String, u8)>> {
         .collect()
 }
 
-/// `--camera` as given: a calibrated camera from a file, or the numbers of a forward pinhole
-/// whose image size is each frame's.
-enum CameraArg {
-    File(Camera),
-    Pinhole([f64; 6]),
-}
-
-/// Everything the perception arguments fix before the weights are loaded, checked.
-pub(crate) struct Plan {
-    overrides: Vec<(String, u8)>,
-    outliers: OutlierCost,
-    segments: Segments,
-    /// The mask file when `segments` is given masks.
-    mask: Option<PathBuf>,
-    segmenter: Value,
-    /// `--camera` as the user wrote it, and what it holds.
-    camera: Option<(String, CameraArg)>,
-    grid: GroundRect,
-    resolution: f32,
-    points: Option<Vec<[f32; 3]>>,
-    ground: GroundParams,
-}
-
-impl Plan {
-    /// Parses and checks the arguments; reads the camera file, masks and point cloud.
-    pub(crate) fn new(a: &PerceptionArgs) -> Result<Plan> {
-        let overrides = parse_costs(&a.costs)?;
-        if a.camera.is_none() && !(a.resolution.is_finite() && a.resolution > 0.0) {
-            return Err(Error::Input(format!(
-                "--resolution must be > 0 (got {})",
-                a.resolution
-            )));
-        }
-        let camera = match &a.camera {
+impl PerceptionArgs {
+    /// The library's request these arguments make: parsing only, every rule is the
+    /// request's ([`MapRequest::validate`]).
+    pub(crate) fn request(&self) -> Result<MapRequest> {
+        let camera = match &self.camera {
             None => None,
             Some(c) => {
                 let path = std::path::Path::new(c);
-                let cam = if path.is_file() || c.ends_with(".yaml") || c.ends_with(".yml") {
-                    CameraArg::File(Camera::load(path)?)
-                } else {
-                    let v = parse_floats(c, 6, "camera")?;
-                    let v: [f64; 6] = std::array::from_fn(|i| v[i] as f64);
-                    // checked here, before any frame: the image size does not matter to it
-                    pinhole(&v, (1, 1))?;
-                    CameraArg::Pinhole(v)
-                };
-                Some((c.clone(), cam))
-            }
-        };
-        let grid = if a.ground.split(',').count() == 5 {
-            let g = parse_floats(&a.ground, 5, "ground")?;
-            GroundRect {
-                x_min: g[0],
-                x_max: g[1],
-                y_min: g[2],
-                y_max: g[3],
-                resolution: g[4],
-            }
-        } else {
-            let g = parse_floats(&a.ground, 3, "ground")?;
-            GroundRect::ahead(g[0], g[1], g[2])
-        };
-        let method = match a.segmenter {
-            Some(SegmenterArg::Mask) | None if a.segments.is_some() => SegmenterArg::Mask,
-            Some(SegmenterArg::Mask) => {
-                return Err(Error::Input(
-                    "--segmenter mask needs --segments MASKS".into(),
-                ))
-            }
-            Some(m) => {
-                if a.segments.is_some() {
-                    return Err(Error::Input(format!(
-                        "--segments gives masks, but --segmenter is {m:?}; drop one of them"
-                    )));
-                }
-                m
-            }
-            None => SegmenterArg::Slic,
-        };
-        let (segments, segmenter) = match method {
-            SegmenterArg::Mask => {
-                let m = a.segments.as_ref().expect("checked");
-                let s = Segmentation::load_masks(m, a.background)?;
-                if s.count() == 0 {
-                    return Err(Error::Input(format!(
-                        "segment mask {}: no segments (all background)",
-                        m.display()
-                    )));
-                }
-                (
-                    Segments::Given(s),
-                    json!({"name": "mask", "masks": m.display().to_string()}),
+                Some(
+                    if path.is_file() || c.ends_with(".yaml") || c.ends_with(".yml") {
+                        CameraSpec::File(path.to_path_buf())
+                    } else {
+                        let v = parse_floats(c, 6, "camera")?;
+                        CameraSpec::Pinhole(std::array::from_fn(|i| v[i] as f64))
+                    },
                 )
             }
-            SegmenterArg::Grid => (
-                Segments::Grid(a.cell as usize),
-                json!({"name": "grid", "cell": a.cell}),
-            ),
-            SegmenterArg::Slic | SegmenterArg::Felzenszwalb => {
-                let m = if method == SegmenterArg::Slic {
-                    Method::Slic(SlicParams {
-                        n_segments: a.slic_segments,
-                        compactness: a.compactness,
-                        iterations: a.slic_iters,
-                        ..SlicParams::default()
-                    })
-                } else {
-                    Method::Felzenszwalb(FelzenszwalbParams {
-                        scale: a.fh_scale,
-                        sigma: a.fh_sigma,
-                        min_size: a.fh_min_size,
-                    })
-                };
-                let o = SegmenterOptions {
-                    method: m.clone(),
-                    merge_delta_e: a.merge_delta_e,
-                    max_segments: a.max_segments as usize,
-                    work_side: a.work_side,
-                };
-                let mut desc = match &m {
-                    Method::Slic(p) => {
-                        json!({"name": "slic", "n_segments": p.n_segments, "compactness": p.compactness, "iterations": p.iterations})
-                    }
-                    Method::Felzenszwalb(p) => {
-                        json!({"name": "felzenszwalb", "scale": p.scale, "sigma": p.sigma, "min_size": p.min_size})
-                    }
-                };
-                desc["merge_delta_e"] = json!(a.merge_delta_e);
-                desc["max_segments"] = json!(a.max_segments);
-                desc["work_side"] = json!(a.work_side);
-                (Segments::Builtin(o), desc)
-            }
         };
-        let points = match &a.points {
-            Some(p) => {
-                let pts = crate::perception::points::load(p)?;
-                if pts.is_empty() {
-                    return Err(Error::Input(format!(
-                        "point cloud {}: no finite points",
-                        p.display()
-                    )));
-                }
-                Some(pts)
-            }
-            None => None,
-        };
-        Ok(Plan {
-            overrides,
-            outliers: a.outliers,
-            mask: a.segments.clone().filter(|_| method == SegmenterArg::Mask),
-            segments,
-            segmenter,
+        let n = self.ground.split(',').count();
+        let ground = session::ground_rect(&parse_floats(&self.ground, n, "ground")?)?;
+        Ok(MapRequest {
+            segmenter: self.segmenter.map(|s| match s {
+                SegmenterArg::Slic => SegmenterChoice::Slic,
+                SegmenterArg::Felzenszwalb => SegmenterChoice::Felzenszwalb,
+                SegmenterArg::Grid => SegmenterChoice::Grid,
+                SegmenterArg::Mask => SegmenterChoice::Mask,
+            }),
+            segments: self.segments.clone().map(MaskSource::File),
+            background: self.background,
+            cell: self.cell,
+            slic_segments: self.slic_segments,
+            compactness: self.compactness,
+            slic_iters: self.slic_iters,
+            fh_scale: self.fh_scale,
+            fh_sigma: self.fh_sigma,
+            fh_min_size: self.fh_min_size,
+            merge_delta_e: self.merge_delta_e,
+            max_segments: self.max_segments,
+            work_side: self.work_side,
+            crops: self.crops,
+            patch_px: self.patch_px,
+            batch: self.batch,
+            costs: parse_costs(&self.costs)?,
+            outliers: match self.outliers {
+                OutlierCost::Unknown => session::OutlierCost::Unknown,
+                OutlierCost::Class => session::OutlierCost::Class,
+            },
+            resolution: self.resolution,
             camera,
-            grid,
-            resolution: a.resolution,
-            points,
-            ground: GroundParams {
-                distance: a.ground_distance,
-                max_height: a.max_height,
-                ..GroundParams::default()
-            },
+            ground,
+            points: self.points.clone().map(PointSource::File),
+            ground_distance: self.ground_distance,
+            max_height: self.max_height,
         })
     }
 
-    /// The projection for `image` (named `name` in errors), with the camera's intrinsics
-    /// replaced by `intrinsics` when given; checks the masks and the camera fit the image.
-    pub(crate) fn projection(
-        &self,
-        image: &Rgb8,
-        name: &str,
-        intrinsics: Option<&CameraIntrinsics>,
-    ) -> Result<Projection> {
-        let size = (image.width, image.height);
-        if let (Segments::Given(s), Some(m)) = (&self.segments, &self.mask) {
-            if (s.width(), s.height()) != size {
-                return Err(Error::Input(format!(
-                    "segment mask {} is {}×{} but the image {name} is {}×{}",
-                    m.display(),
-                    s.width(),
-                    s.height(),
-                    image.width,
-                    image.height
-                )));
-            }
-        }
-        let Some((arg, cam)) = &self.camera else {
-            return Ok(Projection::TopDown {
-                resolution: self.resolution,
-            });
-        };
-        let mut camera = match cam {
-            CameraArg::File(c) => c.clone(),
-            CameraArg::Pinhole(v) => pinhole(v, size)?,
-        };
-        let mut source = format!("camera {arg}");
-        if let Some(k) = intrinsics {
-            camera = crate::ros::mapping::with_intrinsics(&camera, k, size)
-                .map_err(|e| Error::Input(format!("camera_info: {e}")))?;
-            source = "the camera_info".into();
-        }
-        let i = &camera.intrinsics;
-        if (i.width, i.height) != size {
-            return Err(Error::Input(format!(
-                "{source} is calibrated for {}×{} images but {name} is {}×{}",
-                i.width, i.height, image.width, image.height
-            )));
-        }
-        Ok(Projection::Camera {
-            camera: Box::new(camera),
-            grid: self.grid,
-        })
-    }
-}
-
-fn pinhole(v: &[f64; 6], size: (usize, usize)) -> Result<Camera> {
-    Camera::pinhole(v[0], v[1], v[2], v[3], size, v[4], v[5].to_radians())
-        .map_err(|e| Error::Input(format!("--camera: {e}")))
-}
-
-/// The weights loaded for a [`Plan`]: what every frame of a run is processed with.
-pub(crate) struct Session {
-    pub engine: Engine,
-    pub rules: CostRules,
-    pub labels: Vec<String>,
-    pub plan: Plan,
-    map: MapOptions,
-    trained: bool,
-}
-
-/// What a run's weights decide: class costs, labels, crop options.
-pub(crate) struct RunSetup {
-    pub rules: CostRules,
-    pub labels: Vec<String>,
-    pub map: MapOptions,
-    pub trained: bool,
-}
-
-impl RunSetup {
-    /// Derives the costs and crop options of `plan` from `w`.
-    pub(crate) fn new(
-        a: &PerceptionArgs,
-        plan: &Plan,
-        w: &crate::weights::Weights,
-    ) -> Result<RunSetup> {
-        let labels = w.meta.labels.clone().ok_or_else(|| {
-            Error::Input(format!(
-                "weights {} have no terrain head (labels): a terrain map needs one",
-                w.origin
-            ))
-        })?;
-        outputs::check_id_limits(0, labels.len())?;
-        let mut rules = CostRules::for_labels(&labels, &plan.overrides)?;
-        if plan.outliers == OutlierCost::Class {
-            rules.outlier = None;
-        }
-        let patch_px = match a.patch_px {
-            Some(p) => p as usize,
-            None => perception::patch_px(w)?,
-        };
-        Ok(RunSetup {
-            rules,
-            labels,
-            map: MapOptions {
-                patch_px,
-                crops: a.crops as usize,
-                max_segments: a.max_segments as usize,
-                batch: a.batch as usize,
-            },
-            trained: w.meta.trained,
-        })
-    }
-
-    /// The options of one frame of `plan` seen through `projection`.
-    pub(crate) fn frame_options(&self, plan: &Plan, projection: Projection) -> FrameOptions {
-        FrameOptions {
-            segments: plan.segments.clone(),
-            map: self.map.clone(),
-            rules: self.rules.clone(),
-            projection,
-            points: plan.points.clone(),
-            ground: plan.ground,
-        }
-    }
-
-    /// What the summary says about the run on `backend`, for the frame `image`.
-    pub(crate) fn run_info(&self, plan: &Plan, image: &str, backend: &str) -> RunInfo {
-        RunInfo {
-            image: image.to_string(),
-            backend: backend.to_string(),
-            trained: self.trained,
-            labels: self.labels.clone(),
-            segmenter: plan.segmenter.clone(),
-            patch_px: self.map.patch_px,
-            crops: self.map.crops,
-        }
-    }
-}
-
-impl Session {
-    /// Opens the engine and derives the costs and crop options from its weights.
-    pub(crate) fn open(a: &PerceptionArgs, plan: Plan) -> Result<Session> {
-        let engine = a.engine.open()?;
-        let setup = RunSetup::new(a, &plan, engine.weights())?;
-        Ok(Session {
-            engine,
-            rules: setup.rules,
-            labels: setup.labels,
-            plan,
-            map: setup.map,
-            trained: setup.trained,
-        })
-    }
-
-    fn setup(&self) -> RunSetup {
-        RunSetup {
-            rules: self.rules.clone(),
-            labels: self.labels.clone(),
-            map: self.map.clone(),
-            trained: self.trained,
-        }
-    }
-
-    /// The options of one frame seen through `projection`.
-    pub(crate) fn frame_options(&self, projection: Projection) -> FrameOptions {
-        self.setup().frame_options(&self.plan, projection)
-    }
-
-    /// What the summary says about the run, for the frame `image`.
-    pub(crate) fn run_info(&self, image: &str) -> RunInfo {
-        self.setup()
-            .run_info(&self.plan, image, self.engine.backend().name())
+    /// [`request`](Self::request), checked and its files read.
+    pub(crate) fn plan(&self) -> Result<MapPlan> {
+        self.request()?.prepare()
     }
 }
 
@@ -534,41 +262,31 @@ pub(crate) fn perceive(
     image_path: &std::path::Path,
     format: MapFormat,
 ) -> Result<Perceived> {
-    let plan = Plan::new(a)?;
+    let plan = a.plan()?;
     let image = load_image(image_path)?;
     let name = image_path.display().to_string();
-    let proj = plan.projection(&image, &name, None)?;
-    let mut s = Session::open(a, plan)?;
-    let opts = s.frame_options(proj.clone());
+    let projection = plan.projection(&image, &name, None)?;
+    let mut engine = a.engine.open()?;
+    let s = MapSession::new(plan, engine.weights())?;
     let bar = super::common::progress_bar(0, "", "crops");
-    let frame = pipeline::process_frame(&mut s.engine, &image, &opts, |done, total| {
+    let frame = s.process(&mut engine, &image, &name, None, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     });
     bar.finish_and_clear();
-    let frame = frame?;
+    let (frame, _) = frame?;
     for w in &frame.warnings {
         eprintln!("rsnet: warning: {w}");
     }
-    let unknown = frame
-        .maps
-        .segments
-        .iter()
-        .filter(|s| !s.classified())
-        .count();
-    if unknown > 0 {
-        eprintln!(
-            "rsnet: {unknown} of {} segments stay unknown (too small for one {} px crop, or over --max-segments); segments.json says which and why",
-            frame.maps.segments.len(),
-            opts.map.patch_px
-        );
+    if let Some(note) = s.unknown_segments_note(&frame) {
+        eprintln!("rsnet: {note}");
     }
-    let info = s.run_info(&name);
-    let summary = write_frame_outputs(&a.out, &image, &frame, &s.rules, &info, format)?;
+    let info = s.run_info(&name, engine.backend().name());
+    let summary = write_frame_outputs(&a.out, &image, &frame, s.rules(), &info, format)?;
     Ok(Perceived {
         image,
         frame,
-        projection: proj,
+        projection,
         summary,
     })
 }
@@ -577,17 +295,6 @@ pub(crate) fn perceive(
 pub fn run(a: Args) -> Result<()> {
     let format = a.map_format.into();
     if a.bag.frames.bag.is_some() {
-        // one mask or cloud cannot belong to every frame of a bag
-        for (given, flag) in [
-            (a.p.segments.is_some(), "--segments"),
-            (a.p.points.is_some(), "--points"),
-        ] {
-            if given {
-                return Err(Error::Input(format!(
-                    "{flag} belongs to one picture; it cannot be used with --bag"
-                )));
-            }
-        }
         return super::ros::map_bag(&a.p, &a.bag, format);
     }
     let image = a

@@ -9,13 +9,14 @@
 //! the planner on the grid.
 
 use super::common::{choice, parse_floats};
-use super::map::{perceive, PerceptionArgs, Plan as PerceptionPlan, RunSetup};
+use super::map::{perceive, PerceptionArgs};
 use crate::backend::{self, Backend, BackendChoice};
 use crate::error::{Error, Result};
 use crate::gpu_loop::{LoopOptions, RobotLoop};
 use crate::perception::ground::Projection;
 use crate::perception::pipeline::FrameResult;
 use crate::perception::render;
+use crate::perception::session::MapSession;
 use crate::planner::{self, CostMap, MapFormat, Plan, PlannerConfig, State};
 use crate::preprocess::{load_image, Rgb8};
 use serde_json::{json, Value};
@@ -126,7 +127,7 @@ fn gpu_path(
     goal: [f32; 2],
     cfg: &PlannerConfig,
 ) -> Result<Option<Navigated>> {
-    let plan = PerceptionPlan::new(&a.p)?;
+    let plan = a.p.plan()?;
     let image = load_image(&a.image)?;
     let name = a.image.display().to_string();
     let proj = plan.projection(&image, &name, None)?;
@@ -136,9 +137,9 @@ fn gpu_path(
         return Ok(None);
     }
     let weights = a.p.engine.weights.load()?;
-    let setup = RunSetup::new(&a.p, &plan, &weights)?;
+    let session = MapSession::new(plan, &weights)?;
     let opts = LoopOptions {
-        frame: setup.frame_options(&plan, proj.clone()),
+        frame: session.frame_options(proj.clone()),
         planner: cfg.clone(),
         iters: a.iters as usize,
     };
@@ -163,12 +164,12 @@ fn gpu_path(
     for w in &frame.warnings {
         eprintln!("rsnet: warning: {w}");
     }
-    let info = setup.run_info(&plan, &name, out.backend.name());
-    let summary = crate::ros::mapping::write_frame_outputs(
+    let info = session.run_info(&name, out.backend.name());
+    let summary = crate::perception::outputs::write_frame_outputs(
         &a.p.out,
         &image,
         &frame,
-        &setup.rules,
+        session.rules(),
         &info,
         MapFormat::Costmap2dPng,
     )?;

@@ -9,14 +9,12 @@ pub use without_ros2::{run, Args};
 
 #[cfg(feature = "ros2")]
 mod with_ros2 {
-    use crate::cli::map::{PerceptionArgs, Plan, Session};
-    use crate::engine::Engine;
+    use crate::cli::map::PerceptionArgs;
     use crate::error::{Error, Result};
-    use crate::perception::pipeline::FrameOptions;
+    use crate::perception::session::MapSession;
     use crate::planner::PlannerConfig;
-    use crate::preprocess::Rgb8;
-    use crate::ros::image_msg::{CameraIntrinsics, ImageKind};
-    use crate::ros::node::{self, FramePerception, NodeConfig, NodeEvent, CMD_VEL_TOPIC};
+    use crate::ros::image_msg::ImageKind;
+    use crate::ros::node::{self, NodeConfig, NodeEvent, SessionPerception, CMD_VEL_TOPIC};
     use crate::ros::write::{COSTMAP_TOPIC, LABELS_TOPIC};
     use std::sync::atomic::AtomicBool;
 
@@ -83,23 +81,6 @@ mod with_ros2 {
         robot: crate::cli::robot_args::RobotArgs,
     }
 
-    /// `rsnet map`'s session as the node's perception.
-    struct MapSession(Session);
-
-    impl FramePerception for MapSession {
-        fn frame_options(
-            &mut self,
-            image: &Rgb8,
-            camera_info: Option<&CameraIntrinsics>,
-        ) -> Result<FrameOptions> {
-            let proj = self.0.plan.projection(image, "the frame", camera_info)?;
-            Ok(self.0.frame_options(proj))
-        }
-        fn engine(&mut self) -> &mut Engine {
-            &mut self.0.engine
-        }
-    }
-
     fn domain_id(arg: Option<u16>) -> Result<u16> {
         if let Some(d) = arg {
             return Ok(d);
@@ -122,7 +103,7 @@ mod with_ros2 {
 
     /// Runs `rsnet ros2`.
     pub fn run(a: Args) -> Result<()> {
-        let plan = Plan::new(&a.p)?;
+        let plan = a.p.plan()?;
         let planner = a.robot.apply(PlannerConfig {
             samples: a.samples,
             horizon: a.horizon,
@@ -153,7 +134,11 @@ mod with_ros2 {
         };
         // Cheap checks before the weights load.
         cfg.planner.validate()?;
-        let mut session = MapSession(Session::open(&a.p, plan)?);
+        let mut engine = a.p.engine.open()?;
+        let mut session = SessionPerception {
+            session: MapSession::new(plan, engine.weights())?,
+            engine: &mut engine,
+        };
         let stop = AtomicBool::new(false);
         let stats = node::run(&cfg, &mut session, &stop, |ev| match ev {
             NodeEvent::Started(v) => eprintln!("rsnet: ROS 2 node up: {v}"),

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::planner::costmap::{CostMap, UNKNOWN};
 
 /// The ground rectangle a camera grid covers (robot frame, metres).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GroundRect {
     /// Lowest x.
     pub x_min: f32,

@@ -26,6 +26,7 @@ pub mod points;
 pub mod render;
 pub mod segmenter;
 pub mod segments;
+pub mod session;
 pub mod slic;
 
 use crate::engine::Engine;
@@ -81,6 +82,22 @@ impl Default for MapOptions {
             batch: 64,
         }
     }
+}
+
+/// Checks the id images can hold the frame's segments and classes.
+pub fn check_id_limits(segments: usize, classes: usize) -> Result<()> {
+    if segments >= u16::MAX as usize {
+        return Err(Error::Input(format!(
+            "{segments} segments: at most {} (segment_ids.png is 16-bit)",
+            u16::MAX - 1
+        )));
+    }
+    if classes > 254 {
+        return Err(Error::Input(format!(
+            "{classes} terrain classes: label_ids.png holds at most 254 (255 = none)"
+        )));
+    }
+    Ok(())
 }
 
 /// Patch side the bundled stand-in was trained on (64-px patches enlarged to the input).

@@ -10,10 +10,12 @@
 //! (the cost map in metres with its colour bar) ([`super::render`]).
 //! Every file is written atomically.
 
-use super::pipeline::FrameResult;
+use super::pipeline::{self, FrameOptions, FrameResult};
 use super::render::{self, MapPicture};
-use super::CostRules;
+use super::{CostRules, TerrainMaps};
+use crate::engine::Engine;
 use crate::error::{Error, Result};
+use crate::planner::MapFormat;
 use crate::preprocess::Rgb8;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -37,21 +39,7 @@ pub struct RunInfo {
     pub crops: usize,
 }
 
-/// Checks the id images can hold the frame's segments and classes.
-pub fn check_id_limits(segments: usize, classes: usize) -> Result<()> {
-    if segments >= u16::MAX as usize {
-        return Err(Error::Input(format!(
-            "{segments} segments: at most {} (segment_ids.png is 16-bit)",
-            u16::MAX - 1
-        )));
-    }
-    if classes > 254 {
-        return Err(Error::Input(format!(
-            "{classes} terrain classes: label_ids.png holds at most 254 (255 = none)"
-        )));
-    }
-    Ok(())
-}
+pub use super::check_id_limits;
 
 /// Writes every output of `frame` into `dir` (created) and returns the summary.
 pub fn write_outputs(
@@ -174,4 +162,90 @@ fn remove_stale(p: &Path) -> Result<()> {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(p, e)),
         _ => Ok(()),
     }
+}
+
+/// Writes every output of a processed frame into `dir` (see [`outputs`]) with the cost map in
+/// `format`, and returns the summary. What `rsnet map IMAGE` and each bag frame write.
+pub fn write_frame_outputs(
+    dir: &Path,
+    image: &Rgb8,
+    frame: &FrameResult,
+    rules: &CostRules,
+    info: &RunInfo,
+    format: MapFormat,
+) -> Result<serde_json::Value> {
+    let summary = write_outputs(dir, image, frame, rules, info)?;
+    if format != MapFormat::Costmap2dPng {
+        // The outputs hold the lossless map; rewrite it in `format` and drop its image, so
+        // the folder holds one map, the one costmap.yaml names.
+        frame
+            .layers
+            .cost
+            .save_as(dir.join("costmap.yaml"), format)?;
+        let png = dir.join("costmap.png");
+        match std::fs::remove_file(&png) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(crate::Error::io(&png, e))
+            }
+            _ => {}
+        }
+    }
+    Ok(summary)
+}
+
+/// The frame with each classified segment's class colour blended in half and half (rgb8,
+/// the frame's size); unclassified pixels keep the frame's colour.
+pub fn label_overlay(image: &Rgb8, maps: &TerrainMaps) -> Vec<u8> {
+    let colours = render::labels_rgb(maps);
+    let mut overlay = image.data.clone();
+    for y in 0..image.height {
+        for x in 0..image.width {
+            if maps.at(x, y).is_some_and(|s| s.label.is_some()) {
+                let i = (y * image.width + x) * 3;
+                for c in i..i + 3 {
+                    overlay[c] = ((image.data[c] as u16 + colours[c] as u16) / 2) as u8;
+                }
+            }
+        }
+    }
+    overlay
+}
+
+/// File of the label overlay in a bag frame's folder.
+pub const OVERLAY_FILE: &str = "labels_overlay.png";
+
+/// The results for one frame.
+pub struct FrameMap {
+    /// Segments, maps, ground layers.
+    pub frame: FrameResult,
+    /// [`label_overlay`] of the frame (also in the folder as [`OVERLAY_FILE`]).
+    pub overlay: Vec<u8>,
+    /// The summary [`write_frame_outputs`] returned.
+    pub summary: serde_json::Value,
+}
+
+/// Maps one frame into `dir`: [`pipeline::process_frame`], [`write_frame_outputs`] and the
+/// label overlay.
+pub fn map_frame(
+    engine: &mut Engine,
+    image: &Rgb8,
+    opts: &FrameOptions,
+    info: &RunInfo,
+    dir: &Path,
+    format: MapFormat,
+) -> Result<FrameMap> {
+    let frame = pipeline::process_frame(engine, image, opts, |_, _| {})?;
+    let mut summary = write_frame_outputs(dir, image, &frame, &opts.rules, info, format)?;
+    let overlay = label_overlay(image, &frame.maps);
+    let file = dir.join(OVERLAY_FILE);
+    crate::io::write_atomic(
+        &file,
+        &crate::plot::png_bytes(image.width as u32, image.height as u32, &overlay)?,
+    )?;
+    summary["labels_overlay"] = serde_json::json!(file.display().to_string());
+    Ok(FrameMap {
+        frame,
+        overlay,
+        summary,
+    })
 }

@@ -18,6 +18,8 @@ mod mcap_check;
 pub mod node;
 #[cfg(feature = "ros2")]
 pub mod ros2_msgs;
+#[cfg(feature = "cli")]
+pub mod runs;
 pub mod write;
 
 use crate::preprocess::Rgb8;

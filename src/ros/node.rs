@@ -20,7 +20,7 @@
 //! Each frame goes through [`pipeline::process_frame`] with the options the caller's
 //! [`FramePerception`] gives (the CLI's are `rsnet map`'s), the grid is published with the
 //! values of [`super::write::occupancy_cells`] (as `--write-bag` writes them) and the label
-//! overlay of [`super::mapping::label_overlay`]. Only the newest frame is processed; frames
+//! overlay of [`crate::perception::outputs::label_overlay`]. Only the newest frame is processed; frames
 //! that arrive while one is being processed are dropped (and counted).
 //!
 //! Frames of reference: the cost map is in the robot's base frame at the moment the frame
@@ -31,11 +31,12 @@
 //! its nearest point on the grid; within the goal tolerance the command is zero.
 
 use super::image_msg::{CameraIntrinsics, ImageKind};
-use super::mapping::label_overlay;
 use super::ros2_msgs as msg;
 use crate::backend::BackendChoice;
 use crate::engine::Engine;
+use crate::perception::outputs::label_overlay;
 use crate::perception::pipeline::{self, FrameOptions};
+use crate::perception::session::MapSession;
 use crate::planner::{self, CostMap, Planner, PlannerConfig, State};
 use crate::preprocess::Rgb8;
 use crate::{Error, Result};
@@ -62,6 +63,31 @@ pub trait FramePerception {
     ) -> Result<FrameOptions>;
     /// The engine the network runs on.
     fn engine(&mut self) -> &mut Engine;
+}
+
+/// `rsnet map`'s perception as the node's: a [`MapSession`] mapping each frame on an engine.
+pub struct SessionPerception<'e> {
+    /// The run's costs, crops and segmenter.
+    pub session: MapSession,
+    /// The engine the network runs on.
+    pub engine: &'e mut Engine,
+}
+
+impl FramePerception for SessionPerception<'_> {
+    fn frame_options(
+        &mut self,
+        image: &Rgb8,
+        camera_info: Option<&CameraIntrinsics>,
+    ) -> Result<FrameOptions> {
+        let proj = self
+            .session
+            .plan()
+            .projection(image, "the frame", camera_info)?;
+        Ok(self.session.frame_options(proj))
+    }
+    fn engine(&mut self) -> &mut Engine {
+        self.engine
+    }
 }
 
 /// Topics, rates and planner settings of the node.

@@ -11,15 +11,11 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArrayDescrMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use rsnet::perception::camera::Camera;
-use rsnet::perception::felzenszwalb::FelzenszwalbParams;
-use rsnet::perception::ground::{GroundRect, Projection};
-use rsnet::perception::pipeline::{self, FrameOptions, Segments};
-use rsnet::perception::points::GroundParams;
-use rsnet::perception::segmenter::{Method, SegmenterOptions};
 use rsnet::perception::segments::Segmentation;
-use rsnet::perception::slic::SlicParams;
-use rsnet::perception::{self, CostRules, MapOptions};
+use rsnet::perception::session::{
+    self, CameraSpec, MapRequest, MapSession, MaskSource, OutlierCost, PointSource,
+    SegmenterChoice,
+};
 use rsnet::preprocess::Rgb8;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -53,9 +49,9 @@ fn image(obj: &Bound<'_, PyAny>) -> PyResult<Rgb8> {
 
 /// Segment masks: a path (a folder of binary PNGs or one index image, as `--segments`) or
 /// an integer (H, W) array of mask values.
-fn masks(obj: &Bound<'_, PyAny>, background: Option<u32>) -> PyResult<Segmentation> {
+fn masks(obj: &Bound<'_, PyAny>, background: Option<u32>) -> PyResult<MaskSource> {
     if let Some(path) = path_of(obj) {
-        return Segmentation::load_masks(&path, background).map_err(to_py);
+        return Ok(MaskSource::File(path));
     }
     let a = obj.cast::<PyUntypedArray>().map_err(|_| {
         value_error(format!(
@@ -84,19 +80,14 @@ fn masks(obj: &Bound<'_, PyAny>, background: Option<u32>) -> PyResult<Segmentati
     let as_u32 = obj.call_method1("astype", ("uint32",))?;
     let (v, _) = values::<u32>(&as_u32, "segments")?;
     let s = Segmentation::from_values(shape[1], shape[0], &v, background).map_err(to_py)?;
-    if s.count() == 0 {
-        return Err(value_error(
-            "segments: no segments (every pixel is background)",
-        ));
-    }
-    Ok(s)
+    Ok(MaskSource::Given(s))
 }
 
 /// `--camera`: a camera YAML path, or (fx, fy, cx, cy, height_m, pitch_deg) of a forward
 /// pinhole whose image size is the frame's.
-fn camera(obj: &Bound<'_, PyAny>, size: (usize, usize)) -> PyResult<Camera> {
+fn camera(obj: &Bound<'_, PyAny>) -> PyResult<CameraSpec> {
     if let Some(path) = path_of(obj) {
-        return Camera::load(&path).map_err(to_py);
+        return Ok(CameraSpec::File(path));
     }
     let v: Vec<f64> = obj.extract().map_err(|_| {
         value_error(format!(
@@ -104,40 +95,22 @@ fn camera(obj: &Bound<'_, PyAny>, size: (usize, usize)) -> PyResult<Camera> {
             kind(obj)
         ))
     })?;
-    if v.len() != 6 {
-        return Err(value_error(format!(
+    let v: [f64; 6] = v.try_into().map_err(|v: Vec<f64>| {
+        value_error(format!(
             "camera must be 6 numbers (fx, fy, cx, cy, height_m, pitch_deg), got {}",
             v.len()
-        )));
-    }
-    Camera::pinhole(v[0], v[1], v[2], v[3], size, v[4], v[5].to_radians()).map_err(to_py)
-}
-
-/// `--ground`: (range, half_width, res) ahead of the robot or (x_min, x_max, y_min, y_max,
-/// res), metres.
-fn ground_rect(v: &[f32]) -> PyResult<GroundRect> {
-    match *v {
-        [range, half_width, res] => Ok(GroundRect::ahead(range, half_width, res)),
-        [x_min, x_max, y_min, y_max, resolution] => Ok(GroundRect {
-            x_min,
-            x_max,
-            y_min,
-            y_max,
-            resolution,
-        }),
-        _ => Err(value_error(format!(
-            "ground must be (range, half_width, res) or (x_min, x_max, y_min, y_max, res), got {} numbers",
-            v.len()
-        ))),
-    }
+        ))
+    })?;
+    Ok(CameraSpec::Pinhole(v))
 }
 
 /// `--points`: a .pcd/.ply path or an (N, 3) float array (robot frame, metres); non-finite
 /// points are dropped, as the file reader drops them.
-fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
-    let pts = if let Some(path) = path_of(obj) {
-        rsnet::perception::points::load(&path).map_err(to_py)?
-    } else {
+fn points(obj: &Bound<'_, PyAny>) -> PyResult<PointSource> {
+    if let Some(path) = path_of(obj) {
+        return Ok(PointSource::File(path));
+    }
+    let pts = {
         let shape = describe(obj).map(|(_, s)| s).unwrap_or_default();
         if shape.len() != 2 || shape[1] != 3 || !(is_dtype::<f32>(obj) || is_dtype::<f64>(obj)) {
             return Err(value_error(format!(
@@ -159,10 +132,7 @@ fn points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 3]>> {
             .filter(|p| p.iter().all(|x| x.is_finite()))
             .collect()
     };
-    if pts.is_empty() {
-        return Err(value_error("points: no finite points"));
-    }
-    Ok(pts)
+    Ok(PointSource::Given(pts))
 }
 
 /// One frame through `rsnet map`'s pipeline, its layers as numpy arrays.
@@ -248,7 +218,8 @@ pub fn map_image<'py>(
     max_height: Option<f32>,
     engine: Option<Py<PyEngine>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    // Everything cheap is checked before the weights are touched, as the CLI does.
+    // Everything cheap is checked before the weights are touched, as the CLI does: the
+    // arguments become the library's request, whose rules are the CLI's.
     let mut overrides = Vec::new();
     for (name, c) in costs.unwrap_or_default() {
         let c = u8::try_from(c).map_err(|_| {
@@ -258,159 +229,85 @@ pub fn map_image<'py>(
         })?;
         overrides.push((name, c));
     }
-    let outlier_class = match outliers {
-        "unknown" => false,
-        "class" => true,
+    let outliers = match outliers {
+        "unknown" => OutlierCost::Unknown,
+        "class" => OutlierCost::Class,
         _ => {
             return Err(value_error(format!(
                 "outliers must be \"unknown\" or \"class\", got {outliers:?}"
             )))
         }
     };
-    let map_defaults = MapOptions::default();
-    let max_segments = max_segments.unwrap_or(map_defaults.max_segments);
-    let (crops, batch) = (
-        crops.unwrap_or(map_defaults.crops),
-        batch.unwrap_or(map_defaults.batch),
-    );
-    for (name, v) in [
-        ("cell", cell),
-        ("max_segments", max_segments),
-        ("crops", crops),
-        ("batch", batch),
-        ("patch_px", patch_px.unwrap_or(1)),
-    ] {
-        if v == 0 {
-            return Err(value_error(format!("{name} must be at least 1")));
-        }
-    }
-    if camera.is_none() && !(resolution.is_finite() && resolution > 0.0) {
-        return Err(value_error(format!(
-            "resolution must be finite and > 0 (got {resolution})"
-        )));
-    }
-    let seg_defaults = SegmenterOptions::default();
-    let method = match (segmenter, segments.is_some()) {
-        (None | Some("mask"), true) => "mask",
-        (Some("mask"), false) => return Err(value_error("segmenter \"mask\" needs segments")),
-        (Some(m), true) => {
-            return Err(value_error(format!(
-                "segments gives masks, but segmenter is {m:?}; drop one of them"
-            )))
-        }
-        (None, false) => "slic",
-        (Some(m @ ("slic" | "felzenszwalb" | "grid")), false) => m,
-        (Some(m), false) => {
+    let segmenter = match segmenter {
+        None => None,
+        Some("slic") => Some(SegmenterChoice::Slic),
+        Some("felzenszwalb") => Some(SegmenterChoice::Felzenszwalb),
+        Some("grid") => Some(SegmenterChoice::Grid),
+        Some("mask") => Some(SegmenterChoice::Mask),
+        Some(m) => {
             return Err(value_error(format!(
                 "segmenter must be \"slic\", \"felzenszwalb\", \"grid\" or \"mask\", got {m:?}"
             )))
         }
     };
-    let segments = match (method, segments) {
-        ("mask", Some(s)) => Segments::Given(masks(s, background)?),
-        ("grid", _) => Segments::Grid(cell),
-        _ => {
-            let method = if method == "slic" {
-                let d = SlicParams::default();
-                Method::Slic(SlicParams {
-                    n_segments: slic_segments.unwrap_or(d.n_segments),
-                    compactness: compactness.unwrap_or(d.compactness),
-                    iterations: slic_iters.unwrap_or(d.iterations),
-                    ..d
-                })
-            } else {
-                let d = FelzenszwalbParams::default();
-                Method::Felzenszwalb(FelzenszwalbParams {
-                    scale: fh_scale.unwrap_or(d.scale),
-                    sigma: fh_sigma.unwrap_or(d.sigma),
-                    min_size: fh_min_size.unwrap_or(d.min_size),
-                })
-            };
-            Segments::Builtin(SegmenterOptions {
-                method,
-                merge_delta_e: merge_delta_e.unwrap_or(seg_defaults.merge_delta_e),
-                max_segments,
-                work_side: work_side.unwrap_or(seg_defaults.work_side),
-            })
-        }
+    // u32 fields: a value past u32 is out of the request's bounds as well
+    let u32_of = |name: &str, v: usize| -> PyResult<u32> {
+        u32::try_from(v).map_err(|_| value_error(format!("{name} must be at most {}, got {v}", u32::MAX)))
     };
-    // `rsnet map --ground`'s default: 8 m ahead, 4 m to each side, 5 cm cells
-    let grid_rect = ground_rect(ground.as_deref().unwrap_or(&[8.0, 4.0, 0.05]))?;
-    let cloud = match points {
-        Some(_) if camera.is_none() => {
-            return Err(value_error(
-                "points need a camera (its pose places them in the image)",
-            ))
-        }
-        Some(p) => Some(self::points(p)?),
-        None => None,
-    };
-    let ground_params = {
-        let d = GroundParams::default();
-        GroundParams {
-            distance: ground_distance.unwrap_or(d.distance),
-            max_height: max_height.unwrap_or(d.max_height),
-            ..d
-        }
-    };
-    let img = self::image(image)?;
-    let projection = match camera {
-        None => Projection::TopDown { resolution },
-        Some(c) => Projection::Camera {
-            camera: Box::new(self::camera(c, (img.width, img.height))?),
-            grid: grid_rect,
+    let d = MapRequest::default();
+    let request = MapRequest {
+        segmenter,
+        segments: segments.map(|s| masks(s, background)).transpose()?,
+        background,
+        cell: u32_of("cell", cell)?,
+        slic_segments: slic_segments.unwrap_or(d.slic_segments),
+        compactness: compactness.unwrap_or(d.compactness),
+        slic_iters: slic_iters.unwrap_or(d.slic_iters),
+        fh_scale: fh_scale.unwrap_or(d.fh_scale),
+        fh_sigma: fh_sigma.unwrap_or(d.fh_sigma),
+        fh_min_size: fh_min_size.unwrap_or(d.fh_min_size),
+        merge_delta_e: merge_delta_e.unwrap_or(d.merge_delta_e),
+        max_segments: max_segments.map_or(Ok(d.max_segments), |v| u32_of("max_segments", v))?,
+        work_side: work_side.unwrap_or(d.work_side),
+        crops: crops.map_or(Ok(d.crops), |v| u32_of("crops", v))?,
+        patch_px: patch_px.map(|v| u32_of("patch_px", v)).transpose()?,
+        batch: batch.map_or(Ok(d.batch), |v| u32_of("batch", v))?,
+        costs: overrides,
+        outliers,
+        resolution,
+        camera: camera.map(self::camera).transpose()?,
+        ground: match &ground {
+            Some(g) => session::ground_rect(g).map_err(to_py)?,
+            None => d.ground,
         },
+        points: points.map(self::points).transpose()?,
+        ground_distance: ground_distance.unwrap_or(d.ground_distance),
+        max_height: max_height.unwrap_or(d.max_height),
     };
-    if let Segments::Given(s) = &segments {
-        if (s.width(), s.height()) != (img.width, img.height) {
-            return Err(value_error(format!(
-                "the segment mask is {}×{} but the image is {}×{}",
-                s.width(),
-                s.height(),
-                img.width,
-                img.height
-            )));
-        }
-    }
+    let plan = request.prepare().map_err(to_py)?;
+    let img = self::image(image)?;
+    let name = path_of(image).map_or("(array)".to_string(), |p| p.display().to_string());
+    // the masks and the camera must fit the image
+    plan.projection(&img, &name, None).map_err(to_py)?;
     let engine = match engine {
         Some(e) => e,
         None => Py::new(py, PyEngine::new_default(py)?)?,
     };
     let eng = engine.get();
-    let (frame, rules, patch_px, backend, trained) = py.detach(|| -> PyResult<_> {
+    let (frame, session, backend) = py.detach(|| -> PyResult<_> {
         let mut e = eng.lock()?;
-        let w = e.weights();
-        let labels = w.meta.labels.clone().ok_or_else(|| {
-            value_error(format!(
-                "weights {} have no terrain head (labels): a terrain map needs one",
-                w.origin
-            ))
-        })?;
-        let mut rules = CostRules::for_labels(&labels, &overrides).map_err(to_py)?;
-        if outlier_class {
-            rules.outlier = None;
-        }
-        let patch_px = match patch_px {
-            Some(p) => p,
-            None => perception::patch_px(w).map_err(to_py)?,
-        };
-        let trained = w.meta.trained;
-        let opts = FrameOptions {
-            segments,
-            map: MapOptions {
-                patch_px,
-                crops,
-                max_segments,
-                batch,
-            },
-            rules,
-            projection,
-            points: cloud,
-            ground: ground_params,
-        };
-        let frame = pipeline::process_frame(&mut e, &img, &opts, |_, _| {}).map_err(to_py)?;
-        Ok((frame, opts.rules, patch_px, e.backend().name(), trained))
+        let session = MapSession::new(plan, e.weights()).map_err(to_py)?;
+        let (frame, _) = session
+            .process(&mut e, &img, &name, None, |_, _| {})
+            .map_err(to_py)?;
+        Ok((frame, session, e.backend().name()))
     })?;
+    let (rules, patch_px, crops, trained) = (
+        session.rules(),
+        session.map_options().patch_px,
+        session.map_options().crops,
+        session.trained(),
+    );
     let maps = &frame.maps;
     let (w, h) = (img.width, img.height);
     let d = PyDict::new(py);
