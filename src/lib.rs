@@ -47,6 +47,9 @@ pub mod ros;
 pub mod spectrum;
 pub mod weights;
 
+#[cfg(test)]
+mod kernel_registry_tests;
+
 pub use backend::{Backend, BackendChoice, Network, Outputs};
 pub use engine::{BatchOutputs, Engine};
 pub use error::{Error, Result};

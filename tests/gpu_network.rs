@@ -277,9 +277,9 @@ fn split_k_raises_the_workgroups_of_the_224_plans() {
     for batch in [1, 64] {
         let (a, b) = (plain.plan_stats(batch), split.plan_stats(batch));
         eprintln!("224² batch {batch}: unsplit {a:?}\n               split   {b:?}");
-        let gemms = |d: Vec<(rsnet::gpu::pipelines::PipeKey, u64)>| -> Vec<u64> {
+        let gemms = |d: Vec<(rsnet::gpu::kernel::KernelKey, u64)>| -> Vec<u64> {
             d.into_iter()
-                .filter(|(k, _)| matches!(k, rsnet::gpu::pipelines::PipeKey::Conv { .. }))
+                .filter(|(k, _)| k.is(&rsnet::gpu::net_kernels::CONV))
                 .map(|(_, g)| g)
                 .collect()
         };

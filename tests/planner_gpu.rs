@@ -175,9 +175,11 @@ fn gpu_best_trajectory_and_bad_inputs() {
 
 // --- Failures: an error or a CPU fallback, never a plan of zeros ---------------------------
 
-use rsnet::gpu::pipelines::{PipeKey, Pipelines};
+use rsnet::gpu::kernel::KernelKey;
+use rsnet::gpu::pipelines::Pipelines;
 use rsnet::gpu::ShaderChecks;
 use rsnet::gpu::{FailureKind, GpuContext};
+use rsnet::planner::gpu_kernels::MPPI_ROLLOUT;
 use rsnet::planner::{new_planner_on, Plan};
 use rsnet::{BackendChoice, Error};
 use std::sync::Arc;
@@ -245,7 +247,7 @@ fn a_pipeline_that_fails_to_build_is_an_error_and_auto_plans_on_the_cpu() {
     let Some(ctx) = common::gpu() else { return };
     let mut pipes = Pipelines::default();
     pipes.override_source(
-        PipeKey::MppiRollout,
+        KernelKey::of(&MPPI_ROLLOUT),
         "@compute @workgroup_size(64) fn mppi_rollout() { let x: f32 = 1u; }".into(),
     );
     let err = GpuPlanner::with_pipelines(ctx, small_cfg(), &free_map(), pipes)
@@ -431,7 +433,7 @@ fn probe_costs() {{
     probe[524] = path_follow_cost({d:?});
     probe[525] = path_align_cost({sn:?}, {cs:?}, 0.6, 0.8, 0.5);
 }}",
-        PipeKey::MppiRollout.source()
+        KernelKey::of(&MPPI_ROLLOUT).source()
     );
     let got = run_probe(&ctx, &probe, &p, &table, 526);
     // Equal up to a few roundings: a driver may fuse a multiply-add, and in fast-math mode

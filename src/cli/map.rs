@@ -243,7 +243,7 @@ impl PerceptionArgs {
 
     /// [`request`](Self::request), checked and its files read.
     pub(crate) fn plan(&self) -> Result<MapPlan> {
-        self.request()?.prepare()
+        self.request()?.prepare_with(&session::flag_names)
     }
 }
 

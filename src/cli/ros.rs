@@ -139,6 +139,7 @@ pub fn infer_bag(engine: &EngineArgs, batch: u32, plot: Option<&Path>, b: &BagAr
 pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> Result<()> {
     let run = BagMapper::open(
         &a.request()?,
+        &crate::perception::session::flag_names,
         &b.frames.selection()?,
         b.camera_info_topic.as_deref(),
         BagMapOutputs {

@@ -2,8 +2,10 @@
 //! dispatch geometry, and turning a list of kernel invocations into bind groups once, so a
 //! forward pass only records `set_pipeline / set_bind_group / dispatch` triples.
 
+use super::kernel::KernelKey;
+use super::net_kernels;
 use super::pack::PackedGemm;
-use super::pipelines::{PipeKey, Pipelines};
+use super::pipelines::Pipelines;
 use super::tiling::{
     gemm_tiling, gemv_ct, round_up, split_groups, GemmTiling, Tiling, GEMV_MAX_ROWS, TK,
 };
@@ -124,8 +126,8 @@ pub(crate) struct StatsParams {
     _pad: u32,
 }
 
-/// The largest parameter block (bytes) of any kernel, the planner's included; uniform
-/// slots are this, rounded to the offset alignment ([`uniform_slot`]).
+/// The most bytes a kernel's parameter block may have: uniform slots are this, rounded to
+/// the offset alignment ([`uniform_slot`]). Each kernel's owner asserts its blocks fit.
 pub const MAX_PARAMS: usize = 256;
 const _: () = assert!(std::mem::size_of::<ConvParams>() <= MAX_PARAMS);
 
@@ -252,14 +254,14 @@ pub struct ConvGeom {
 /// One kernel invocation before its bind group exists.
 pub struct OpSpec {
     /// Pipeline.
-    pub key: PipeKey,
+    pub key: KernelKey,
     /// Uniform block bytes.
     pub params: Vec<u8>,
     /// Storage buffers, bindings 1.. in order.
     pub bufs: Vec<wgpu::Buffer>,
     /// Bytes of each storage binding the kernel may touch with these parameters (the
     /// largest index it forms, plus one element): [`build`] refuses a smaller buffer, which
-    /// is what lets the modules run without runtime bounds checks ([`PipeKey::trusted`]).
+    /// is what lets the modules run without runtime bounds checks ([`super::kernel::KernelDef::trusted`]).
     pub extents: Vec<u64>,
     /// Workgroups.
     pub groups: [u32; 3],
@@ -268,7 +270,7 @@ pub struct OpSpec {
 /// A ready dispatch.
 pub struct Dispatch {
     /// Pipeline.
-    pub key: PipeKey,
+    pub key: KernelKey,
     /// Its bind group (uniform slot + storage buffers).
     pub bind: wgpu::BindGroup,
     /// Workgroups.
@@ -311,7 +313,7 @@ impl GpuGemm {
 #[derive(Clone, Debug, PartialEq)]
 pub struct OpMath {
     /// Pipeline.
-    pub key: PipeKey,
+    pub key: KernelKey,
     /// Uniform block bytes.
     pub params: Vec<u8>,
     /// Bytes touched per storage binding (bindings 1.., see [`OpSpec::extents`]).
@@ -438,7 +440,7 @@ pub fn conv_maths(g: GemmDims, c: &ConvGeom, t: Tiling) -> Vec<OpMath> {
         0
     };
     let gemm = OpMath {
-        key: PipeKey::Conv { tn, tiles: t.set },
+        key: net_kernels::conv(tn, t.set),
         params: bytemuck::bytes_of(&p).to_vec(),
         // x, w, bias, pre (only read with MODE_PRE: scales then shifts), y (the scratch
         // when split).
@@ -480,7 +482,7 @@ fn splitk_math(n_out: usize, m_total: usize, splits: u32, c: &ConvGeom, y_end: u
     let groups = u(total.div_ceil(64)).max(1);
     let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
     OpMath {
-        key: PipeKey::SplitKReduce,
+        key: KernelKey::of(&net_kernels::SPLITK_REDUCE),
         params: bytemuck::bytes_of(&p).to_vec(),
         // partial sums, bias, y.
         extents: vec![f32s(splits as usize * total), f32s(n_out), f32s(y_end)],
@@ -613,7 +615,7 @@ pub fn gemv_math_for(
         act: act as u32,
     };
     OpMath {
-        key: PipeKey::Gemv { ct, tiles },
+        key: net_kernels::gemv(ct, tiles),
         params: bytemuck::bytes_of(&p).to_vec(),
         // x, w, bias, y.
         extents: vec![
@@ -792,7 +794,7 @@ pub fn pool_math_for(g: &PoolGeom, tiles: super::tiling::TileSet) -> OpMath {
     let groups = u(total.div_ceil(tiles.invocations() as usize)).max(1);
     let gx = groups.min(super::tiling::MAX_GROUPS_PER_DIM);
     OpMath {
-        key: PipeKey::MaxPool { tiles },
+        key: net_kernels::max_pool(tiles),
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![
             f32s(g.batch * g.hi * g.wi * g.ldi),
@@ -855,7 +857,7 @@ pub fn softmax_math(rows: usize, k: usize, base: usize, stride: usize) -> OpMath
         stride: u(stride),
     };
     OpMath {
-        key: PipeKey::Softmax,
+        key: KernelKey::of(&net_kernels::SOFTMAX),
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![f32s(base + (rows - 1) * stride + k)],
         groups: [u(rows.div_ceil(64)), 1, 1],
@@ -910,7 +912,7 @@ pub fn stats_math(g: &StatsGeom) -> OpMath {
         _pad: 0,
     };
     OpMath {
-        key: PipeKey::ChannelStats,
+        key: KernelKey::of(&net_kernels::CHANNEL_STATS),
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![
             f32s(g.batch * g.pixels * g.ld),
@@ -1181,9 +1183,8 @@ mod tests {
         };
         for batch in [1, 16] {
             let m = conv_math(g, &stem_geom(batch));
-            let PipeKey::Conv { tn, .. } = m.key else {
-                panic!("{:?}", m.key)
-            };
+            assert!(m.key.is(&net_kernels::CONV), "{:?}", m.key);
+            let tn = m.key.variant()[0];
             assert_eq!(tn, conv_tn(64, batch * 112 * 112));
             let p: ConvParams = bytemuck::pod_read_unaligned(&m.params);
             assert_eq!(p.m_total as usize, batch * 112 * 112);
@@ -1295,7 +1296,7 @@ mod tests {
         assert_eq!(v[0].groups, [15, 7, 1]);
         assert_eq!(v[0].extents[4], 15 * 784 * 32 * 4);
         assert!(v[0].extents[4] as usize <= 4 * super::super::tiling::splitk_scratch_floats(t));
-        assert_eq!(v[1].key, PipeKey::SplitKReduce);
+        assert_eq!(v[1].key, KernelKey::of(&net_kernels::SPLITK_REDUCE));
         let r: SplitParams = bytemuck::pod_read_unaligned(&v[1].params);
         assert_eq!(
             (r.total, r.n_out, r.splits, r.ldo, r.co0),
@@ -1322,13 +1323,7 @@ mod tests {
                 target_workgroups: 1,
             },
         );
-        assert_eq!(
-            small[0].key,
-            PipeKey::Conv {
-                tn: 32,
-                tiles: TileSet::Small
-            }
-        );
+        assert_eq!(small[0].key, net_kernels::conv(32, TileSet::Small));
         assert_eq!(small[0].groups, [1, 13, 1]);
     }
 
@@ -1364,13 +1359,7 @@ mod tests {
         };
         let m = gemv_math(g, 3, 1552, 1552, 0, Act::Relu);
         let ct = gemv_ct(1550);
-        assert_eq!(
-            m.key,
-            PipeKey::Gemv {
-                ct,
-                tiles: TileSet::Standard
-            }
-        );
+        assert_eq!(m.key, net_kernels::gemv(ct, TileSet::Standard));
         assert_eq!(m.groups, [1550usize.div_ceil(4 * ct as usize) as u32, 1, 1]);
         let p: FcParams = bytemuck::pod_read_unaligned(&m.params);
         assert_eq!((p.rows, p.k4, p.ldi4, p.n_pad4), (3, 388, 388, 416));
@@ -1386,7 +1375,7 @@ mod tests {
         // The same layer at batch 16 is a GEMM: five bindings (a dummy `pre`), one row of
         // 1×1 "pixels" per patch.
         let m = fc_math(g, 16, 1552, 1552, 10, Act::Relu, FcPath::Gemm);
-        assert!(matches!(m.key, PipeKey::Conv { .. }));
+        assert!(m.key.is(&net_kernels::CONV));
         assert_eq!(m.extents.len(), 5);
         assert_eq!(m.extents[4], ((10 + 15 * 1552 + 1550) * 4) as u64);
         assert_eq!(fc_path(4), FcPath::Gemv);

@@ -1,12 +1,15 @@
 //! The GPU runtime (device, pipelines, parameter slots and bind groups, error scopes,
-//! classified failures, the timed readback) shared by the network backend and the MPPI
-//! planner (`crate::planner::gpu`) — and by the robot loop (`crate::gpu_loop`), which chains
-//! them in one submission — and the WGSL network backend.
+//! classified failures, the timed readback), open to any consumer that declares its kernels
+//! ([`kernel::KernelDef`]): the network backend here, the MPPI planner and the robot loop
+//! beside their own code. The runtime imports none of them.
 //!
 //! - [`context`]: adapter/device selection on any wgpu backend, limits checked and explained.
+//! - [`kernel`]: what a consumer declares of a kernel, and the key naming a compiled variant.
+//! - [`pipelines`]: the pipeline cache.
+//! - [`kernels`]: host side of the runtime's ops (parameter slots, bind groups) and of the
+//!   network's kernels (parameter blocks, dispatch geometry).
+//! - [`net_kernels`]: the network's WGSL sources and their variants.
 //! - [`net`]: the forward pass ([`GpuNet`]): one submission and one readback per pass.
-//! - [`kernels`]: host side of each WGSL kernel (parameter blocks, dispatch geometry).
-//! - [`pipelines`]: shader sources, their variants and the pipeline cache.
 //! - [`pack`]: weight layouts packed from [`crate::model::fold::Folded`].
 //! - [`tiling`]: tile and chunk choices as plain functions.
 //! - [`ops`]: single-kernel runs on host data (the per-kernel tests use them).
@@ -14,7 +17,7 @@
 //!   readback.
 
 /// `(WGSL struct name, [(member, offset, size)], size)` of a `#[repr(C)]` host struct that a
-/// shader mirrors, for the layout test in [`pipelines`] (`offset_of!`, `size_of_val`).
+/// shader mirrors, for the layout tests (`offset_of!`, `size_of_val`).
 #[cfg(test)]
 macro_rules! host_layout {
     ($wgsl:literal, $t:ty { $($f:ident),* $(,)? }) => {{
@@ -31,8 +34,10 @@ pub(crate) use host_layout;
 
 pub mod context;
 pub mod failure;
+pub mod kernel;
 pub mod kernels;
 pub mod net;
+pub mod net_kernels;
 #[doc(hidden)] // single-kernel runs for the per-kernel tests, not an API
 pub mod ops;
 pub mod pack;

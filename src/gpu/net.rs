@@ -440,7 +440,7 @@ impl GpuNet {
         // Compile every pipeline now, so the first pass does not pay for it.
         scoped(&ctx, || {
             let split = net.tiling.target_workgroups > 1;
-            for k in super::pipelines::PipeKey::network(net.tiling.set, split) {
+            for k in super::net_kernels::network(net.tiling.set, split) {
                 net.pipes.get(&ctx.device, k);
             }
         })?;
@@ -994,7 +994,7 @@ impl GpuNet {
 
     /// Each dispatch of a pass of `batch` patches: its pipeline and workgroups (building
     /// the plan if needed), in order.
-    pub fn plan_dispatches(&mut self, batch: usize) -> Vec<(super::pipelines::PipeKey, u64)> {
+    pub fn plan_dispatches(&mut self, batch: usize) -> Vec<(super::kernel::KernelKey, u64)> {
         let n = balanced_chunk(batch, self.chunk);
         self.ensure_plan(n);
         self.plans[&n]

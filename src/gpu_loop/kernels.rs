@@ -3,12 +3,66 @@
 //! statistics, and each kernel's dispatch maths as a pure function (pipeline, parameters,
 //! bytes touched per binding, workgroups) that [`OpMath::bind`] turns into an op.
 
+use crate::gpu::kernel::{KernelDef, KernelKey};
 use crate::gpu::kernels::OpMath;
 use crate::gpu::net::OutputLayout;
-use crate::gpu::pipelines::PipeKey;
 use crate::model::config::{BANDS, XF_STATS};
 use crate::ood::OodStats;
 use bytemuck::{Pod, Zeroable};
+
+/// The robot loop's OOD score per crop (relative Mahalanobis of the x_f statistics).
+pub const OOD_SCORE_WGSL: &str = include_str!("../../shaders/ood_score.wgsl");
+/// The robot loop's fusion of crop outputs per segment.
+pub const SEGMENT_FUSE_WGSL: &str = include_str!("../../shaders/segment_fuse.wgsl");
+/// The robot loop's traversal cost per segment.
+pub const SEGMENT_COST_WGSL: &str = include_str!("../../shaders/segment_cost.wgsl");
+/// The robot loop's painting of the planner's packed cost grid.
+pub const PAINT_GRID_WGSL: &str = include_str!("../../shaders/paint_grid.wgsl");
+
+// The loop's kernels run once per frame over a few hundred crops, segments or grid words:
+// they keep wgpu's runtime checks, which cost nothing measurable at that size, rather than
+// carry a proof that every table index (segment ids, lookup pixels) is in bounds.
+
+/// `ood_score`.
+pub static OOD_SCORE: KernelDef = KernelDef {
+    entry: "ood_score",
+    source: |_, _| OOD_SCORE_WGSL.to_string(),
+    trusted: false,
+};
+/// `segment_fuse`.
+pub static SEGMENT_FUSE: KernelDef = KernelDef {
+    entry: "segment_fuse",
+    source: |_, _| SEGMENT_FUSE_WGSL.to_string(),
+    trusted: false,
+};
+/// `segment_cost`.
+pub static SEGMENT_COST: KernelDef = KernelDef {
+    entry: "segment_cost",
+    source: |_, _| SEGMENT_COST_WGSL.to_string(),
+    trusted: false,
+};
+/// `paint_grid`.
+pub static PAINT_GRID: KernelDef = KernelDef {
+    entry: "paint_grid",
+    source: |_, _| PAINT_GRID_WGSL.to_string(),
+    trusted: false,
+};
+
+/// The robot loop's pipelines (frame outputs → the planner's grid).
+pub const ROBOT_LOOP: [KernelKey; 4] = [
+    KernelKey::of(&OOD_SCORE),
+    KernelKey::of(&SEGMENT_FUSE),
+    KernelKey::of(&SEGMENT_COST),
+    KernelKey::of(&PAINT_GRID),
+];
+
+/// The shader files this module owns.
+pub const FILES: [&str; 4] = [
+    "ood_score.wgsl",
+    "segment_fuse.wgsl",
+    "segment_cost.wgsl",
+    "paint_grid.wgsl",
+];
 
 /// Invocations per workgroup of every loop kernel (`@workgroup_size(64)`).
 const WG: usize = 64;
@@ -180,7 +234,7 @@ pub(crate) fn ood_math(at: OutputLayout, crops: usize, ood: &PackedOod) -> [OpMa
                 binv_off: u(o[5]),
             };
             OpMath {
-                key: PipeKey::OodScore,
+                key: KernelKey::of(&OOD_SCORE),
                 params: bytemuck::bytes_of(&p).to_vec(),
                 extents: extents.clone(),
                 groups: groups(items),
@@ -222,7 +276,7 @@ pub(crate) fn fuse_math(
         _pad: 0,
     };
     OpMath {
-        key: PipeKey::SegmentFuse,
+        key: KernelKey::of(&SEGMENT_FUSE),
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![
             4 * at.total() as u64,
@@ -262,7 +316,7 @@ pub fn cost_math(segments: usize, classes: usize, t: CostTerms) -> OpMath {
         _pad: 0,
     };
     OpMath {
-        key: PipeKey::SegmentCost,
+        key: KernelKey::of(&SEGMENT_COST),
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![
             4 * (segments * stride) as u64,
@@ -284,7 +338,7 @@ pub fn paint_math(cells: usize, pixels: usize, segments: usize, unclassified: u8
         _pad: 0,
     };
     OpMath {
-        key: PipeKey::PaintGrid,
+        key: KernelKey::of(&PAINT_GRID),
         params: bytemuck::bytes_of(&p).to_vec(),
         extents: vec![
             4 * cells as u64,
@@ -296,7 +350,7 @@ pub fn paint_math(cells: usize, pixels: usize, segments: usize, unclassified: u8
     }
 }
 
-/// The loop's blocks the shaders mirror (for the layout test in `gpu::pipelines`).
+/// The loop's blocks the shaders mirror (for the layout test).
 #[cfg(test)]
 pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usize)>, usize)> {
     use crate::gpu::host_layout;
@@ -363,6 +417,11 @@ pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usi
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_shader_file_and_pipeline_validates() {
+        crate::gpu::kernel::testing::validate_all(&ROBOT_LOOP);
+    }
 
     #[test]
     fn the_outlier_threshold_in_f32_decides_as_the_f64_test() {

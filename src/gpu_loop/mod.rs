@@ -43,7 +43,7 @@ use crate::friction_bound::FrictionBound;
 use crate::gpu::failure::{read_mapped, scoped, staging};
 use crate::gpu::kernels::{self as gk, storage};
 use crate::gpu::net::OutputLayout;
-use crate::gpu::pipelines::{PipeKey, Pipelines};
+use crate::gpu::pipelines::Pipelines;
 use crate::gpu::{GpuContext, GpuNet};
 use crate::model::config::{BANDS, XF_STATS};
 use crate::model::fold::Folded;
@@ -214,7 +214,7 @@ impl GpuRobotLoop {
             GpuPlanner::with_device_map(ctx.clone(), opts.planner, &lookup.grid, grid_buf.clone())?;
         let mut pipes = Pipelines::default();
         scoped(&ctx, || {
-            for k in PipeKey::ROBOT_LOOP {
+            for k in kernels::ROBOT_LOOP {
                 pipes.get(&ctx.device, k);
             }
         })?;

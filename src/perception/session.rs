@@ -208,10 +208,25 @@ pub fn ground_rect(numbers: &[f32]) -> Result<GroundRect> {
     }
 }
 
-fn in_range(name: &str, v: u32, max: u32) -> Result<()> {
+/// How a front end names a request's fields in its messages: the CLI as its flags
+/// (`--max-segments`), Python as its keyword arguments (`max_segments`).
+pub type FieldNames<'a> = &'a dyn Fn(&str) -> String;
+
+/// Fields named as they are in the request (and in Python's keyword arguments).
+pub fn field_names(field: &str) -> String {
+    field.to_string()
+}
+
+/// Fields named as the CLI's flags: `--` and dashes for underscores.
+pub fn flag_names(field: &str) -> String {
+    format!("--{}", field.replace('_', "-"))
+}
+
+fn in_range(name: FieldNames, field: &str, v: u32, max: u32) -> Result<()> {
     if v == 0 || v > max {
         return Err(Error::Input(format!(
-            "{name} must be at least 1 and at most {max} (got {v})"
+            "{} must be at least 1 and at most {max} (got {v})",
+            name(field)
         )));
     }
     Ok(())
@@ -221,13 +236,21 @@ impl MapRequest {
     /// The segmenter this request uses, its defaulting rule applied, or why the choice
     /// contradicts the masks.
     pub fn segmenter_choice(&self) -> Result<SegmenterChoice> {
+        self.segmenter_choice_with(&field_names)
+    }
+
+    fn segmenter_choice_with(&self, name: FieldNames) -> Result<SegmenterChoice> {
         match (self.segmenter, self.segments.is_some()) {
             (None | Some(SegmenterChoice::Mask), true) => Ok(SegmenterChoice::Mask),
-            (Some(SegmenterChoice::Mask), false) => Err(Error::Input(
-                "segmenter mask needs segments (masks: --segments MASKS)".into(),
-            )),
+            (Some(SegmenterChoice::Mask), false) => Err(Error::Input(format!(
+                "{} mask needs {} (the masks)",
+                name("segmenter"),
+                name("segments")
+            ))),
             (Some(m), true) => Err(Error::Input(format!(
-                "segments gives masks, but segmenter is {}; drop one of them",
+                "{} gives masks, but {} is {}; drop one of them",
+                name("segments"),
+                name("segmenter"),
                 format!("{m:?}").to_lowercase()
             ))),
             (None, false) => Ok(SegmenterChoice::Slic),
@@ -235,38 +258,52 @@ impl MapRequest {
         }
     }
 
-    /// Checks every bound and combination without reading a file.
+    /// Checks every bound and combination without reading a file; messages name the
+    /// fields as the request does.
     pub fn validate(&self) -> Result<()> {
-        in_range("cell", self.cell, u32::MAX)?;
-        in_range("max_segments", self.max_segments, MAX_SEGMENTS)?;
-        in_range("crops", self.crops, MAX_CROPS)?;
-        in_range("batch", self.batch, MAX_BATCH)?;
+        self.validate_with(&field_names)
+    }
+
+    /// [`validate`](Self::validate), messages naming the fields with `name`.
+    pub fn validate_with(&self, name: FieldNames) -> Result<()> {
+        in_range(name, "cell", self.cell, u32::MAX)?;
+        in_range(name, "max_segments", self.max_segments, MAX_SEGMENTS)?;
+        in_range(name, "crops", self.crops, MAX_CROPS)?;
+        in_range(name, "batch", self.batch, MAX_BATCH)?;
         if let Some(p) = self.patch_px {
-            in_range("patch_px", p, MAX_PATCH_PX)?;
+            in_range(name, "patch_px", p, MAX_PATCH_PX)?;
         }
         if self.camera.is_none() && !(self.resolution.is_finite() && self.resolution > 0.0) {
             return Err(Error::Input(format!(
-                "resolution must be finite and > 0 (got {})",
+                "{} must be finite and > 0 (got {})",
+                name("resolution"),
                 self.resolution
             )));
         }
         if self.points.is_some() && self.camera.is_none() {
-            return Err(Error::Input(
-                "points need a camera (its pose places them in the image)".into(),
-            ));
+            return Err(Error::Input(format!(
+                "{} need a camera ({}: its pose places them in the image)",
+                name("points"),
+                name("camera")
+            )));
         }
         if let Some(CameraSpec::Pinhole(v)) = &self.camera {
             // checked here, before any frame: the image size does not matter to it
-            pinhole(v, (1, 1))?;
+            pinhole(v, (1, 1)).map_err(|e| Error::Input(format!("{}: {e}", name("camera"))))?;
         }
-        self.segmenter_choice()?;
+        self.segmenter_choice_with(name)?;
         Ok(())
     }
 
     /// [`validate`](Self::validate)s, then reads the camera file, the masks and the point
     /// cloud: everything a run checks before its weights load.
     pub fn prepare(&self) -> Result<MapPlan> {
-        self.validate()?;
+        self.prepare_with(&field_names)
+    }
+
+    /// [`prepare`](Self::prepare), messages naming the fields with `name`.
+    pub fn prepare_with(&self, name: FieldNames) -> Result<MapPlan> {
+        self.validate_with(name)?;
         let camera = match &self.camera {
             None => None,
             Some(CameraSpec::File(p)) => Some((

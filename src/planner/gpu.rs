@@ -13,19 +13,21 @@
 use super::config::{GpuParams, PlannerConfig};
 use super::costmap::CostMap;
 use super::dynamics::{Control, State};
+use super::gpu_kernels::{MPPI, MPPI_ROLLOUT, MPPI_UPDATE, MPPI_WEIGHTS};
 use super::{
     blind_zone, check_inputs, check_plan, with_path, CycleResult, HostState, PathCache, Plan,
     PlanSource, Planner,
 };
 use crate::gpu::failure::{read_mapped, scoped, staging};
+use crate::gpu::kernel::KernelKey;
 use crate::gpu::kernels::{self, Dispatch, OpSpec};
-use crate::gpu::pipelines::{PipeKey, Pipelines};
+use crate::gpu::pipelines::Pipelines;
 use crate::gpu::{FailureKind, GpuContext, GpuFailure};
 use crate::{Error, Result};
 use std::sync::Arc;
 
 /// Rollout invocations per workgroup (`@workgroup_size` of `mppi_rollout`).
-const ROLLOUT_WG: u32 = 64;
+pub(crate) const ROLLOUT_WG: u32 = 64;
 
 /// `Stats` in `shaders/mppi_common.wgsl`, field for field: what the weights kernel finds.
 #[repr(C)]
@@ -137,7 +139,7 @@ fn ops(b: &Buffers, cfg: &PlannerConfig, map_bytes: u64) -> Vec<OpSpec> {
     let (nominal, actions, per_k) = (t * 2 * 4, k * t * 2 * 4, k * 4);
     vec![
         op(
-            PipeKey::MppiRollout,
+            KernelKey::of(&MPPI_ROLLOUT),
             &[
                 (&b.nominal, nominal),
                 (&b.map, map_bytes),
@@ -149,7 +151,7 @@ fn ops(b: &Buffers, cfg: &PlannerConfig, map_bytes: u64) -> Vec<OpSpec> {
             (cfg.samples as u32).div_ceil(ROLLOUT_WG),
         ),
         op(
-            PipeKey::MppiWeights,
+            KernelKey::of(&MPPI_WEIGHTS),
             &[
                 (&b.costs, per_k),
                 (&b.weights, per_k),
@@ -158,7 +160,7 @@ fn ops(b: &Buffers, cfg: &PlannerConfig, map_bytes: u64) -> Vec<OpSpec> {
             1,
         ),
         op(
-            PipeKey::MppiUpdate,
+            KernelKey::of(&MPPI_UPDATE),
             &[
                 (&b.actions, actions),
                 (&b.weights, per_k),
@@ -280,7 +282,7 @@ impl GpuPlanner {
                     none,
                 ),
             };
-            for key in PipeKey::MPPI {
+            for key in MPPI {
                 pipes.get(dev, key);
             }
             let (uniforms, dispatches) = kernels::build(
@@ -654,7 +656,7 @@ pub fn weights_and_update(
     ))
 }
 
-/// The planner's blocks the shaders mirror (for the layout test in `gpu::pipelines`).
+/// The planner's blocks the shaders mirror (for the layout test).
 #[cfg(test)]
 pub(crate) fn host_layouts() -> Vec<(&'static str, Vec<(&'static str, usize, usize)>, usize)> {
     use crate::gpu::host_layout;

@@ -33,6 +33,7 @@ pub mod cpu;
 pub mod dynamics;
 pub mod global_path;
 pub mod gpu;
+pub mod gpu_kernels;
 pub mod gridworld;
 pub(crate) mod lanes;
 pub mod map_image;

@@ -12,7 +12,7 @@ use super::{run_frames, FrameEvent, FrameOptions, FrameSource};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
 use crate::perception::outputs::map_frame;
-use crate::perception::session::{MapPlan, MapRequest, MapSession};
+use crate::perception::session::{FieldNames, MapPlan, MapRequest, MapSession};
 use crate::planner::MapFormat;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -281,22 +281,24 @@ impl BagMapper {
     /// request [prepares](MapRequest::prepare); the bag opens, its topic holds images, `camera_info_topic`'s first message reads.
     pub fn open(
         request: &MapRequest,
+        names: FieldNames,
         sel: &BagSelection,
         camera_info_topic: Option<&str>,
         outputs: BagMapOutputs,
     ) -> Result<BagMapper> {
         let r = request;
         for (given, what) in [
-            (r.segments.is_some(), "segments (--segments)"),
-            (r.points.is_some(), "points (--points)"),
+            (r.segments.is_some(), "segments"),
+            (r.points.is_some(), "points"),
         ] {
             if given {
                 return Err(Error::Input(format!(
-                    "{what} belong to one picture; they cannot be used with a bag"
+                    "{} belong to one picture; they cannot be used with a bag",
+                    names(what)
                 )));
             }
         }
-        let plan = request.prepare()?;
+        let plan = request.prepare_with(names)?;
         if camera_info_topic.is_some() && !plan.has_camera() {
             return Err(Error::Input(
                 "a camera_info topic replaces a camera's intrinsics: it needs a camera (--camera)"
