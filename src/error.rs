@@ -7,7 +7,7 @@
 //! newlines or terminal escape sequences can forge a log line) and truncated (a file with a
 //! million labels cannot make a megabyte-long error).
 
-pub use crate::gpu::failure::{FailureKind, GpuFailure};
+pub use crate::failure::{FailureKind, GpuFailure};
 use std::path::PathBuf;
 
 /// Errors of the rsnet engine, planner and tools.

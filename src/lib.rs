@@ -5,11 +5,16 @@
 //! plans over it with Smooth MPPI. See the README for the CLI and `examples/` for the library.
 //!
 //! Layout: [`model`] (graph, shapes, parameters) · [`weights`] (file readers and writers) ·
-//! [`backend`] (the backend choice, its one selection/fallback rule, the [`Network`] trait
-//! and its [`Outputs`]) · [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (the GPU
-//! runtime shared by network and planner, and the WGSL network backend) · [`engine`] (the
-//! API robot code calls) · [`dataset`] / [`eval`] / [`finetune`] (datasets on disk, the paper's figures, head fine-tuning) · [`perception`] (segments → terrain maps → ground grid) ·
-//! [`planner`] (cost maps and MPPI) · [`quadruped`] (friction-cone MPC, simulator, Monte Carlo) · [`ros`] (ROS 2 bags in and out) · `cli` (the command-line tool).
+//! [`network`] (the [`Network`] trait and its [`Outputs`]; a leaf) · [`failure`] (classified
+//! GPU failures; a leaf) · [`backend`] (the backend choice and its one selection/fallback
+//! rule) · [`cpu`] (the CPU kernels, also the test oracle) · [`gpu`] (the GPU runtime, open
+//! to any consumer that declares its kernels, and the WGSL network backend) · [`engine`]
+//! (the API robot code calls) · [`record`] (one result as `infer` reports it) · [`dataset`] /
+//! [`eval`] / [`finetune`] (datasets on disk, the paper's figures, head fine-tuning) ·
+//! [`perception`] (segments → terrain maps → ground grid; [`perception::session`] owns a
+//! mapping run) · [`planner`] (cost maps and MPPI) · [`gpu_loop`] (the GPU robot loop) ·
+//! [`quadruped`] (friction-cone MPC, simulator, Monte Carlo) · [`ros`] (ROS 2 bags in and
+//! out, whole-bag runs, the node) · `cli` (the command-line tool: parsing and printing only).
 //!
 //! Robot code needs only the re-exports below: [`Engine`] and its [`BatchOutputs`], the
 //! weights, and [`new_planner`] with [`Planner`], [`Plan`], [`PlannerConfig`], [`CostMap`],
@@ -28,12 +33,14 @@ pub mod dataset;
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod failure;
 pub mod finetune;
 pub mod friction_bound;
 pub mod gpu;
 pub mod gpu_loop;
 pub mod io;
 pub mod model;
+pub mod network;
 pub mod ood;
 pub mod perception;
 pub mod planner;

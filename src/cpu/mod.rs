@@ -9,6 +9,6 @@ pub mod precision;
 pub mod profile;
 
 /// The outputs type lives at the backend boundary; re-exported where it used to be.
-pub use crate::backend::Outputs;
+pub use crate::network::Outputs;
 pub use net::{CpuNet, CpuNetwork, Taps, Workspace};
 pub use precision::{Bf16Kernel, Precision};

@@ -18,11 +18,11 @@ use super::gemm::{
 use super::gemm_bf16::{self, gemm16, Out16, Rows16, Split, K_STEP};
 use super::precision::{Bf16Kernel, Precision};
 use super::profile::{self, Family};
-pub use crate::backend::Outputs;
-use crate::backend::{Backend, Network};
 use crate::model::config::*;
 use crate::model::fold::{Affine, Folded, FoldedConv, FoldedDense};
 use crate::model::params::Linear;
+pub use crate::network::Outputs;
+use crate::network::{Backend, Network};
 
 /// How the stem's operands go to the bf16 kernel in bf16 mode. Plain: its input (the image)
 /// and weights rounded once, like every layer's. [`Split::Full`] (three bf16 products, f32

@@ -312,28 +312,7 @@ impl ContextCache {
     }
 }
 
-/// A device limit below what the kernels need: which one, what the adapter offers and what
-/// is needed (the typed part of the [`FailureKind::Unavailable`] error an adapter like that
-/// gets, never a crash or a wrong answer).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ShortLimit {
-    /// The `wgpu::Limits` field.
-    pub limit: &'static str,
-    /// What the adapter offers.
-    pub have: u64,
-    /// What the kernels need.
-    pub need: u64,
-}
-
-impl std::fmt::Display for ShortLimit {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "{} = {}, the kernels need at least {}",
-            self.limit, self.have, self.need
-        )
-    }
-}
+pub use crate::failure::ShortLimit;
 
 /// Whether the kernels run within `l`: the tile set they run with (the standard one, or
 /// the 128-invocation / 8 KiB one where only that fits: [`super::tiling::tile_set_for`]),

@@ -3,76 +3,11 @@
 //! reports a lost device instead of hanging.
 
 use super::context::GpuContext;
-use std::fmt;
 
-/// What went wrong on the device.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FailureKind {
-    /// No usable adapter, or one without the limits the kernels need (nothing ran).
-    Unavailable,
-    /// The device is gone (driver reset, removal, `destroy`); it will not come back.
-    DeviceLost,
-    /// An allocation failed; a smaller batch may still fit.
-    OutOfMemory,
-    /// The GPU did not finish within the context's timeout ([`GpuContext::timeout`]); it
-    /// is treated as unusable from then on.
-    Timeout,
-    /// Anything else (a validation error such as a shader that does not compile: a bug, or
-    /// limits the adapter does not have).
-    Other,
-}
+pub use crate::failure::{FailureKind, GpuFailure};
 
-/// A GPU failure with the driver's words.
-#[derive(Clone, Debug)]
-pub struct GpuFailure {
-    /// The kind.
-    pub kind: FailureKind,
-    /// What wgpu or the driver said.
-    pub msg: String,
-    /// For an adapter whose limits are below the kernels' needs: which limit.
-    pub short_limit: Option<super::context::ShortLimit>,
-}
-
-impl fmt::Display for GpuFailure {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let what = match self.kind {
-            FailureKind::Unavailable => return f.write_str(&self.msg),
-            FailureKind::DeviceLost => "device lost",
-            FailureKind::OutOfMemory => "out of GPU memory",
-            FailureKind::Timeout => "timed out",
-            FailureKind::Other => "GPU error",
-        };
-        write!(f, "{what}: {}", self.msg)
-    }
-}
-
-impl std::error::Error for GpuFailure {}
-
-impl From<GpuFailure> for crate::Error {
-    fn from(e: GpuFailure) -> Self {
-        crate::Error::Gpu(e)
-    }
-}
-
+/// Catching failures on a device.
 impl GpuFailure {
-    /// A failure of `kind`.
-    pub fn new(kind: FailureKind, msg: impl Into<String>) -> GpuFailure {
-        GpuFailure {
-            kind,
-            msg: msg.into(),
-            short_limit: None,
-        }
-    }
-
-    /// [`FailureKind::Unavailable`] for an adapter whose `short` limit is below the kernels'
-    /// needs.
-    pub fn short_limit(msg: impl Into<String>, short: super::context::ShortLimit) -> GpuFailure {
-        GpuFailure {
-            short_limit: Some(short),
-            ..GpuFailure::new(FailureKind::Unavailable, msg)
-        }
-    }
-
     fn classify(ctx: &GpuContext, e: &wgpu::Error) -> GpuFailure {
         // Let a pending device-lost callback run before deciding what this was.
         let _ = ctx.device.poll(wgpu::PollType::Poll);

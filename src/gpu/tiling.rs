@@ -9,7 +9,7 @@
 //! splits k over `WG / CT` slices. Which tile set an adapter gets is [`tile_set_for`]; how a
 //! GEMM with few tiles is split over k to fill the device is [`gemm_tiling`].
 
-use super::context::ShortLimit;
+use crate::failure::ShortLimit;
 
 /// Invocations per workgroup of the conv and GEMV kernels with the standard tiles.
 pub const WG: u32 = 256;
