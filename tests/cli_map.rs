@@ -4,35 +4,12 @@
 //! camera modes; the built-in segmenter on a frame; SAM mask folders; a camera YAML; bad input
 //! is a clear error naming the file and field.
 
+mod common;
+
+use common::{patch, rsnet};
 use rsnet::planner::CostMap;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn rsnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsnet"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-/// The first validation patch of `class` in the committed test subset.
-fn patch(class: &str) -> PathBuf {
-    let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
-    let line = idx
-        .lines()
-        .skip(1)
-        .find(|l| l.split(',').nth(1) == Some(class))
-        .unwrap_or_else(|| panic!("no {class} row"));
-    root()
-        .join("data/test_subset")
-        .join(line.split(',').next().unwrap())
-}
 
 /// Two 64×64 patches side by side, and the mask: 7 on the left, 9 on the right.
 fn two_patch_scene(dir: &Path, left: &Path, right: &Path) -> (PathBuf, PathBuf) {

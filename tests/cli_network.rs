@@ -1,21 +1,18 @@
 //! The `rsnet` binary as a user runs it: infer, convert, bench network, and bad inputs
 //! (clear message, non-zero exit, never a panic).
 
+mod common;
+
+use common::data;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// The binary without a bundled default: tests say which weights they want.
 fn rsnet() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rsnet"));
-    // Never pick up a bundled default or the GPU by accident: tests say what they want.
+    let mut c = common::rsnet_command();
     c.env("RSNET_WEIGHTS_DIR", "/nonexistent");
     c
-}
-
-fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(name)
 }
 
 fn run(c: &mut Command) -> (i32, String, String) {

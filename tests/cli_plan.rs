@@ -3,21 +3,9 @@
 
 mod common;
 
+use common::rsnet_status as rsnet;
 use rsnet::planner::CostMap;
 use std::path::Path;
-use std::process::Command;
-
-fn rsnet(args: &[&str]) -> (i32, String, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_rsnet"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stdout).into(),
-        String::from_utf8_lossy(&o.stderr).into(),
-    )
-}
 
 /// Pixels of exactly this colour in a PNG.
 fn count_rgb(png: &Path, rgb: [u8; 3]) -> usize {

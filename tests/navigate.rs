@@ -4,33 +4,11 @@
 //! plan heads for the goal; plan.png and overlay.png are written; a goal off the grid and a
 //! missing camera are clear errors.
 
+mod common;
+
+use common::{patch, rsnet};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn rsnet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsnet"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn patch(class: &str) -> PathBuf {
-    let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
-    let line = idx
-        .lines()
-        .skip(1)
-        .find(|l| l.split(',').nth(1) == Some(class))
-        .unwrap();
-    root()
-        .join("data/test_subset")
-        .join(line.split(',').next().unwrap())
-}
 
 fn scene(dir: &Path) -> (PathBuf, PathBuf) {
     let (a, b) = (

@@ -1,22 +1,9 @@
 //! `rsnet quadruped run`, `rsnet quadruped-mc` and `rsnet bench mpc` as a user runs them,
 //! and bad inputs (clear message, non-zero exit, never a panic).
 
-use std::process::Command;
+mod common;
 
-fn rsnet() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rsnet"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
-
-fn run(args: &[&str]) -> (i32, String, String) {
-    let o = rsnet().args(args).output().unwrap();
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stdout).into(),
-        String::from_utf8_lossy(&o.stderr).into(),
-    )
-}
+use common::rsnet_status as run;
 
 fn last_json(out: &str) -> serde_json::Value {
     serde_json::from_str(out.lines().last().expect("output")).expect("last line is JSON")

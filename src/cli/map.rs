@@ -295,7 +295,7 @@ pub(crate) fn perceive(
 pub fn run(a: Args) -> Result<()> {
     let format = a.map_format.into();
     if a.bag.frames.bag.is_some() {
-        return super::ros::map_bag(&a.p, &a.bag, format);
+        return map_bag(&a.p, &a.bag, format);
     }
     let image = a
         .image
@@ -304,6 +304,27 @@ pub fn run(a: Args) -> Result<()> {
     let p = perceive(&a.p, image, format)?;
     println!("{}", p.summary);
     Ok(())
+}
+
+/// `rsnet map --bag`: each frame through the same path as `rsnet map IMAGE`, into one result
+/// folder per frame (named by stamp), one JSON line each on stdout, and optionally the
+/// results as a bag.
+fn map_bag(a: &PerceptionArgs, b: &super::ros::BagMapArgs, format: MapFormat) -> Result<()> {
+    let run = crate::ros::runs::BagMapper::open(
+        &a.request()?,
+        &crate::perception::session::flag_names,
+        &b.frames.selection()?,
+        b.camera_info_topic.as_deref(),
+        crate::ros::runs::BagMapOutputs {
+            dir: a.out.clone(),
+            format,
+            write_bag: b.write_bag.clone(),
+        },
+    )?;
+    let mut engine = a.engine.open()?;
+    let mut term = super::ros::Terminal::new();
+    let stats = run.run(&mut engine, &mut term)?;
+    term.finish(&stats, "segmentation, inference and mapping")
 }
 
 /// Arguments of `rsnet bench map`.

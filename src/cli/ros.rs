@@ -1,10 +1,9 @@
 //! The bag inputs of `rsnet infer --bag` and `rsnet map --bag` (see [`crate::ros`]).
 
 use super::common::EngineArgs;
-use super::map::PerceptionArgs;
 use crate::error::{Error, Result};
 use crate::planner::MapFormat;
-use crate::ros::runs::{BagInfer, BagMapOutputs, BagMapper, BagReport, BagSelection};
+use crate::ros::runs::{BagInfer, BagReport, BagSelection, BagStats};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -30,7 +29,7 @@ pub struct BagArgs {
 }
 
 impl BagArgs {
-    fn selection(&self) -> Result<BagSelection> {
+    pub(crate) fn selection(&self) -> Result<BagSelection> {
         Ok(BagSelection {
             bag: self
                 .bag
@@ -84,19 +83,19 @@ impl From<MapFileFormat> for MapFormat {
 
 /// A bag run's report on the terminal: a progress bar over the topic's messages, skipped
 /// messages and warnings on stderr, result lines on stdout.
-struct Terminal {
+pub(crate) struct Terminal {
     bar: indicatif::ProgressBar,
 }
 
 impl Terminal {
-    fn new() -> Terminal {
+    pub(crate) fn new() -> Terminal {
         Terminal {
             bar: super::common::progress_bar(0, "", "messages"),
         }
     }
 
     /// Clears the bar, prints the run's timings, fails when messages were skipped.
-    fn finish(self, stats: &crate::ros::runs::BagStats, work: &str) -> Result<()> {
+    pub(crate) fn finish(self, stats: &BagStats, work: &str) -> Result<()> {
         self.bar.finish_and_clear();
         eprintln!("rsnet: {}", stats.summary(work));
         stats.check()
@@ -131,25 +130,4 @@ pub fn infer_bag(engine: &EngineArgs, batch: u32, plot: Option<&Path>, b: &BagAr
     let mut term = Terminal::new();
     let stats = run.run(&mut engine, plot, &mut term)?;
     term.finish(&stats, "network")
-}
-
-/// `rsnet map --bag`: each frame through the same path as `rsnet map IMAGE`, into one result
-/// folder per frame (named by stamp), one JSON line each on stdout, and optionally the
-/// results as a bag.
-pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> Result<()> {
-    let run = BagMapper::open(
-        &a.request()?,
-        &crate::perception::session::flag_names,
-        &b.frames.selection()?,
-        b.camera_info_topic.as_deref(),
-        BagMapOutputs {
-            dir: a.out.clone(),
-            format,
-            write_bag: b.write_bag.clone(),
-        },
-    )?;
-    let mut engine = a.engine.open()?;
-    let mut term = Terminal::new();
-    let stats = run.run(&mut engine, &mut term)?;
-    term.finish(&stats, "segmentation, inference and mapping")
 }

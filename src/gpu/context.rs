@@ -3,8 +3,8 @@
 //! Any wgpu backend works (Vulkan, Metal, DX12, GL). Limits are requested from what the
 //! adapter offers, and the few the kernels depend on are checked with a message saying why.
 
-use super::failure::{FailureKind, GpuFailure};
 use crate::error::{Error, Result};
+use crate::failure::{FailureKind, GpuFailure};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

@@ -1013,12 +1013,12 @@ impl GpuNet {
     }
 }
 
-impl crate::backend::Network for GpuNet {
+impl crate::network::Network for GpuNet {
     fn forward(&mut self, input: &[f32], batch: usize) -> crate::Result<Outputs> {
         GpuNet::forward(self, input, batch).map_err(crate::Error::from)
     }
-    fn backend(&self) -> crate::backend::Backend {
-        crate::backend::Backend::Gpu
+    fn backend(&self) -> crate::network::Backend {
+        crate::network::Backend::Gpu
     }
 }
 

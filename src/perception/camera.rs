@@ -142,7 +142,54 @@ pub fn rotation_quaternion(q: [f64; 4]) -> Option<[[f64; 3]; 3]> {
     ])
 }
 
+/// Intrinsics a live source gives with each frame (ROS `camera_info`: fx, fy, cx, cy and the
+/// image size, which some drivers leave 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameIntrinsics {
+    /// Focal length along x (pixels).
+    pub fx: f64,
+    /// Focal length along y (pixels).
+    pub fy: f64,
+    /// Principal point x.
+    pub cx: f64,
+    /// Principal point y.
+    pub cy: f64,
+    /// Image width (0: unset).
+    pub width: u32,
+    /// Image height (0: unset).
+    pub height: u32,
+}
+
 impl Camera {
+    /// This camera with its intrinsics replaced by `k`'s fx, fy, cx, cy and image size (a
+    /// size of 0, which some drivers leave unset, keeps `frame_size`); the pose and
+    /// distortion stay (`camera_info` has no extrinsics, and rsnet reads only its `k`).
+    pub fn with_intrinsics(
+        &self,
+        k: &FrameIntrinsics,
+        frame_size: (usize, usize),
+    ) -> Result<Camera> {
+        let (width, height) = if k.width == 0 || k.height == 0 {
+            frame_size
+        } else {
+            (k.width as usize, k.height as usize)
+        };
+        // Through `Camera::new`: it checks the values and recomputes what depends on them.
+        Camera::new(
+            Intrinsics {
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+                width,
+                height,
+            },
+            self.distortion,
+            self.translation,
+            self.rotation,
+        )
+    }
+
     /// A camera from its parts; checks every value is finite and usable.
     pub fn new(
         intrinsics: Intrinsics,

@@ -6,7 +6,7 @@
 //! `rsnet map`, `rsnet navigate`, `map --bag`, the ROS 2 node and Python's `map_image` all
 //! parse into a [`MapRequest`] and call these; none of them holds its own copy of the rules.
 
-use super::camera::Camera;
+use super::camera::{Camera, FrameIntrinsics};
 use super::felzenszwalb::FelzenszwalbParams;
 use super::ground::{GroundRect, Projection};
 use super::pipeline::{self, FrameOptions, FrameResult, Segments};
@@ -18,7 +18,6 @@ use super::{CostRules, MapOptions};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
 use crate::preprocess::Rgb8;
-use crate::ros::image_msg::CameraIntrinsics;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -460,7 +459,7 @@ impl MapPlan {
         &self,
         image: &Rgb8,
         name: &str,
-        intrinsics: Option<&CameraIntrinsics>,
+        intrinsics: Option<&FrameIntrinsics>,
     ) -> Result<Projection> {
         let size = (image.width, image.height);
         if let (Segments::Given(s), Some(m)) = (&self.segments, &self.mask) {
@@ -489,7 +488,8 @@ impl MapPlan {
         };
         let mut source = format!("camera {arg}");
         if let Some(k) = intrinsics {
-            camera = crate::ros::mapping::with_intrinsics(&camera, k, size)
+            camera = camera
+                .with_intrinsics(k, size)
                 .map_err(|e| Error::Input(format!("camera_info: {e}")))?;
             source = "the camera_info".into();
         }
@@ -601,7 +601,7 @@ impl MapSession {
         engine: &mut Engine,
         image: &Rgb8,
         name: &str,
-        camera_info: Option<&CameraIntrinsics>,
+        camera_info: Option<&FrameIntrinsics>,
         progress: impl FnMut(usize, usize),
     ) -> Result<(FrameResult, FrameOptions)> {
         let projection = self.plan.projection(image, name, camera_info)?;

@@ -26,16 +26,7 @@ use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// costmap_2d: free space.
-pub const FREE: u8 = 0;
-/// costmap_2d: the highest non-obstacle cost.
-pub const MAX_NON_OBSTACLE: u8 = 252;
-/// costmap_2d: the robot's inscribed radius touches an obstacle (treated as lethal).
-pub const INSCRIBED: u8 = 253;
-/// costmap_2d: an obstacle.
-pub const LETHAL: u8 = 254;
-/// costmap_2d: no information.
-pub const UNKNOWN: u8 = 255;
+pub use super::cost_scale::{FREE, INSCRIBED, LETHAL, MAX_NON_OBSTACLE, UNKNOWN};
 
 /// Most cells a cost map may have (1 GiB of u8; the planners copy it once more).
 pub const MAX_CELLS: usize = 1 << 30;
@@ -374,7 +365,14 @@ impl CostMap {
 
     /// Saves as `yaml_path` plus an image beside it (same stem) in `format`, atomically.
     pub fn save_as(&self, yaml_path: impl AsRef<Path>, format: MapFormat) -> Result<()> {
-        super::map_image::save_map(self, yaml_path.as_ref(), format)
+        let (w, h) = (self.width(), self.height());
+        super::map_image::save_map(
+            (self.data(), w, h),
+            self.resolution(),
+            self.origin(),
+            yaml_path.as_ref(),
+            format,
+        )
     }
 }
 

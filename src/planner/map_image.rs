@@ -259,9 +259,9 @@ pub fn occupancy(
 /// false`, lethal threshold 100): −1 (or any negative) → 255, ≥ 100 → 254, else ⌊v·254/100⌋.
 pub fn occupancy_to_cost(v: i8) -> u8 {
     if v < 0 {
-        crate::planner::costmap::UNKNOWN
+        super::cost_scale::UNKNOWN
     } else if v >= 100 {
-        crate::planner::costmap::LETHAL
+        super::cost_scale::LETHAL
     } else {
         (v as f64 / 100.0 * 254.0) as u8
     }
@@ -303,7 +303,7 @@ pub(crate) fn grey_u8(px: &MapPixels) -> std::result::Result<Vec<u8>, String> {
         .collect()
 }
 
-/// How [`CostMap::save_as`](super::CostMap::save_as) writes a map.
+/// How a cost map is written (`CostMap::save_as`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum MapFormat {
     /// rsnet's lossless format: `mode: costmap_2d`, a PNG whose grey pixel is the cost byte.
@@ -316,17 +316,24 @@ pub enum MapFormat {
     MapServerPgm,
 }
 
-/// Writes `map` as `yaml_path` and an image with the same stem beside it, both atomically.
-pub(crate) fn save_map(map: &super::CostMap, yaml_path: &Path, format: MapFormat) -> Result<()> {
+/// Writes a map (`cells`, `width × height` row-major from the origin row, `resolution` m per
+/// cell, cell (0, 0)'s lower-left corner at `origin`) as `yaml_path` and an image with the
+/// same stem beside it, both atomically.
+pub(crate) fn save_map(
+    (cells, w, h): (&[u8], usize, usize),
+    resolution: f32,
+    origin: [f32; 2],
+    yaml_path: &Path,
+    format: MapFormat,
+) -> Result<()> {
     let stem = yaml_path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "map".into());
-    let (w, h) = (map.width(), map.height());
     // Image rows from the top (the map's highest y).
     let mut rows = Vec::with_capacity(w * h);
     for iy in (0..h).rev() {
-        rows.extend_from_slice(&map.data()[iy * w..(iy + 1) * w]);
+        rows.extend_from_slice(&cells[iy * w..(iy + 1) * w]);
     }
     let (ext, mode, thresh) = match format {
         MapFormat::Costmap2dPng => ("png", "costmap_2d", (0.65, 0.196)),
@@ -355,13 +362,11 @@ pub(crate) fn save_map(map: &super::CostMap, yaml_path: &Path, format: MapFormat
             crate::io::write_atomic(&image_path, &encode_pgm(w, h, &rows))?;
         }
     }
-    let [x, y] = map.origin();
+    let [x, y] = origin;
     let yaml = format!(
         "image: {image_name}\nmode: {mode}\nresolution: {}\norigin: [{x}, {y}, 0.0]\nnegate: 0\n\
          occupied_thresh: {}\nfree_thresh: {}\nwidth: {w}\nheight: {h}\n",
-        map.resolution(),
-        thresh.0,
-        thresh.1
+        resolution, thresh.0, thresh.1
     );
     crate::io::write_atomic(yaml_path, yaml.as_bytes())
 }

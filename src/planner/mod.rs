@@ -28,6 +28,7 @@
 pub mod blind_zone;
 pub mod config;
 pub mod cost;
+pub mod cost_scale;
 pub mod costmap;
 pub mod cpu;
 pub mod dynamics;

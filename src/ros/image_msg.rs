@@ -57,6 +57,20 @@ pub struct CameraIntrinsics {
     pub cy: f64,
 }
 
+impl CameraIntrinsics {
+    /// What perception takes of the message.
+    pub fn frame_intrinsics(&self) -> crate::perception::camera::FrameIntrinsics {
+        crate::perception::camera::FrameIntrinsics {
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            width: self.width,
+            height: self.height,
+        }
+    }
+}
+
 type R<T> = std::result::Result<T, CdrError>;
 
 fn header(r: &mut CdrReader) -> R<Header> {

@@ -79,10 +79,11 @@ impl FramePerception for SessionPerception<'_> {
         image: &Rgb8,
         camera_info: Option<&CameraIntrinsics>,
     ) -> Result<FrameOptions> {
+        let k = camera_info.map(CameraIntrinsics::frame_intrinsics);
         let proj = self
             .session
             .plan()
-            .projection(image, "the frame", camera_info)?;
+            .projection(image, "the frame", k.as_ref())?;
         Ok(self.session.frame_options(proj))
     }
     fn engine(&mut self) -> &mut Engine {

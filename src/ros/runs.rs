@@ -11,6 +11,7 @@ use super::write::BagWriter;
 use super::{run_frames, FrameEvent, FrameOptions, FrameSource};
 use crate::engine::Engine;
 use crate::error::{Error, Result};
+use crate::perception::camera::FrameIntrinsics;
 use crate::perception::outputs::map_frame;
 use crate::perception::session::{FieldNames, MapPlan, MapRequest, MapSession};
 use crate::planner::MapFormat;
@@ -272,7 +273,7 @@ pub struct BagMapper {
     plan: MapPlan,
     src: FrameSource,
     opts: FrameOptions,
-    intrinsics: Option<CameraIntrinsics>,
+    intrinsics: Option<FrameIntrinsics>,
     outputs: BagMapOutputs,
 }
 
@@ -293,8 +294,9 @@ impl BagMapper {
         ] {
             if given {
                 return Err(Error::Input(format!(
-                    "{} belong to one picture; they cannot be used with a bag",
-                    names(what)
+                    "{} belongs to one picture; it cannot be used with {}",
+                    names(what),
+                    names("bag")
                 )));
             }
         }
@@ -307,7 +309,7 @@ impl BagMapper {
         }
         let (src, opts) = sel.open(MAP_FRAMES_PER_BATCH)?;
         let intrinsics = match camera_info_topic {
-            Some(t) => Some(first_camera_info(src.bag().path(), t)?),
+            Some(t) => Some(first_camera_info(src.bag().path(), t)?.frame_intrinsics()),
             None => None,
         };
         Ok(BagMapper {

@@ -89,3 +89,38 @@ pub fn subset_patches(class: &str) -> Vec<std::path::PathBuf> {
         .map(|l| root.join(l.split(',').next().unwrap()))
         .collect()
 }
+
+/// The repository root (where the committed data and assets are).
+pub fn root() -> &'static std::path::Path {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The `rsnet` binary of this build, run from the repository root.
+pub fn rsnet_command() -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"));
+    c.current_dir(root());
+    c
+}
+
+/// Runs `rsnet ARGS` from the repository root.
+pub fn rsnet(args: &[&str]) -> std::process::Output {
+    rsnet_command().args(args).output().unwrap()
+}
+
+/// Runs `rsnet ARGS`: exit code (-1 for a signal), stdout, stderr.
+pub fn rsnet_status(args: &[&str]) -> (i32, String, String) {
+    let o = rsnet(args);
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
+}
+
+/// The first validation patch of `class` in the committed test subset.
+pub fn patch(class: &str) -> std::path::PathBuf {
+    subset_patches(class)
+        .into_iter()
+        .next()
+        .unwrap_or_else(|| panic!("no {class} row"))
+}
