@@ -324,7 +324,7 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
     goal = m.PoseStamped(header=header(0, "odom"),
                          pose=m.Pose(position=m.Point(x=goal_odom[0], y=goal_odom[1], z=0.0)))
 
-    grids, twists = [], []
+    grids, twists, labels = [], [], []
     sent = {}  # stamp sec of each valid frame sent -> phase
 
     def pump(state=True):
@@ -334,6 +334,7 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
             goal_w.write(goal)
         grids.extend(samples(grid_r, m.OccupancyGrid))
         twists.extend(samples(twist_r, m.Twist))
+        labels.extend(samples(labels_r, m.Image))
 
     last_image = [0.0]
     next_sec = [100]
@@ -355,7 +356,7 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
                                                    if c.get("cycle") == 0], 10, node, pump)[0]
     wait_until("OccupancyGrid on Cyclone", lambda: grids, 10, node, pump)
     wait_until("Twist on Cyclone", lambda: twists, 10, node, pump)
-    labels = samples(labels_r, m.Image)
+    wait_until("label image on Cyclone", lambda: labels, 10, node, pump)
 
     w_cells, h_cells = size
     for g in grids:
