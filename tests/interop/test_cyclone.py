@@ -392,10 +392,20 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
                            and np.float32(t.angular.z) == np.float32(want_w) for t in twists),
                10, node, pump)
 
-    # Phase B: no new frame; a participant that joins now still gets the last map.
+    # Phase B: no new frame; a participant that joins now still gets the last map. First
+    # let a frame still in flight (sent before the first was mapped, on a slow machine) land.
+    seen = [len(node.of("frame")), time.monotonic()]
+
+    def settled():
+        n = len(node.of("frame"))
+        if n != seen[0]:
+            seen[:] = [n, time.monotonic()]
+        return time.monotonic() - seen[1] > 1.0
+
+    wait_until("the node to settle", settled, 15, node, lambda: pump())
     frames_before = len(node.of("frame"))
+    assert frames_before < MAX_FRAMES, "too many frames mapped before the lies"
     last_sec = node.of("frame")[-1]["stamp"]["sec"]
-    time.sleep(0.3)
     late_dp = DomainParticipant(DOMAIN)
     late_r = DataReader(late_dp, Topic(late_dp, "rt/rsnet/costmap", m.OccupancyGrid),
                         qos=qos(True, True))
