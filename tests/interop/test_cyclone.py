@@ -10,8 +10,8 @@ best effort, its CameraInfo, odometry and a goal. It checks
 * the first Twist is the command `rsnet plan` computes for one planner cycle on that map from
   the odometry pose towards the goal (carried into the map's frame), every Twist is finite,
   and the last one is the zero command the node leaves the robot with,
-* QoS: the best-effort camera reaches the node, and a Cyclone participant that joins after the
-  last map was published still gets it (transient local),
+* QoS: a best-effort and a reliable camera both reach the node, and a Cyclone participant that
+  joins after the last map was published still gets it (transient local),
 * lying messages (rows that are not there, an unknown encoding, a step shorter than a row, an
   absurd size, a sample too short for an Image, a CameraInfo without focal lengths) are
   counted and skipped, and the node goes on mapping the valid frames that follow.
@@ -283,6 +283,8 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
     # Camera, camera_info and odometry best effort as drivers publish them ("sensor data");
     # the goal reliable as RViz publishes it.
     img_w = DataWriter(dp, t_img, qos=qos(False))
+    # A camera driver that publishes reliable: the node's best-effort reader matches it too.
+    img_reliable_w = DataWriter(dp, t_img, qos=qos(True))
     info_w = DataWriter(dp, t_info, qos=qos(False))
     odom_w = DataWriter(dp, t_odom, qos=qos(False))
     goal_w = DataWriter(dp, t_goal, qos=qos(True))
@@ -339,19 +341,19 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
     last_image = [0.0]
     next_sec = [100]
 
-    def send_frames(phase):
+    def send_frames(phase, writer):
         def every():
             pump()
             if time.monotonic() - last_image[0] > 0.7:
                 sec = next_sec[0]
                 next_sec[0] += 1
-                img_w.write(image(sec))
+                writer.write(image(sec))
                 sent[sec] = phase
                 last_image[0] = time.monotonic()
         return every
 
     # Phase A: frames (best effort) until one is mapped, published, and planned on.
-    wait_until("first mapped frame", lambda: node.of("frame"), 40, node, send_frames("A"))
+    wait_until("first mapped frame", lambda: node.of("frame"), 40, node, send_frames("A", img_w))
     first = wait_until("cycle-0 command", lambda: [c for c in node.of("command")
                                                    if c.get("cycle") == 0], 10, node, pump)[0]
     wait_until("OccupancyGrid on Cyclone", lambda: grids, 10, node, pump)
@@ -451,8 +453,9 @@ def _exchange(node, tmp_path, want, size, resolution, origin, goal_odom, odom_po
                    lambda: node.stderr().count(needle) > before, 10, node, every)
     assert len(node.of("frame")) == frames_before, "a lying frame was mapped"
 
-    # Phase D: valid frames again; the node maps them until --max-frames and exits.
-    phase_d = send_frames("D")
+    # Phase D: valid frames again, from the reliable writer; the node maps them until
+    # --max-frames and exits.
+    phase_d = send_frames("D", img_reliable_w)
     end = time.monotonic() + 30
     while node.alive():
         assert time.monotonic() < end, f"the node did not finish:\n{node.stderr()}"
