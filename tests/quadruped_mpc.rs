@@ -230,3 +230,58 @@ fn failed_solves_fall_back_to_the_previous_plan_without_panicking() {
     let fz: f64 = fb.forces[0].iter().map(|f| f.z).sum();
     assert!((fz - robot.mass * GRAVITY).abs() < 1e-9);
 }
+
+#[test]
+fn per_foot_friction_binds_each_foot_at_its_own_cone() {
+    // Accelerating from rest: with μ = 0.05 under the front feet and 1.0 under the rear,
+    // the front feet's forces sit on their 0.05 cone while the rear ones push harder than
+    // 0.05 allows. The same μ on all four gives the single-μ solve's forces.
+    let robot = Robot::go1();
+    let state = BodyState {
+        rpy: Vector3::zeros(),
+        pos: Vector3::new(0.0, 0.0, 0.32),
+        omega: Vector3::zeros(),
+        vel: Vector3::zeros(),
+    };
+    let feet = robot
+        .stance_feet_body()
+        .map(|f| Vector3::new(f.x, f.y, 0.0));
+    let contacts = [[true; 4]; 10];
+    let problem = MpcProblem {
+        state,
+        feet,
+        contacts: &contacts,
+        mu: 0.3,
+        reference: Reference::paper(),
+    };
+    let mu = [0.05, 0.05, 1.0, 1.0];
+    let mut mpc = Mpc::new(robot.clone(), MpcConfig::paper());
+    let sol = mpc.solve_per_foot(&problem, &mu);
+    assert_eq!(sol.status, SolveStatus::Solved);
+    for (k, step) in sol.forces.iter().enumerate() {
+        for leg in 0..4 {
+            let f = step[leg];
+            assert!(
+                f.xy().norm() <= mu[leg] * f.z + 1e-5,
+                "step {k} leg {leg}: |f_t| {} > mu fz {}",
+                f.xy().norm(),
+                mu[leg] * f.z
+            );
+        }
+    }
+    let ratio = |f: Vector3<f64>| f.xy().norm() / f.z;
+    let r: Vec<f64> = (0..4).map(|l| ratio(sol.forces[0][l])).collect();
+    assert!(
+        r[0] <= 0.05 + 1e-4 && r[1] <= 0.05 + 1e-4,
+        "front ratios {r:?}"
+    );
+    assert!(r[2] > 0.1 && r[3] > 0.1, "rear ratios {r:?}");
+    let same = Mpc::new(robot.clone(), MpcConfig::paper()).solve_per_foot(&problem, &[0.3; 4]);
+    let single = Mpc::new(robot, MpcConfig::paper()).solve(&problem);
+    for leg in 0..4 {
+        assert!((same.forces[0][leg] - single.forces[0][leg]).norm() < 1e-9);
+    }
+    // A bad μ on one foot fails the solve (and falls back) instead of panicking.
+    let bad = mpc.solve_per_foot(&problem, &[0.5, f64::NAN, 0.5, 0.5]);
+    assert!(bad.fallback);
+}

@@ -264,11 +264,17 @@ impl Mpc {
     /// Builds the condensed QP for `p`, or says why it cannot be built (bad μ, no stance
     /// foot in the whole horizon, non-finite state).
     pub fn build(&self, p: &MpcProblem) -> Result<Qp, String> {
+        self.build_per_foot(p, &[p.mu; 4])
+    }
+
+    /// [`Mpc::build`] with one friction coefficient per foot (leg order), `p.mu` unused: the
+    /// cone of each stance foot uses its own μ, for ground whose friction differs under the
+    /// feet (a foot on an oiled patch, the others on asphalt).
+    pub fn build_per_foot(&self, p: &MpcProblem, mu: &[f64; 4]) -> Result<Qp, String> {
         let (h, dt) = (self.cfg.horizon, self.cfg.dt);
-        if !(p.mu.is_finite() && p.mu > 0.0) {
+        if let Some(bad) = mu.iter().find(|m| !(m.is_finite() && **m > 0.0)) {
             return Err(format!(
-                "friction coefficient {} is not a positive number",
-                p.mu
+                "friction coefficient {bad} is not a positive number"
             ));
         }
         if p.contacts.is_empty() {
@@ -348,8 +354,8 @@ impl Mpc {
         }
         colptr.push(rowval.len());
         let pm = CscMatrix::new(nv, nv, colptr, rowval, nzval);
-        let (a, b, cones) =
-            constraints(blocks.len(), p.mu, self.robot.f_max / scale, self.cfg.cone);
+        let block_mu: Vec<f64> = blocks.iter().map(|&(_, leg)| mu[leg]).collect();
+        let (a, b, cones) = constraints(&block_mu, self.robot.f_max / scale, self.cfg.cone);
         Ok(Qp {
             p: pm,
             q,
@@ -365,8 +371,13 @@ impl Mpc {
     /// Solves `p`. On failure the forces are the previous plan's next step (feet now in
     /// swing get none), or, with no previous plan, the weight shared by the stance feet.
     pub fn solve(&mut self, p: &MpcProblem) -> MpcSolution {
+        self.solve_per_foot(p, &[p.mu; 4])
+    }
+
+    /// [`Mpc::solve`] with one friction coefficient per foot (see [`Mpc::build_per_foot`]).
+    pub fn solve_per_foot(&mut self, p: &MpcProblem, mu: &[f64; 4]) -> MpcSolution {
         let t0 = Instant::now();
-        let built = self.build(p);
+        let built = self.build_per_foot(p, mu);
         let build_ms = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = Instant::now();
         let solved = built.and_then(|qp| qp.solve(self.cfg.fast_solver));
@@ -423,13 +434,14 @@ impl Mpc {
     }
 }
 
-/// Cone rows for `n` stance blocks: A, b and the cone list (nonnegative rows first).
+/// Cone rows for the stance blocks, block s with friction `mu[s]`: A, b and the cone list
+/// (nonnegative rows first).
 fn constraints(
-    n: usize,
-    mu: f64,
+    mu: &[f64],
     fz_max: f64,
     cone: Cone,
 ) -> (CscMatrix<f64>, Vec<f64>, Vec<SupportedConeT<f64>>) {
+    let n = mu.len();
     let (mut ri, mut ci, mut vi) = (Vec::new(), Vec::new(), Vec::new());
     let mut push = |r: usize, c: usize, v: f64| {
         ri.push(r);
@@ -444,7 +456,7 @@ fn constraints(
             for s in 0..n {
                 let (x, y, z) = (3 * s, 3 * s + 1, 3 * s + 2);
                 push(s, z, 1.0);
-                push(n + 3 * s, z, -mu);
+                push(n + 3 * s, z, -mu[s]);
                 push(n + 3 * s + 1, x, -1.0);
                 push(n + 3 * s + 2, y, -1.0);
             }
@@ -455,7 +467,7 @@ fn constraints(
         Cone::Pyramid => {
             // ±fx − μ fz ≤ 0, ±fy − μ fz ≤ 0, fz ≤ fz_max, −fz ≤ 0.
             let mut b = Vec::with_capacity(6 * n);
-            for s in 0..n {
+            for (s, &mu) in mu.iter().enumerate() {
                 let (x, y, z) = (3 * s, 3 * s + 1, 3 * s + 2);
                 let r = 6 * s;
                 push(r, x, 1.0);
