@@ -9,6 +9,7 @@ mod errors;
 mod images;
 mod map;
 mod planner;
+mod quadruped;
 
 use pyo3::prelude::*;
 
@@ -25,5 +26,6 @@ fn _rsnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<bag::PyBagReader>()?;
     m.add_class::<bag::BagFrames>()?;
     m.add_function(wrap_pyfunction!(images::read_image, m)?)?;
+    m.add_class::<quadruped::PyQuadrupedMpc>()?;
     Ok(())
 }

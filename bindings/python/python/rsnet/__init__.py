@@ -16,7 +16,9 @@ input raises ``ValueError``, files that cannot be read ``FileNotFoundError`` /
 
 ``rsnet.BagReader(path, topic)`` reads the image frames of a ROS 2 bag (MCAP or .db3) with
 the crate's reader; ``rsnet.read_image`` decodes an image file or its bytes as the CLI does.
-``rsnet.ray`` (needs ``ray[data]``) runs the engine over images and bags on Ray Data.
+``rsnet.QuadrupedMpc`` is the crate's friction-cone MPC (stance-foot forces from the body
+state, feet, contacts and a friction coefficient per foot); ``rsnet.go1`` (needs ``mujoco``)
+walks an articulated Go1 in MuJoCo with it. ``rsnet.ray`` (needs ``ray[data]``) runs the engine over images and bags on Ray Data.
 """
 
 import os as _os
@@ -28,6 +30,24 @@ import tempfile as _tempfile
 # does.
 _os.environ.setdefault("XDG_RUNTIME_DIR", _tempfile.gettempdir())
 
-from ._rsnet import BagReader, Engine, GpuError, Planner, __version__, map_image, read_image  # noqa: E402
+from ._rsnet import (  # noqa: E402
+    BagReader,
+    Engine,
+    GpuError,
+    Planner,
+    QuadrupedMpc,
+    __version__,
+    map_image,
+    read_image,
+)
 
-__all__ = ["BagReader", "Engine", "GpuError", "Planner", "__version__", "map_image", "read_image"]
+__all__ = [
+    "BagReader",
+    "Engine",
+    "GpuError",
+    "Planner",
+    "QuadrupedMpc",
+    "__version__",
+    "map_image",
+    "read_image",
+]

@@ -213,3 +213,51 @@ class BagReader:
              first_index: Optional[int] = None) -> BagFrames:
         """Messages logged in start_ns <= t < end_ns, in log-time order."""
     def __iter__(self) -> BagFrames: ...
+
+class MpcResult(TypedDict):
+    forces: npt.NDArray[np.float64]   # (4, 3) ground reaction force on the body per foot, N, world
+    plan: npt.NDArray[np.float64]     # (horizon, 4, 3)
+    solved: bool
+    status: str                       # "solved" or why not
+    fallback: bool
+    iterations: int
+    build_ms: float
+    solve_ms: float
+
+class QuadrupedMpc:
+    """The crate's friction-cone MPC (Clarabel, exact second-order cones or the pyramid).
+
+    mass (kg) and inertia (3 diagonal values or a 3x3 matrix, kg m^2) are the controller's
+    nominal single-rigid-body model. Legs in Unitree's order FR, FL, RR, RL.
+    """
+    def __init__(
+        self,
+        mass: float = 12.0,
+        inertia: Optional[Any] = None,
+        horizon: int = 10,
+        dt: float = 0.05,
+        cone: Literal["exact", "pyramid"] = "exact",
+        f_max: float = 150.0,
+    ) -> None: ...
+    def solve(
+        self,
+        pos: Sequence[float],
+        rpy: Sequence[float],
+        vel: Sequence[float],
+        omega: Sequence[float],
+        feet: Any,
+        contacts: Any,
+        mu: Union[float, Sequence[float]],
+        vel_x: float = 0.5,
+        vel_y: float = 0.0,
+        yaw_rate: float = 0.0,
+        height: float = 0.32,
+    ) -> MpcResult:
+        """feet: (4, 3) foot minus CoM, world frame; contacts: (4,) or (k, 4) stance flags."""
+    def reset(self) -> None: ...
+    @property
+    def mass(self) -> float: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def dt(self) -> float: ...
