@@ -61,7 +61,7 @@ fn schedule(obj: &Bound<'_, PyAny>, horizon: usize) -> PyResult<Vec<[bool; 4]>> 
 /// stance feet's ground reaction forces, solved with Clarabel).
 ///
 /// QuadrupedMpc(mass=12.0, inertia=(0.081, 0.268, 0.302), horizon=10, dt=0.05,
-///              cone="exact", f_max=150.0)
+///              cone="exact", f_max=150.0, state_weights=None)
 ///
 /// mass (kg) and inertia (body frame about the CoM, kg m^2: 3 diagonal values or a 3x3
 /// matrix) are the controller's nominal single-rigid-body model, not the simulated robot's;
@@ -69,7 +69,9 @@ fn schedule(obj: &Bound<'_, PyAny>, horizon: usize) -> PyResult<Vec<[bool; 4]>> 
 /// horizon, dt: the MPC's steps and step length (paper Table II: 10, 0.05 s); the state
 /// weights and the force weight are the paper's. cone: "exact" (sqrt(fx^2 + fy^2) <= mu fz,
 /// a second-order cone) or "pyramid" (|fx|, |fy| <= mu fz). f_max: the largest normal
-/// force one foot may be asked for, N.
+/// force one foot may be asked for, N. state_weights: the 13 diagonal weights of Q in the
+/// MPC's state order [roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz, g] (default paper
+/// Table II: roll, pitch 0.2; z 50; wx, wy, wz 0.2, 0.2, 1; vx 10, vy 5; others 0).
 ///
 /// A failed solve never raises: the result says so and holds the fallback forces (the
 /// previous plan's next step, or the weight shared by the stance feet).
@@ -93,7 +95,7 @@ impl PyQuadrupedMpc {
 #[pymethods]
 impl PyQuadrupedMpc {
     #[new]
-    #[pyo3(signature = (mass=12.0, inertia=None, horizon=10, dt=0.05, cone="exact", f_max=150.0))]
+    #[pyo3(signature = (mass=12.0, inertia=None, horizon=10, dt=0.05, cone="exact", f_max=150.0, state_weights=None))]
     fn new(
         mass: f64,
         inertia: Option<&Bound<'_, PyAny>>,
@@ -101,6 +103,7 @@ impl PyQuadrupedMpc {
         dt: f64,
         cone: &str,
         f_max: f64,
+        state_weights: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mut robot = Robot::go1();
         if !(mass.is_finite() && mass > 0.0) {
@@ -138,12 +141,19 @@ impl PyQuadrupedMpc {
                 )))
             }
         };
-        let cfg = MpcConfig {
+        let mut cfg = MpcConfig {
             horizon,
             dt,
             cone,
             ..MpcConfig::paper()
         };
+        if let Some(w) = state_weights {
+            let w = floats(w, &[13], "state_weights")?;
+            if w.iter().any(|x| *x < 0.0) {
+                return Err(value_error("state_weights must be >= 0"));
+            }
+            cfg.state_weights.copy_from_slice(&w);
+        }
         Ok(PyQuadrupedMpc {
             mpc: Mutex::new(Mpc::new(robot.clone(), cfg.clone())),
             robot,
@@ -255,6 +265,12 @@ impl PyQuadrupedMpc {
     #[getter]
     fn mass(&self) -> f64 {
         self.mass
+    }
+
+    /// The 13 state weights in use.
+    #[getter]
+    fn state_weights(&self) -> Vec<f64> {
+        self.cfg.state_weights.to_vec()
     }
 
     /// Steps in the horizon.

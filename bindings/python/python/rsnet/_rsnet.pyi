@@ -238,6 +238,7 @@ class QuadrupedMpc:
         dt: float = 0.05,
         cone: Literal["exact", "pyramid"] = "exact",
         f_max: float = 150.0,
+        state_weights: Optional[Sequence[float]] = None,
     ) -> None: ...
     def solve(
         self,
@@ -261,3 +262,5 @@ class QuadrupedMpc:
     def horizon(self) -> int: ...
     @property
     def dt(self) -> float: ...
+    @property
+    def state_weights(self) -> List[float]: ...
