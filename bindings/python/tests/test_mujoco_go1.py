@@ -4,6 +4,7 @@ its cone; on a slick plate a fixed μ = 0.5 slips and falls where the oracle wal
 Monte Carlo. The MuJoCo tests need the `mujoco` wheel (pip install mujoco==3.17.0)."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -52,6 +53,8 @@ def test_mpc_swing_feet_get_no_force_and_bad_input_raises():
     assert not r["solved"] and r["fallback"] and "friction" in r["status"]
 
 
+# MuJoCo picks its OpenGL backend when it is imported: offscreen OSMesa unless set (egl on GPUs)
+os.environ.setdefault("MUJOCO_GL", "osmesa")
 try:
     import mujoco
 
@@ -122,3 +125,38 @@ def test_a_short_monte_carlo_runs_and_the_oracle_walks():
         if r["controller"] == "oracle":
             assert r["tracking_norm"] == pytest.approx(1.0)
     assert "| oracle | 10 |" in X.table(list(summ.values()))
+
+
+def _can_render():
+    try:
+        m = build_model(0.8)
+        r = mujoco.Renderer(m, 24, 32)
+        r.close()
+        return True
+    except Exception:  # no OSMesa/EGL library: apt-get install libosmesa6
+        return False
+
+
+@needs_mujoco
+def test_the_trunk_camera_sees_the_slick_plate_ahead_through_the_map_path():
+    if not _can_render():
+        pytest.skip("no offscreen OpenGL for MuJoCo: apt-get install libosmesa6 (MUJOCO_GL=osmesa)")
+    from rsnet.go1.camera import CameraEstimator, textured_model
+    from rsnet.go1.sim import Go1
+
+    task = Task("track", [Region(-50, 50, 0.7, name="asphalt"), Region(0.8, 1.4, 0.08, name="slick_plate")])
+    model = textured_model(task, str(SUBSET), np.random.default_rng(0))
+    robot = Go1(model)
+    robot.reset(x=0.3)
+    cam = CameraEstimator(model, hz=2.0)
+    try:
+        cam.update(robot.d, 0.0)
+        assert cam.frames == 1
+        near = cam.estimate(0.4, 0.75)   # asphalt between the camera and the plate
+        plate = cam.estimate(0.85, 1.35)  # the slick plate 0.5-1 m ahead
+        # measured with seed 0 (640 x 480): asphalt 0.30 (the network is cautious here),
+        # the plate's near two thirds 0.12, its far third 0.39 (min 0.12)
+        assert near is not None and plate is not None
+        assert plate < 0.2 and near > plate + 0.1, (near, plate)
+    finally:
+        cam.close()

@@ -2,7 +2,7 @@
 
   python -m rsnet.go1 stand                       # stand 1 s, trot 2 s at 0.5 m/s on mu 0.8
   python -m rsnet.go1 mc --episodes 100 --data data/test_subset --out out/go1_mc
-  python -m rsnet.go1 track --runs 10 --data data/test_subset --out out/go1_track
+  python -m rsnet.go1 track --runs 10 --data data/test_subset --out out/go1_track --camera
 """
 
 from __future__ import annotations
@@ -84,7 +84,14 @@ def main(argv=None):
     sub.choices["mc"].add_argument("--episodes", type=int, default=100)
     sub.choices["mc"].add_argument("--duration", type=float, default=4.0)
     sub.choices["track"].add_argument("--runs", type=int, default=10)
+    sub.choices["track"].add_argument(
+        "--camera", action="store_true",
+        help="also the camera controllers: ground textured with the class images, the trunk camera's "
+             "frames through rsnet.map_image at 2 Hz (MUJOCO_GL=osmesa unless set)")
     args = ap.parse_args(argv)
+    if getattr(args, "camera", False):
+        # read when mujoco is imported: offscreen rendering without a display
+        os.environ.setdefault("MUJOCO_GL", "osmesa")
 
     from . import experiments as X
     from .episode import Region, Task, run_episode
@@ -122,8 +129,10 @@ def main(argv=None):
             tab += f"| {c} (n={n}) | " + " | ".join(f"{ds[k]['success']:.0f}" for k in ctrls) + " |\n"
         _write(args.out, "mc", rows, summ, tab, args)
     else:
+        if args.camera:
+            ctrls = ctrls + ["camera", "camera_lo"]
         rows, traces = X.run_track(est, args.runs, args.seed, ctrls, progress=prog, trace=True,
-                                   patches_in_view=args.patches_in_view)
+                                   patches_in_view=args.patches_in_view, data_dir=args.data)
         summ = X.summary(rows)
         tab = X.table(summ).replace("success %", "crossed %")
         _write(args.out, "track", rows, summ, tab, args)

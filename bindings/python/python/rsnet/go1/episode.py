@@ -115,6 +115,8 @@ class EpisodeResult:
     failed_solves: int
     wall_s: float
     sim_s: float
+    frames: int = 0          # camera frames mapped (camera controllers)
+    camera_s: float = 0.0    # wall time spent rendering and mapping them
     trace: Optional[Dict[str, np.ndarray]] = None
 
     def row(self) -> Dict:
@@ -123,14 +125,31 @@ class EpisodeResult:
 
 
 def run_episode(task: Task, controller: str, gains: Gains = Gains(), trace: bool = False,
-                stop_on_fall: bool = True, fall_z: float = 0.25) -> EpisodeResult:
-    """Walks `task` with `controller` (see controller_mu)."""
+                stop_on_fall: bool = True, fall_z: float = 0.25, data_dir: Optional[str] = None,
+                camera_hz: float = 2.0, seed: int = 0, engine=None) -> EpisodeResult:
+    """Walks `task` with `controller` (see controller_mu; "camera" / "camera_lo": the
+    trunk camera's frames through rsnet.map_image, ground textured with `data_dir`'s class
+    images, Region.name being the class)."""
     from .sim import TORQUE_LIMIT
 
     t0 = time.perf_counter()
-    model = task.model()
+    cam = None
+    if controller in ("camera", "camera_lo"):
+        from .camera import CameraEstimator, textured_model
+
+        if data_dir is None:
+            raise ValueError("the camera controllers need data_dir (the class images)")
+        model = textured_model(task, data_dir, np.random.default_rng(seed))
+        cam = CameraEstimator(model, engine=engine, hz=camera_hz, view_ahead=task.view_ahead)
+        lo = controller == "camera_lo"
+
+        def mu_fn(t, feet, com):
+            m = cam.estimate(min(feet[:, 0].min(), com[0]) - 0.05, com[0] + task.view_ahead, lo)
+            return max(MU_MIN, m if m is not None else MU_MIN)
+    else:
+        model = task.model()
+        mu_fn = controller_mu(controller, task)
     robot = Go1(model, gains)
-    mu_fn = controller_mu(controller, task)
     dt = model.opt.timestep
     n = int(round(task.duration / dt))
     min_z = math.inf
@@ -155,6 +174,8 @@ def run_episode(task: Task, controller: str, gains: Gains = Gains(), trace: bool
         push = None
         if task.push is not None and task.push[0] <= robot.t < task.push[1]:
             push = np.asarray(task.push[2], float)
+        if cam is not None:
+            cam.update(robot.d, robot.t)
         r = robot.step(task.command, fn, push=push)
         steps += 1
         com = r["com"]
@@ -204,6 +225,10 @@ def run_episode(task: Task, controller: str, gains: Gains = Gains(), trace: bool
             tr["x"].append(com[0])
         if stop_on_fall and com[2] < fall_z - 0.05:
             break
+    frames = camera_s = 0
+    if cam is not None:
+        frames, camera_s = cam.frames, cam.render_s + cam.map_s
+        cam.close()
     com_end = robot.d.subtree_com[robot.trunk]
     distance = float(max(com_end[0] - (x_start or 0.0), 0.0))
     return EpisodeResult(
@@ -213,5 +238,5 @@ def run_episode(task: Task, controller: str, gains: Gains = Gains(), trace: bool
         tracking=tracking, effort=effort, torque_effort=teffort,
         max_torque_ratio=max_ratio, clipped_frac=clipped / max(steps, 1),
         cone_violation=cone, solves=solves, failed_solves=failed,
-        wall_s=time.perf_counter() - t0, sim_s=steps * dt,
+        wall_s=time.perf_counter() - t0, sim_s=steps * dt, frames=frames, camera_s=camera_s,
         trace={k: np.asarray(v) for k, v in tr.items()} if tr is not None else None)

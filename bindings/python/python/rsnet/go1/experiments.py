@@ -170,13 +170,21 @@ def crossed(row: Dict, task: Task) -> bool:
 
 
 def run_track(estimates, runs: int, seed: int = 0, controllers: Sequence[str] = CONTROLLERS,
-              progress=None, trace: bool = False, **kw):
+              progress=None, trace: bool = False, data_dir: Optional[str] = None, **kw):
+    """`runs` tracks (true μ and the patches in view drawn per run), each walked by every
+    controller; "camera"/"camera_lo" texture the ground with `data_dir`'s images and map
+    the trunk camera's frames (rsnet.go1.camera)."""
     rng = np.random.default_rng(seed)
     rows, traces = [], {}
+    engine = None
+    if any(c.startswith("camera") for c in controllers):
+        from .. import Engine
+
+        engine = Engine(backend="cpu")
     for e in range(runs):
         task = track_task(estimates, rng, **kw)
         for c in controllers:
-            r = run_episode(task, c, trace=True)
+            r = run_episode(task, c, trace=True, data_dir=data_dir, seed=seed * 1000 + e, engine=engine)
             row = r.row()
             row.update(episode=e, mu_true=task.regions[0].mu, mu_slick=task.regions[1].mu,
                        mu_hat=task.regions[0].estimate, mu_hat_slick=task.regions[1].estimate,

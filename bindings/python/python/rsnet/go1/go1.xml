@@ -19,7 +19,7 @@
   controller computes torques (stance J^T(-f), swing joint PD); condim 3 point contacts on
   the feet; only feet, links and trunk collide with the ground (no self-collision);
   ground geoms carry priority 1 so that *their* friction is the contact's (one friction
-  per ground geom); a trunk camera pitched 35 degrees down at the ground ahead.
+  per ground geom); a trunk camera pitched 45 degrees down at the ground ahead.
   Legs in Unitree's order FR, FL, RR, RL; joints per leg hip (abduction, x), thigh (y),
   calf (knee, y).
 -->
@@ -74,8 +74,8 @@
         fullinertia="0.0168128557 0.063009565 0.0716547275 -0.0002296769 -0.0002945293 -0.0000418731"/>
       <geom name="trunk" type="box" size="0.1881 0.04675 0.057" rgba="0.2 0.2 0.25 1"/>
       <site name="imu" pos="0 0 0" size="0.01"/>
-      <!-- Looks along +x, pitched 35 degrees down (xyaxes: image right = -y, image up = (sin, 0, cos) of 35 deg). -->
-      <camera name="ground_cam" pos="0.2 0 0.03" xyaxes="0 -1 0 0.5736 0 0.8192" fovy="70"/>
+      <!-- Looks along +x, pitched 45 degrees down (xyaxes: image right = -y, image up = (sin, 0, cos) of 45 deg): sees the ground from 0.06 m to 2 m ahead. -->
+      <camera name="ground_cam" pos="0.2 0 0.03" xyaxes="0 -1 0 0.7071 0 0.7071" fovy="70"/>
       <camera name="side" mode="trackcom" pos="0.3 -1.4 0.35" xyaxes="1 0 0 0 0.25 1"/>
       <!-- FR leg -->
       <body name="FR_hip_rotor" pos="0.11215 -0.04675 0">
