@@ -79,10 +79,13 @@ def main(argv=None):
         p.add_argument("--data", default="data/test_subset", help="dataset with index.csv and img/")
         p.add_argument("--out", default=f"out/go1_{name}")
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--controllers", default=",".join(__import__("rsnet.go1.experiments", fromlist=["x"]).CONTROLLERS))
+        # (not imported from experiments: mujoco must not be imported before MUJOCO_GL is set)
+        p.add_argument("--controllers", default="fixed:0.2,fixed:0.35,fixed:0.5,estimated,estimated_lo,oracle")
         p.add_argument("--patches-in-view", type=int, default=4)
     sub.choices["mc"].add_argument("--episodes", type=int, default=100)
     sub.choices["mc"].add_argument("--duration", type=float, default=4.0)
+    sub.choices["mc"].add_argument("--classes", default=None,
+                                   help="comma-separated classes to draw from (default: all in --data)")
     sub.choices["track"].add_argument("--runs", type=int, default=10)
     sub.choices["track"].add_argument(
         "--camera", action="store_true",
@@ -114,7 +117,9 @@ def main(argv=None):
 
     if args.cmd == "mc":
         rows = X.monte_carlo(est, args.episodes, args.seed, ctrls, args.duration,
-                             args.patches_in_view, progress=prog)
+                             args.patches_in_view,
+                             classes=args.classes.split(",") if args.classes else None,
+                             progress=prog)
         summ = X.summary(rows)
         tab = X.table(summ)
         per_class = []
