@@ -58,7 +58,7 @@ def wilson(k: int, n: int, z: float = 1.96):
     den = 1 + z * z / n
     c = (p + z * z / (2 * n)) / den
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (100 * (c - h), 100 * (c + h))
+    return (max(0.0, 100 * (c - h)), min(100.0, 100 * (c + h)))
 
 
 def mean_ci(v: Sequence[float]):
