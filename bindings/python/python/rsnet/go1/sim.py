@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
@@ -40,17 +40,15 @@ L_HIP, L_THIGH, L_CALF = 0.08, 0.213, 0.213
 FOOT_R = 0.02
 TORQUE_LIMIT = np.array([23.7, 23.7, 35.55] * 4)
 CONTACT_N = 1.0
-#: paper Table II state weights, in the MPC's order [rpy, p, omega, v]
-Q_WEIGHTS = np.array([0.2, 0.2, 0.0, 0.0, 0.0, 50.0, 0.2, 0.2, 1.0, 10.0, 5.0, 0.0])
 
 
 def leg_ik(p: np.ndarray, side: float) -> np.ndarray:
     """Joint angles (hip, thigh, calf) that put the foot centre at `p` (hip-joint frame,
-    trunk axes). Out-of-reach targets are pulled in to the reachable shell."""
+    trunk axes). Out of reach, the knee straightens and the leg points at `p`."""
     px, py, pz = p
     r2 = px * px + py * py + pz * pz
     d2 = max(r2 - L_HIP * L_HIP, 1e-6)
-    d = math.sqrt(d2)  # out of reach: the knee straightens, the leg points at p
+    d = math.sqrt(d2)
     c3 = (d * d - L_THIGH ** 2 - L_CALF ** 2) / (2 * L_THIGH * L_CALF)
     q3 = -math.acos(min(max(c3, -1.0), 1.0))
     zp = -math.sqrt(max(py * py + pz * pz - L_HIP * L_HIP, 1e-9))
