@@ -246,34 +246,20 @@ fn run_one(a: RunArgs) -> Result<()> {
             let t = a.terrain.as_deref().ok_or_else(|| {
                 Error::Input("--controller estimated needs --image PATCH or --terrain CLASS (μ̂ comes from a patch)".into())
             })?;
-            let ds = Dataset::open(&a.data)?;
-            let classes = montecarlo::classes_from_dataset(&ds, &["val", "heldout", "train"]);
-            let c = classes.iter().find(|c| c.name.eq_ignore_ascii_case(t)).ok_or_else(|| {
+            let p = montecarlo::class_patch(&a.data, t)?.ok_or_else(|| {
                 Error::Input(format!(
                     "--controller estimated: dataset {} has no patch of class {t:?}, so the network cannot be asked; give --image PATCH, or use --controller fixed|oracle",
                     a.data.display()
                 ))
             })?;
-            images.push(c.patches[0].clone());
+            images.push(p);
         }
         let mut engine = cpu_engine(&a.weights)?;
-        let imgs = images
-            .iter()
-            .map(|p| crate::preprocess::load_image(p))
-            .collect::<Result<Vec<_>>>()?;
-        let out = engine.run_images(&imgs)?;
-        let mut m = f64::INFINITY;
-        for i in 0..out.len() {
-            let f = out.friction(i).ok_or_else(|| {
-                Error::Input(format!(
-                    "weights {}: no friction head",
-                    engine.weights().origin
-                ))
-            })?;
-            m = m.min(f as f64);
-        }
-        // The friction head is a regression: keep its estimate in the paper's range.
-        mu_hat = Some(m.clamp(montecarlo::MU_RANGE.0, montecarlo::MU_RANGE.1));
+        mu_hat = Some(montecarlo::min_estimate(
+            &mut engine,
+            &images,
+            montecarlo::MuEstimate::Hat,
+        )?);
     }
     let mu_used = match a.controller {
         ControllerArg::Fixed => a.mu_fixed,

@@ -158,13 +158,7 @@ pub fn estimate_mu(
     batch: usize,
     which: MuEstimate,
 ) -> Result<()> {
-    if which == MuEstimate::Lo && engine.friction_bound().is_none() {
-        return Err(crate::Error::Input(format!(
-            "weights {}: no friction bound (metadata \"{}\"), so there is no μ_lo to walk on",
-            engine.weights().origin,
-            crate::friction_bound::META_KEY
-        )));
-    }
+    check_estimate(engine, which)?;
     let mut files: Vec<PathBuf> = specs.iter().filter_map(|s| s.patch.clone()).collect();
     files.sort();
     files.dedup();
@@ -176,25 +170,74 @@ pub fn estimate_mu(
             .collect::<Result<Vec<_>>>()?;
         let out = engine.run_images(&imgs)?;
         for (j, f) in chunk.iter().enumerate() {
-            let m = match which {
-                MuEstimate::Hat => out.friction(j),
-                MuEstimate::Lo => out.friction_lo(j),
-            }
-            .ok_or_else(|| {
-                crate::Error::Input(format!(
-                    "weights {}: no friction head, so the network cannot estimate μ",
-                    engine.weights().origin
-                ))
-            })?;
-            // The friction head is a regression: keep μ̂ in the paper's range (a μ ≤ 0
-            // would make every MPC solve fail).
-            mu.insert(f.clone(), (m as f64).clamp(MU_RANGE.0, MU_RANGE.1));
+            mu.insert(f.clone(), estimate_of(engine, &out, j, which)?);
         }
     }
     for s in specs.iter_mut() {
         s.mu_hat = s.patch.as_ref().and_then(|p| mu.get(p).copied());
     }
     Ok(())
+}
+
+/// An error when the weights cannot give `which`: no friction bound for [`MuEstimate::Lo`].
+fn check_estimate(engine: &Engine, which: MuEstimate) -> Result<()> {
+    if which == MuEstimate::Lo && engine.friction_bound().is_none() {
+        return Err(crate::Error::Input(format!(
+            "weights {}: no friction bound (metadata \"{}\"), so there is no μ_lo to walk on",
+            engine.weights().origin,
+            crate::friction_bound::META_KEY
+        )));
+    }
+    Ok(())
+}
+
+/// Result `j`'s μ̂ (or μ_lo) clamped to [`MU_RANGE`]: the friction head is a regression, and
+/// a μ ≤ 0 would make every MPC solve fail.
+fn estimate_of(
+    engine: &Engine,
+    out: &crate::engine::BatchOutputs,
+    j: usize,
+    which: MuEstimate,
+) -> Result<f64> {
+    let m = match which {
+        MuEstimate::Hat => out.friction(j),
+        MuEstimate::Lo => out.friction_lo(j),
+    }
+    .ok_or_else(|| {
+        crate::Error::Input(format!(
+            "weights {}: no friction head, so the network cannot estimate μ",
+            engine.weights().origin
+        ))
+    })?;
+    Ok((m as f64).clamp(MU_RANGE.0, MU_RANGE.1))
+}
+
+/// The paper's rule for one walk: the smallest estimate (μ̂ or μ_lo, `which`) over the
+/// patches of the ground ahead, each clamped to [`MU_RANGE`].
+pub fn min_estimate(engine: &mut Engine, patches: &[PathBuf], which: MuEstimate) -> Result<f64> {
+    check_estimate(engine, which)?;
+    if patches.is_empty() {
+        return Err(crate::Error::Input("no patch to estimate μ from".into()));
+    }
+    let imgs = patches
+        .iter()
+        .map(|p| load_image(p))
+        .collect::<Result<Vec<_>>>()?;
+    let out = engine.run_images(&imgs)?;
+    (0..out.len()).try_fold(f64::INFINITY, |m, j| {
+        Ok(m.min(estimate_of(engine, &out, j, which)?))
+    })
+}
+
+/// The first patch of class `name` (case-insensitive) in the dataset at `data`, from its
+/// validation, held-out or training rows in that order; `None` when it has none.
+pub fn class_patch(data: &std::path::Path, name: &str) -> Result<Option<PathBuf>> {
+    let ds = Dataset::open(data)?;
+    let classes = classes_from_dataset(&ds, &["val", "heldout", "train"]);
+    Ok(classes
+        .iter()
+        .find(|c| c.name.eq_ignore_ascii_case(name))
+        .map(|c| c.patches[0].clone()))
 }
 
 /// Settings shared by all episodes.
