@@ -461,7 +461,17 @@ impl MapPlan {
         name: &str,
         intrinsics: Option<&FrameIntrinsics>,
     ) -> Result<Projection> {
-        let size = (image.width, image.height);
+        self.projection_for((image.width, image.height), name, intrinsics)
+    }
+
+    /// [`projection`](Self::projection) for frames of `size` (width, height) pixels, before
+    /// the first frame is at hand (a robot loop is built for its camera's frame size).
+    pub fn projection_for(
+        &self,
+        size: (usize, usize),
+        name: &str,
+        intrinsics: Option<&FrameIntrinsics>,
+    ) -> Result<Projection> {
         if let (Segments::Given(s), Some(m)) = (&self.segments, &self.mask) {
             if (s.width(), s.height()) != size {
                 let which = match m {
@@ -472,8 +482,8 @@ impl MapPlan {
                     "{which} is {}×{} but the image {name} is {}×{}",
                     s.width(),
                     s.height(),
-                    image.width,
-                    image.height
+                    size.0,
+                    size.1
                 )));
             }
         }
@@ -497,7 +507,7 @@ impl MapPlan {
         if (i.width, i.height) != size {
             return Err(Error::Input(format!(
                 "{source} is calibrated for {}×{} images but {name} is {}×{}",
-                i.width, i.height, image.width, image.height
+                i.width, i.height, size.0, size.1
             )));
         }
         Ok(Projection::Camera {

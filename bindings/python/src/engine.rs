@@ -20,7 +20,7 @@ static BUNDLED_WEIGHTS: &[u8] = include_bytes!("../../../weights/rsnet-default.s
 
 /// The bundled default: `$RSNET_WEIGHTS_DIR`'s file when that is set (as for the CLI),
 /// else the copy compiled into the package.
-fn default_weights() -> rsnet::Result<Weights> {
+pub(crate) fn default_weights() -> rsnet::Result<Weights> {
     if std::env::var_os("RSNET_WEIGHTS_DIR").is_some() {
         return weights::load_default();
     }

@@ -10,6 +10,7 @@ mod images;
 mod map;
 mod planner;
 mod quadruped;
+mod robot_loop;
 
 use pyo3::prelude::*;
 
@@ -27,5 +28,6 @@ fn _rsnet(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<bag::BagFrames>()?;
     m.add_function(wrap_pyfunction!(images::read_image, m)?)?;
     m.add_class::<quadruped::PyQuadrupedMpc>()?;
+    m.add_class::<robot_loop::PyRobotLoop>()?;
     Ok(())
 }

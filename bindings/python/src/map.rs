@@ -13,8 +13,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsnet::perception::segments::Segmentation;
 use rsnet::perception::session::{
-    self, CameraSpec, MapRequest, MapSession, MaskSource, OutlierCost, PointSource,
-    SegmenterChoice,
+    self, CameraSpec, MapRequest, MapSession, MaskSource, OutlierCost, PointSource, SegmenterChoice,
 };
 use rsnet::preprocess::Rgb8;
 use std::collections::BTreeMap;
@@ -85,7 +84,7 @@ fn masks(obj: &Bound<'_, PyAny>, background: Option<u32>) -> PyResult<MaskSource
 
 /// `--camera`: a camera YAML path, or (fx, fy, cx, cy, height_m, pitch_deg) of a forward
 /// pinhole whose image size is the frame's.
-fn camera(obj: &Bound<'_, PyAny>) -> PyResult<CameraSpec> {
+pub(crate) fn camera(obj: &Bound<'_, PyAny>) -> PyResult<CameraSpec> {
     if let Some(path) = path_of(obj) {
         return Ok(CameraSpec::File(path));
     }
@@ -252,7 +251,8 @@ pub fn map_image<'py>(
     };
     // u32 fields: a value past u32 is out of the request's bounds as well
     let u32_of = |name: &str, v: usize| -> PyResult<u32> {
-        u32::try_from(v).map_err(|_| value_error(format!("{name} must be at most {}, got {v}", u32::MAX)))
+        u32::try_from(v)
+            .map_err(|_| value_error(format!("{name} must be at most {}, got {v}", u32::MAX)))
     };
     let d = MapRequest::default();
     let request = MapRequest {

@@ -52,7 +52,10 @@ fn costmap(
 /// `PlannerConfig::for_variant` (the defaults `rsnet plan` starts from too) of the
 /// variant `config` names ("smooth" unless given), with the fields `config` names replaced;
 /// unknown fields are an error naming them.
-fn config(py: Python<'_>, config: Option<&Bound<'_, PyDict>>) -> PyResult<PlannerConfig> {
+pub(crate) fn config(
+    py: Python<'_>,
+    config: Option<&Bound<'_, PyDict>>,
+) -> PyResult<PlannerConfig> {
     let Some(config) = config else {
         return Ok(PlannerConfig::default());
     };
@@ -100,7 +103,7 @@ fn config(py: Python<'_>, config: Option<&Bound<'_, PyDict>>) -> PyResult<Planne
 }
 
 /// `n` finite numbers from a sequence.
-fn floats(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<f32>> {
+pub(crate) fn floats(obj: &Bound<'_, PyAny>, n: usize, what: &str) -> PyResult<Vec<f32>> {
     let v: Vec<f32> = obj
         .extract()
         .map_err(|_| value_error(format!("{what} must be {n} numbers, got {}", kind(obj))))?;

@@ -10,7 +10,8 @@ is its Python face, numpy in and out:
 >>> out["spectrum"].shape, out["terrain"][0], float(out["friction"][0])
 
 ``rsnet.map_image`` runs ``rsnet map``'s pipeline on a frame (segments, crops, the
-network, the ground cost grid and its layers); ``rsnet.Planner`` plans over cost maps. Bad
+network, the ground cost grid and its layers); ``rsnet.Planner`` plans over cost maps;
+``rsnet.RobotLoop`` is the frame → control loop (the GPU robot loop, or the CPU). Bad
 input raises ``ValueError``, files that cannot be read ``FileNotFoundError`` /
 ``PermissionError`` / ``OSError``, GPU failures ``rsnet.GpuError``.
 
@@ -36,6 +37,7 @@ from ._rsnet import (  # noqa: E402
     GpuError,
     Planner,
     QuadrupedMpc,
+    RobotLoop,
     __version__,
     map_image,
     read_image,
@@ -47,6 +49,7 @@ __all__ = [
     "GpuError",
     "Planner",
     "QuadrupedMpc",
+    "RobotLoop",
     "__version__",
     "map_image",
     "read_image",

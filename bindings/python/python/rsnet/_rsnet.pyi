@@ -81,6 +81,29 @@ class PlanResult(TypedDict, total=False):
 
 CostMapInput = Union[StrPath, npt.NDArray[np.uint8]]
 
+class RobotLoop:
+    """The frame -> control loop for one camera: the GPU robot loop on a hardware adapter,
+    else perception and the planner on the CPU. ``options`` takes ``rsnet map``'s other
+    options by their request names (an unknown name is an error)."""
+
+    def __init__(
+        self,
+        camera: Union[StrPath, Sequence[float]],
+        image_size: Tuple[int, int],
+        *,
+        ground: Optional[Sequence[float]] = ...,
+        options: Optional[Dict[str, Any]] = ...,
+        planner: Optional[Dict[str, Any]] = ...,
+        iters: int = ...,
+        weights: Optional[StrPath] = ...,
+        backend: str = ...,
+    ) -> None: ...
+    def step(
+        self, image: npt.NDArray[np.uint8], start: Sequence[float], goal: Sequence[float]
+    ) -> Dict[str, Any]: ...
+    @property
+    def backend(self) -> str: ...
+
 class Planner:
     """Smooth-MPPI planning over a terrain cost map (CPU, or WGSL on a GPU).
 
