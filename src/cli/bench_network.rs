@@ -68,6 +68,10 @@ pub fn run(a: Args) -> Result<()> {
         Some(w) => profile_families(w, &input, b, a.iters)?,
         None => serde_json::Value::Null,
     };
+    if backend.name() == "cpu" {
+        let how = &crate::cpu::gemm::kernel_choice().1;
+        eprintln!("rsnet bench network: f32 GEMM kernel {}", how.summary());
+    }
     let gflop = shapes.flops_per_patch() * b as f64 / 1e9;
     let out = serde_json::json!({
         "what": "network",
@@ -102,6 +106,8 @@ pub fn run(a: Args) -> Result<()> {
         "profile": profiles,
         "threads": rayon::current_num_threads(),
         "avx512": crate::cpu::gemm::has_avx512(),
+        // CPU only: the f32 GEMM kernel the autotuner chose and every candidate's time.
+        "gemm_kernel": (backend.name() == "cpu").then(|| crate::cpu::gemm::kernel_choice().1.to_json()),
         "peak_rss_mib": peak_rss_mib(),
     });
     println!("{out}");

@@ -208,6 +208,13 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         min_ms: f64,
         median_ms: f64,
         ms_per_cycle: f64,
+        /// CPU: the rollout kernel chosen and each candidate's time (`autotune::Choice`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        kernel: Option<serde_json::Value>,
+    }
+    let choice = planner::cpu::Kernel::choice_for(a.samples, a.horizon);
+    if let Some(c) = &choice {
+        eprintln!("rsnet bench planner: rollout kernel {}", c.how.summary());
     }
     let out = Out {
         what: "planner",
@@ -218,6 +225,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         min_ms: times[0],
         median_ms: median,
         ms_per_cycle: mean,
+        kernel: choice.map(|c| c.how.to_json()),
     };
     println!("{}", serde_json::to_string(&out).expect("plain data"));
     Ok(())

@@ -209,6 +209,22 @@ pub(crate) unsafe fn gemm(
         return super::gemm_bf16::gemm(m, segs, a, p, relu, out);
     }
     super::profile::count_gemm(m, b.n, b.k, &|r| !out(r).is_null());
+    gemm_on(current_kernel(), m, segs, a, b, relu, out)
+}
+
+/// [`gemm`] in f32 on a given kernel (which must run here).
+///
+/// # Safety
+/// As [`gemm`].
+pub(crate) unsafe fn gemm_on(
+    kernel: Kernel,
+    m: usize,
+    segs: &[Seg],
+    a: ASource<'_>,
+    b: &PackedB,
+    relu: bool,
+    out: &(dyn Fn(usize) -> *mut f32 + Sync),
+) {
     let lda = match &a {
         ASource::InPlace { lda, .. } | ASource::Fill { lda, .. } => *lda,
     };
@@ -255,6 +271,7 @@ pub(crate) unsafe fn gemm(
                         *c = if ptr.is_null() { ptr } else { ptr.add(p * NR) };
                     }
                     tile(
+                        kernel,
                         a_ptr.add(t * lda),
                         lda,
                         segs,
@@ -282,11 +299,12 @@ pub(crate) unsafe fn gemm(
     });
 }
 
-/// One MR×NR tile. Dispatches to a kernel specialised for the row stride when it is one
-/// of the network's strides.
+/// One MR×NR tile on `kernel`. Dispatches to a kernel specialised for the row stride when
+/// it is one of the network's strides (AVX-512), or to the kernel's register blocking (AVX2).
 #[inline]
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile(
+    kernel: Kernel,
     a: *const f32,
     lda: usize,
     segs: &[Seg],
@@ -296,23 +314,273 @@ unsafe fn tile(
     c: &[*mut f32; MR],
     ncols: usize,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_avx512() {
-            return match lda {
-                64 => avx512::tile::<64>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
-                128 => avx512::tile::<128>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
-                160 => avx512::tile::<160>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
-                256 => avx512::tile::<256>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
-                512 => avx512::tile::<512>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
-                _ => avx512::tile::<0>(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols),
-            };
+    let (bp, biasp) = (b.as_ptr(), bias.as_ptr());
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 => match lda {
+            64 => avx512::tile::<64>(a, lda, segs, bp, biasp, relu, c, ncols),
+            128 => avx512::tile::<128>(a, lda, segs, bp, biasp, relu, c, ncols),
+            160 => avx512::tile::<160>(a, lda, segs, bp, biasp, relu, c, ncols),
+            256 => avx512::tile::<256>(a, lda, segs, bp, biasp, relu, c, ncols),
+            512 => avx512::tile::<512>(a, lda, segs, bp, biasp, relu, c, ncols),
+            _ => avx512::tile::<0>(a, lda, segs, bp, biasp, relu, c, ncols),
+        },
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2(bl) => {
+            let k = b.len() / NR;
+            let kc = if bl.kc == 0 { k } else { bl.kc as usize };
+            match (bl.rows, bl.vecs) {
+                (5, 2) => avx2::tile::<5, 2>(a, lda, segs, k, kc, bp, biasp, relu, c, ncols),
+                (6, 2) => avx2::tile::<6, 2>(a, lda, segs, k, kc, bp, biasp, relu, c, ncols),
+                (7, 1) => avx2::tile::<7, 1>(a, lda, segs, k, kc, bp, biasp, relu, c, ncols),
+                (2, 4) => avx2::tile::<2, 4>(a, lda, segs, k, kc, bp, biasp, relu, c, ncols),
+                (3, 4) => avx2::tile::<3, 4>(a, lda, segs, k, kc, bp, biasp, relu, c, ncols),
+                _ => unreachable!("no AVX2 blocking {bl:?}"),
+            }
         }
+        _ => portable_tile(a, lda, segs, bp, biasp, relu, c, ncols),
     }
-    portable_tile(a, lda, segs, b.as_ptr(), bias.as_ptr(), relu, c, ncols)
 }
 
-/// Whether the AVX-512 kernel can run here (checked once).
+/// A register blocking of the AVX2 kernel: a 14×32 tile runs as row groups of `rows` rows by
+/// `vecs` 8-float vectors of columns (the last row group smaller), `rows × vecs`
+/// accumulators held in registers while k runs; `kc` > 0 also blocks k by `kc` (partial sums
+/// kept in a tile buffer), so a group's A rows and B columns stay in L1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Blocking {
+    /// Rows per register group.
+    pub rows: u8,
+    /// 8-float column vectors per register group (1, 2 or 4).
+    pub vecs: u8,
+    /// k per block (0: all of k at once).
+    pub kc: u16,
+}
+
+/// The f32 GEMM kernel (all compute the same products in the same k order; the portable
+/// kernel rounds the multiply and the add apart, the others fuse them, so results agree to
+/// f32 rounding, not bit for bit).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// AVX-512 F: a 14 × 32 register tile.
+    Avx512,
+    /// AVX2 + FMA with a register blocking.
+    Avx2(Blocking),
+    /// Plain Rust for the build target.
+    Portable,
+}
+
+/// The AVX2 blockings tried, by name, best guess first (ties go to the earlier one).
+const AVX2_BLOCKINGS: [(&str, Blocking); 6] = [
+    (
+        "avx2_5x16",
+        Blocking {
+            rows: 5,
+            vecs: 2,
+            kc: 0,
+        },
+    ),
+    (
+        "avx2_6x16",
+        Blocking {
+            rows: 6,
+            vecs: 2,
+            kc: 0,
+        },
+    ),
+    (
+        "avx2_5x16_k256",
+        Blocking {
+            rows: 5,
+            vecs: 2,
+            kc: 256,
+        },
+    ),
+    (
+        "avx2_3x32",
+        Blocking {
+            rows: 3,
+            vecs: 4,
+            kc: 0,
+        },
+    ),
+    (
+        "avx2_2x32",
+        Blocking {
+            rows: 2,
+            vecs: 4,
+            kc: 0,
+        },
+    ),
+    (
+        "avx2_7x8",
+        Blocking {
+            rows: 7,
+            vecs: 1,
+            kc: 0,
+        },
+    ),
+];
+
+impl Kernel {
+    /// Every kernel by name: "avx512", the AVX2 blockings ("avx2_5x16", …), "portable".
+    pub fn all() -> Vec<(&'static str, Kernel)> {
+        let mut v = vec![("avx512", Kernel::Avx512)];
+        v.extend(AVX2_BLOCKINGS.iter().map(|&(n, b)| (n, Kernel::Avx2(b))));
+        v.push(("portable", Kernel::Portable));
+        v
+    }
+
+    /// This kernel's name.
+    pub fn name(self) -> &'static str {
+        Kernel::all()
+            .into_iter()
+            .find(|&(_, k)| k == self)
+            .map_or("?", |(n, _)| n)
+    }
+
+    /// Whether this CPU runs it (`RSNET_NO_AVX512` hides AVX-512).
+    pub fn available(self) -> bool {
+        match self {
+            Kernel::Avx512 => has_avx512(),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2(_) => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Kernel::Avx2(_) => false,
+            Kernel::Portable => true,
+        }
+    }
+
+    /// The candidates [`kernel`] times: every SIMD kernel this CPU runs, or the portable one
+    /// where there is none.
+    pub fn candidates() -> Vec<(&'static str, Kernel)> {
+        let v: Vec<_> = Kernel::all()
+            .into_iter()
+            .filter(|&(_, k)| k != Kernel::Portable && k.available())
+            .collect();
+        if v.is_empty() {
+            vec![("portable", Kernel::Portable)]
+        } else {
+            v
+        }
+    }
+}
+
+/// The f32 kernel every [`gemm`] of this process runs, and how it was chosen: the one
+/// `RSNET_GEMM_KERNEL` names when it runs here (any of [`Kernel::all`]), else the fastest
+/// of [`Kernel::candidates`] timed on the network's two main GEMM shapes (a dense layer's
+/// 3×3 conv and its 1×1 bottleneck at 16×16 pixels, on one thread as images run) at the
+/// first GEMM, a few milliseconds each.
+pub fn kernel_choice() -> &'static (Kernel, super::autotune::Choice) {
+    use std::sync::OnceLock;
+    static CHOICE: OnceLock<(Kernel, super::autotune::Choice)> = OnceLock::new();
+    CHOICE.get_or_init(|| {
+        let forced = super::autotune::env_override("RSNET_GEMM_KERNEL");
+        let mut cands = Kernel::candidates();
+        if let Some(f) = forced.as_deref() {
+            if let Some(&(n, k)) = Kernel::all()
+                .iter()
+                .find(|&&(n, k)| n == f && k.available())
+            {
+                if !cands.iter().any(|&(m, _)| m == n) {
+                    cands.push((n, k));
+                }
+            }
+        }
+        let choice = tune_kernels(&cands, forced.as_deref());
+        (cands[choice.index].1, choice)
+    })
+}
+
+/// The kernel [`kernel_choice`] picked.
+pub fn current_kernel() -> Kernel {
+    kernel_choice().0
+}
+
+/// Times `cands` (see [`kernel_choice`]) and returns the choice.
+fn tune_kernels(cands: &[(&'static str, Kernel)], forced: Option<&str>) -> super::autotune::Choice {
+    use super::autotune::{pick, Candidate};
+    if cands.len() == 1 || forced.is_some_and(|f| cands.iter().any(|&(n, _)| n == f)) {
+        return pick(
+            &mut cands
+                .iter()
+                .map(|&(n, _)| Candidate::new(n, || {}))
+                .collect::<Vec<_>>(),
+            std::time::Duration::ZERO,
+            forced,
+        );
+    }
+    // A dense layer's two GEMMs at the 64² input's block-1 size (16 × 16 pixels): the 3×3
+    // conv over the zero-bordered 128-channel bottleneck (nine taps, k = 1152, n = 32) and
+    // the 1×1 conv (k = 256 of a 256-wide row, n = 128).
+    let side = 16usize;
+    let wp = side + 2;
+    let m3 = side * wp;
+    let lda3 = 128usize;
+    let segs3: Vec<Seg> = (0..9)
+        .map(|t| Seg {
+            off: ((t / 3) * wp + t % 3) * lda3,
+            len: lda3,
+        })
+        .collect();
+    let mut seed = 7u32;
+    let mut rnd = move || {
+        seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+        (seed >> 8) as f32 / 16_777_216.0 - 0.5
+    };
+    let a3: Vec<f32> = (0..(m3 + 2 * wp + 2 + 2 * ROW_SLACK) * lda3)
+        .map(|_| rnd())
+        .collect();
+    let w3: Vec<f32> = (0..9 * lda3 * 32).map(|_| rnd()).collect();
+    let b3 = PackedB::new(9 * lda3, 32, &[0.0; 32], |k, j| w3[k * 32 + j]);
+    let (m1, k1) = (side * side, 256usize);
+    let a1: Vec<f32> = (0..(m1 + ROW_SLACK) * k1).map(|_| rnd()).collect();
+    let w1: Vec<f32> = (0..k1 * 128).map(|_| rnd()).collect();
+    let b1 = PackedB::new(k1, 128, &[0.0; 128], |k, j| w1[k * 128 + j]);
+    let mut c3 = vec![0.0f32; m3 * 32];
+    let mut c1 = vec![0.0f32; m1 * 128];
+    let (p3, p1) = (SendPtr(c3.as_mut_ptr()), SendPtr(c1.as_mut_ptr()));
+    let run = |k: Kernel| {
+        serial(|| unsafe {
+            gemm_on(
+                k,
+                m3,
+                &segs3,
+                ASource::InPlace {
+                    data: &a3,
+                    lda: lda3,
+                },
+                &b3,
+                true,
+                &|r| {
+                    let _ = &p3;
+                    p3.0.add(r * 32)
+                },
+            );
+            gemm_on(
+                k,
+                m1,
+                &[Seg { off: 0, len: k1 }],
+                ASource::InPlace { data: &a1, lda: k1 },
+                &b1,
+                true,
+                &|r| {
+                    let _ = &p1;
+                    p1.0.add(r * 128)
+                },
+            );
+        })
+    };
+    let mut c: Vec<Candidate> = cands
+        .iter()
+        .map(|&(n, k)| Candidate::new(n, move || run(k)))
+        .collect();
+    pick(&mut c, std::time::Duration::from_millis(4), forced)
+}
+
+/// Whether the AVX-512 kernel can run here (checked once; `RSNET_NO_AVX512` says no).
 pub fn has_avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -321,6 +589,21 @@ pub fn has_avx512() -> bool {
         *HAS.get_or_init(|| {
             std::env::var_os("RSNET_NO_AVX512").is_none()
                 && std::arch::is_x86_feature_detected!("avx512f")
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// Whether AVX2 and FMA run here (checked once).
+pub fn has_avx2_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::sync::OnceLock;
+        static HAS: OnceLock<bool> = OnceLock::new();
+        *HAS.get_or_init(|| {
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
         })
     }
     #[cfg(not(target_arch = "x86_64"))]
@@ -336,6 +619,10 @@ pub fn affine_relu<const ADD: bool>(src: &[f32], scale: &[f32], shift: &[f32], d
     {
         if has_avx512() {
             unsafe { avx512::affine_relu::<ADD>(src, scale, shift, dst) };
+            return;
+        }
+        if has_avx2_fma() {
+            unsafe { avx2::affine_relu::<ADD>(src, scale, shift, dst) };
             return;
         }
     }
@@ -381,6 +668,215 @@ unsafe fn portable_tile(
                 v = v.max(0.0);
             }
             *c[i].add(j) = v;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Seg, MR, NR};
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn affine_relu<const ADD: bool>(
+        src: &[f32],
+        scale: &[f32],
+        shift: &[f32],
+        dst: &mut [f32],
+    ) {
+        let n = dst.len();
+        let mut c = 0;
+        let zero = _mm256_setzero_ps();
+        while c + 8 <= n {
+            let x = _mm256_loadu_ps(src.as_ptr().add(c));
+            let mut v = _mm256_max_ps(
+                _mm256_fmadd_ps(
+                    x,
+                    _mm256_loadu_ps(scale.as_ptr().add(c)),
+                    _mm256_loadu_ps(shift.as_ptr().add(c)),
+                ),
+                zero,
+            );
+            let d = dst.as_mut_ptr().add(c);
+            if ADD {
+                v = _mm256_add_ps(_mm256_loadu_ps(d), v);
+            }
+            _mm256_storeu_ps(d, v);
+            c += 8;
+        }
+        for c in c..n {
+            let v = (src[c] * scale[c] + shift[c]).max(0.0);
+            dst[c] = if ADD { dst[c] + v } else { v };
+        }
+    }
+
+    /// One MR×NR tile as row groups of `R` rows × `V` vectors of 8 columns (see
+    /// [`super::Blocking`]), k in blocks of `kc` (`kc ≥ k`: one block).
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn tile<const R: usize, const V: usize>(
+        a: *const f32,
+        lda: usize,
+        segs: &[Seg],
+        k: usize,
+        kc: usize,
+        b: *const f32,
+        bias: *const f32,
+        relu: bool,
+        c: &[*mut f32; MR],
+        ncols: usize,
+    ) {
+        // Partial sums between k blocks.
+        let mut part = [[0.0f32; NR]; MR];
+        let mut k0 = 0;
+        loop {
+            let k1 = (k0 + kc).min(k);
+            let (first, last) = (k0 == 0, k1 == k);
+            let mut c0 = 0;
+            while c0 < ncols {
+                let mut r0 = 0;
+                while r0 < MR {
+                    let rest = MR - r0;
+                    let g = Group {
+                        a: a.add(r0 * lda),
+                        lda,
+                        segs,
+                        k0,
+                        k1,
+                        b: b.add(c0),
+                        bias: bias.add(c0),
+                        relu,
+                        c: &c[r0..],
+                        c0,
+                        ncols: ncols - c0,
+                        part: part[r0..].as_mut_ptr(),
+                        first,
+                        last,
+                    };
+                    if rest >= R {
+                        g.run::<R, V>();
+                        r0 += R;
+                        continue;
+                    }
+                    match rest {
+                        1 => g.run::<1, V>(),
+                        2 => g.run::<2, V>(),
+                        3 => g.run::<3, V>(),
+                        4 => g.run::<4, V>(),
+                        5 => g.run::<5, V>(),
+                        6 => g.run::<6, V>(),
+                        _ => unreachable!(),
+                    }
+                    break;
+                }
+                c0 += 8 * V;
+            }
+            if last {
+                break;
+            }
+            k0 = k1;
+        }
+    }
+
+    /// One row group over k in `k0..k1`.
+    struct Group<'a> {
+        /// The group's first A row.
+        a: *const f32,
+        lda: usize,
+        segs: &'a [Seg],
+        k0: usize,
+        k1: usize,
+        /// B at the group's first column.
+        b: *const f32,
+        bias: *const f32,
+        relu: bool,
+        /// The group's output rows (the first `R` are read).
+        c: &'a [*mut f32],
+        /// The group's first column within the panel.
+        c0: usize,
+        /// Columns left in the panel from `c0`.
+        ncols: usize,
+        /// Partial sums of the group's rows.
+        part: *mut [f32; NR],
+        /// Whether k0 = 0 (start from zero) and k1 = k (finish with the epilogue).
+        first: bool,
+        last: bool,
+    }
+
+    impl Group<'_> {
+        #[inline(always)]
+        unsafe fn run<const R: usize, const V: usize>(&self) {
+            let mut acc = [[_mm256_setzero_ps(); V]; R];
+            if !self.first {
+                for (i, row) in acc.iter_mut().enumerate() {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        *v = _mm256_loadu_ps((*self.part.add(i)).as_ptr().add(self.c0 + 8 * j));
+                    }
+                }
+            }
+            let lda = self.lda;
+            let mut kk = 0;
+            for s in self.segs {
+                let (lo, hi) = (kk.max(self.k0), (kk + s.len).min(self.k1));
+                if lo < hi {
+                    let mut ap = self.a.add(s.off + lo - kk);
+                    let mut bp = self.b.add(lo * NR);
+                    for _ in lo..hi {
+                        let mut bv = [_mm256_setzero_ps(); V];
+                        for (j, v) in bv.iter_mut().enumerate() {
+                            *v = _mm256_loadu_ps(bp.add(8 * j));
+                        }
+                        for (i, row) in acc.iter_mut().enumerate() {
+                            let av = _mm256_broadcast_ss(&*ap.add(i * lda));
+                            for (v, bj) in row.iter_mut().zip(&bv) {
+                                *v = _mm256_fmadd_ps(av, *bj, *v);
+                            }
+                        }
+                        ap = ap.add(1);
+                        bp = bp.add(NR);
+                    }
+                }
+                kk += s.len;
+                if kk >= self.k1 {
+                    break;
+                }
+            }
+            if !self.last {
+                for (i, row) in acc.iter().enumerate() {
+                    for (j, v) in row.iter().enumerate() {
+                        _mm256_storeu_ps((*self.part.add(i)).as_mut_ptr().add(self.c0 + 8 * j), *v);
+                    }
+                }
+                return;
+            }
+            let zero = _mm256_setzero_ps();
+            let cols = self.ncols.min(8 * V);
+            for (i, row) in acc.iter().enumerate() {
+                let dst = self.c[i];
+                if dst.is_null() {
+                    continue;
+                }
+                let dst = dst.add(self.c0);
+                let mut out = [zero; V];
+                for (j, (o, v)) in out.iter_mut().zip(row).enumerate() {
+                    let mut x = _mm256_add_ps(*v, _mm256_loadu_ps(self.bias.add(8 * j)));
+                    if self.relu {
+                        x = _mm256_max_ps(x, zero);
+                    }
+                    *o = x;
+                }
+                if cols == 8 * V {
+                    for (j, o) in out.iter().enumerate() {
+                        _mm256_storeu_ps(dst.add(8 * j), *o);
+                    }
+                } else {
+                    let mut tmp = [0.0f32; 32];
+                    for (j, o) in out.iter().enumerate() {
+                        _mm256_storeu_ps(tmp.as_mut_ptr().add(8 * j), *o);
+                    }
+                    std::ptr::copy_nonoverlapping(tmp.as_ptr(), dst, cols);
+                }
+            }
         }
     }
 }
@@ -496,9 +992,23 @@ mod tests {
     }
 
     /// Random GEMMs of odd sizes (rows and columns that do not fill tiles, two segments)
-    /// against a plain triple loop, for every specialised stride and the runtime one.
+    /// against a plain triple loop, for every specialised stride and the runtime one, on
+    /// every kernel this CPU runs (each AVX2 blocking, k blocked or not).
     #[test]
     fn gemm_matches_naive_on_odd_shapes() {
+        let kernels: Vec<_> = Kernel::all()
+            .into_iter()
+            .filter(|(_, k)| k.available())
+            .collect();
+        if cfg!(target_arch = "x86_64") && std::arch::is_x86_feature_detected!("avx2") {
+            assert!(kernels.len() >= 1 + AVX2_BLOCKINGS.len(), "{kernels:?}");
+        }
+        for &(name, kernel) in &kernels {
+            gemm_matches_naive_on(name, kernel);
+        }
+    }
+
+    fn gemm_matches_naive_on(name: &str, kernel: Kernel) {
         let mut s = 42u32;
         for &(m, n, lda, k1, k2, relu) in &[
             (1usize, 1usize, 64usize, 7usize, 0usize, false),
@@ -507,6 +1017,7 @@ mod tests {
             (200, 64, 512, 128, 32, false),
             (45, 70, 77, 50, 20, true),
             (15, 1550, 160, 147, 0, true),
+            (31, 40, 600, 300, 290, false),
         ] {
             let rows = m + ROW_SLACK;
             let a: Vec<f32> = (0..rows * lda).map(|_| lcg(&mut s)).collect();
@@ -527,7 +1038,8 @@ mod tests {
             let mut c = vec![f32::NAN; m * n];
             let cp = SendPtr(c.as_mut_ptr());
             unsafe {
-                gemm(
+                gemm_on(
+                    kernel,
                     m,
                     &segs,
                     ASource::InPlace { data: &a, lda },
@@ -555,7 +1067,7 @@ mod tests {
                     let got = c[r * n + j];
                     assert!(
                         (want - got).abs() <= 1e-4 * (1.0 + want.abs()),
-                        "m{m} n{n} lda{lda} r{r} j{j}: {want} vs {got}"
+                        "{name}: m{m} n{n} lda{lda} r{r} j{j}: {want} vs {got}"
                     );
                 }
             }

@@ -1,6 +1,8 @@
-//! The CPU path: multi-threaded f32 kernels (AVX-512 when present, portable otherwise).
+//! The CPU path: multi-threaded f32 kernels (AVX-512, AVX2 + FMA or portable, the fastest
+//! of those the CPU runs chosen by timing them: [`autotune`]).
 //! It is the fallback when no GPU is usable and the oracle the GPU path is tested against.
 
+pub mod autotune;
 pub mod gemm;
 pub mod gemm_amx;
 pub mod gemm_bf16;

@@ -4,9 +4,11 @@
 //! Samples are processed in blocks of N lanes ([`Kernel::lanes`]) with structure-of-arrays
 //! state, so the step loop over lanes compiles to SIMD (the hot spots — hash, `ln_poly`,
 //! `sincos` — are branch-free f32/u32 arithmetic); blocks run in parallel on rayon. The
-//! block kernel is compiled three times, because the crate is built for generic x86-64, and
-//! chosen at run time ([`Kernel::detect`]): 16 lanes on AVX-512 with the map lookup as one
-//! gather of cell codes (`CellCode`), 8 lanes on AVX2, 8 lanes portable. A block draws the
+//! block kernel is compiled four times, because the crate is built for generic x86-64: 16
+//! lanes on AVX-512 with the map lookup as one gather of cell codes (`CellCode`), 16 or 8
+//! lanes on AVX2 (16: two registers a value, two independent chains interleaved), 8 lanes
+//! portable. Which runs is chosen by timing those the CPU runs on the planner's own problem
+//! ([`Kernel::choose`], once per process and shape). A block draws the
 //! noise of all its steps before the state recurrence, so that the noise (independent of
 //! the state) overlaps instead of queueing behind the recurrence. All three are the same
 //! arithmetic in
@@ -50,44 +52,162 @@ const MAP_SLACK: usize = 3;
 pub enum Kernel {
     /// 16 lanes, AVX-512 F/BW/DQ/VL, the map lookup as `vpgatherdd`.
     Avx512,
+    /// 16 lanes, AVX2 (two 8-lane halves a value), the map lookup as `vpgatherdd`.
+    Avx2WideGather,
+    /// 8 lanes, AVX2, the map lookup as `vpgatherdd`.
+    Avx2Gather,
+    /// 16 lanes, AVX2 (two 8-lane halves a value).
+    Avx2Wide,
     /// 8 lanes, AVX2.
     Avx2,
     /// 8 lanes, whatever the build target has.
     Portable,
 }
 
+/// Every kernel, in the order [`Kernel::choose`] breaks ties.
+pub const KERNELS: [Kernel; 6] = [
+    Kernel::Avx512,
+    Kernel::Avx2WideGather,
+    Kernel::Avx2Gather,
+    Kernel::Avx2Wide,
+    Kernel::Avx2,
+    Kernel::Portable,
+];
+
+/// A kernel choice: the kernel and how [`crate::cpu::autotune::pick`] made it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelChoice {
+    /// The kernel that runs.
+    pub kernel: Kernel,
+    /// The candidates' times (or that `RSNET_PLANNER_KERNEL` forced it).
+    pub how: crate::cpu::autotune::Choice,
+}
+
+/// The choices made so far in this process, by (samples, horizon).
+static CHOICES: std::sync::Mutex<Vec<((usize, usize), KernelChoice)>> =
+    std::sync::Mutex::new(Vec::new());
+
 impl Kernel {
-    /// The kernel for this CPU: `RSNET_PLANNER_KERNEL` (`avx512`, `avx2`, `portable`) when it
-    /// names one that runs here; else AVX-512 on AMD (Zen 4/5: no clock penalty; measured
-    /// 1.7× the AVX2 kernel on Zen 5), AVX2 elsewhere (a 16-lane variant measured 30 %
-    /// slower than 8 lanes on the project's Xeon), portable without AVX2.
-    pub fn detect() -> Kernel {
-        let forced = std::env::var("RSNET_PLANNER_KERNEL").ok();
-        if let Some(k) = forced.as_deref().and_then(Kernel::from_name) {
-            if k.available() {
-                return k;
+    /// The kernels this CPU runs, in [`KERNELS`] order; without AVX2 only the portable one
+    /// (with AVX2 the portable kernel is never the fastest, so it is not timed).
+    pub fn candidates() -> Vec<Kernel> {
+        let simd: Vec<Kernel> = KERNELS
+            .into_iter()
+            .filter(|&k| k != Kernel::Portable && k.available())
+            .collect();
+        if simd.is_empty() {
+            vec![Kernel::Portable]
+        } else {
+            simd
+        }
+    }
+
+    /// The kernel `RSNET_PLANNER_KERNEL` (any [`Kernel::name`]; empty or
+    /// `auto`: none) names, when it runs here.
+    pub fn forced() -> Option<Kernel> {
+        crate::cpu::autotune::env_override("RSNET_PLANNER_KERNEL")
+            .and_then(|n| Kernel::from_name(&n))
+            .filter(|k| k.available())
+    }
+
+    /// The kernel for planners of `cfg` on maps like `map`: [`Kernel::forced`] when set,
+    /// else the fastest of [`Kernel::candidates`], each timed for a few milliseconds on
+    /// full cycles (rollouts and update) of `cfg` on `map` from its centre. Made once per
+    /// process for each (samples, horizon) and cached ([`Kernel::choice_for`]); every kernel
+    /// plans the same, bit for bit, so the choice changes only the time.
+    pub fn choose(cfg: &PlannerConfig, map: &CostMap) -> Kernel {
+        let key = (cfg.samples, cfg.horizon);
+        if let Some(c) = Kernel::choice_for(key.0, key.1) {
+            return c.kernel;
+        }
+        // Measured without the lock held (the candidates run on the rayon pool, whose
+        // workers may be waiting to choose too); the first choice stored wins.
+        let choice = Kernel::measure(cfg, map, Kernel::forced());
+        let mut done = CHOICES.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, c)) = done.iter().find(|(k, _)| *k == key) {
+            return c.kernel;
+        }
+        let kernel = choice.kernel;
+        done.push((key, choice));
+        kernel
+    }
+
+    /// The choice [`Kernel::choose`] made for (samples, horizon), if it ran.
+    pub fn choice_for(samples: usize, horizon: usize) -> Option<KernelChoice> {
+        let done = CHOICES.lock().unwrap_or_else(|e| e.into_inner());
+        done.iter()
+            .find(|(k, _)| *k == (samples, horizon))
+            .map(|(_, c)| c.clone())
+    }
+
+    /// Times the candidates (plus `forced`, which wins untimed) on `cfg` over `map`.
+    fn measure(cfg: &PlannerConfig, map: &CostMap, forced: Option<Kernel>) -> KernelChoice {
+        use crate::cpu::autotune::{pick, Candidate};
+        let mut kernels = Kernel::candidates();
+        if let Some(f) = forced {
+            if !kernels.contains(&f) {
+                kernels.push(f);
             }
         }
-        if Kernel::Avx512.available() && is_amd() {
-            Kernel::Avx512
-        } else if Kernel::Avx2.available() {
-            Kernel::Avx2
-        } else {
-            Kernel::Portable
+        let (w, h) = (map.width() as f32, map.height() as f32);
+        let [ox, oy] = map.origin();
+        let res = map.resolution();
+        let start = State {
+            x: ox + 0.5 * w * res,
+            y: oy + 0.5 * h * res,
+            theta: 0.0,
+        };
+        let goal = [ox + 0.8 * w * res, oy + 0.8 * h * res];
+        let mut planners: Vec<(Kernel, Option<(CpuPlanner, GpuParams)>)> = kernels
+            .iter()
+            .map(|&k| {
+                let pl = (forced.is_none() && kernels.len() > 1)
+                    .then(|| CpuPlanner::with_kernel(cfg.clone(), map, k).ok())
+                    .flatten()
+                    .map(|mut pl| {
+                        let p = pl.prepare(start, goal);
+                        (pl, p)
+                    });
+                (k, pl)
+            })
+            .collect();
+        let mut cands: Vec<Candidate> = planners
+            .iter_mut()
+            .map(|(k, pl)| {
+                Candidate::new(k.name(), move || {
+                    if let Some((pl, p)) = pl.as_mut() {
+                        let p = *p;
+                        std::hint::black_box(rayon::scope(|_| {
+                            pl.rollout(p);
+                            pl.update()
+                        }));
+                    }
+                })
+            })
+            .collect();
+        let how = pick(
+            &mut cands,
+            std::time::Duration::from_millis(6),
+            forced.map(Kernel::name),
+        );
+        KernelChoice {
+            kernel: kernels[how.index],
+            how,
         }
     }
 
     /// The kernel a name (as [`Kernel::name`] prints it) stands for.
     pub fn from_name(name: &str) -> Option<Kernel> {
-        [Kernel::Avx512, Kernel::Avx2, Kernel::Portable]
-            .into_iter()
-            .find(|k| k.name() == name)
+        KERNELS.into_iter().find(|k| k.name() == name)
     }
 
-    /// "avx512", "avx2" or "portable".
+    /// "avx512", "avx2x16g", "avx2g", "avx2x16", "avx2" or "portable".
     pub fn name(self) -> &'static str {
         match self {
             Kernel::Avx512 => "avx512",
+            Kernel::Avx2WideGather => "avx2x16g",
+            Kernel::Avx2Gather => "avx2g",
+            Kernel::Avx2Wide => "avx2x16",
             Kernel::Avx2 => "avx2",
             Kernel::Portable => "portable",
         }
@@ -96,8 +216,8 @@ impl Kernel {
     /// Samples per block.
     pub fn lanes(self) -> usize {
         match self {
-            Kernel::Avx512 => WIDE,
-            Kernel::Avx2 | Kernel::Portable => LANES,
+            Kernel::Avx512 | Kernel::Avx2Wide | Kernel::Avx2WideGather => WIDE,
+            Kernel::Avx2 | Kernel::Avx2Gather | Kernel::Portable => LANES,
         }
     }
 
@@ -106,7 +226,9 @@ impl Kernel {
         match self {
             Kernel::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            Kernel::Avx2 | Kernel::Avx2Wide | Kernel::Avx2Gather | Kernel::Avx2WideGather => {
+                std::arch::is_x86_feature_detected!("avx2")
+            }
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx512 => {
                 std::env::var_os("RSNET_NO_AVX512").is_none()
@@ -119,17 +241,6 @@ impl Kernel {
             _ => false,
         }
     }
-}
-
-/// Whether the CPU vendor is AMD.
-fn is_amd() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let r = std::arch::x86_64::__cpuid(0);
-        (r.ebx, r.edx, r.ecx) == (0x6874_7541, 0x6974_6e65, 0x444d_4163) // "AuthenticAMD"
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    false
 }
 
 /// What a rollout block reads.
@@ -236,9 +347,11 @@ pub struct CpuPlanner {
 
 impl CpuPlanner {
     /// A planner for `cfg` over `map` (the map is copied; see [`Planner::set_costmap`]), on
-    /// the kernel [`Kernel::detect`] picks.
+    /// the kernel [`Kernel::choose`] picks.
     pub fn new(cfg: PlannerConfig, map: &CostMap) -> Result<Self> {
-        Self::with_kernel(cfg, map, Kernel::detect())
+        cfg.validate()?;
+        let kernel = Kernel::choose(&cfg, map);
+        Self::with_kernel(cfg, map, kernel)
     }
 
     /// As [`CpuPlanner::new`] on a given kernel (the portable one if `kernel` cannot run
@@ -352,6 +465,42 @@ impl CpuPlanner {
                 rollout_block_avx512::<false>(c, b, a, o)
             }),
             #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2WideGather, true) => {
+                run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                    rollout_block_avx2_gather::<true, WIDE>(c, b, a, o)
+                })
+            }
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2WideGather, false) => {
+                run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                    rollout_block_avx2_gather::<false, WIDE>(c, b, a, o)
+                })
+            }
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2Gather, true) => {
+                run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                    rollout_block_avx2_gather::<true, LANES>(c, b, a, o)
+                })
+            }
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2Gather, false) => {
+                run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                    rollout_block_avx2_gather::<false, LANES>(c, b, a, o)
+                })
+            }
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2Wide, true) => {
+                run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                    rollout_block_avx2_wide::<true>(c, b, a, o)
+                })
+            }
+            #[cfg(target_arch = "x86_64")]
+            (Kernel::Avx2Wide, false) => {
+                run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
+                    rollout_block_avx2_wide::<false>(c, b, a, o)
+                })
+            }
+            #[cfg(target_arch = "x86_64")]
             (Kernel::Avx2, true) => run_blocks(&ctx, act, costs, k_total, |c, b, a, o| unsafe {
                 rollout_block_avx2::<true>(c, b, a, o)
             }),
@@ -396,7 +545,12 @@ impl CpuPlanner {
                     Kernel::Avx512 => unsafe { accumulate_avx512(&u, part, acc) },
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: `with_kernel` checked the features.
-                    Kernel::Avx2 => unsafe { accumulate_avx2(&u, part, acc) },
+                    Kernel::Avx2 | Kernel::Avx2Gather => unsafe { accumulate_avx2(&u, part, acc) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `with_kernel` checked the features.
+                    Kernel::Avx2Wide | Kernel::Avx2WideGather => unsafe {
+                        accumulate_avx2_wide(&u, part, acc)
+                    },
                     _ => accumulate::<LANES>(&u, part, acc, mul_add_lanes),
                 }
             });
@@ -506,6 +660,37 @@ unsafe fn accumulate_avx512(u: &Upd, part: usize, acc: &mut [f32]) -> f32 {
 #[target_feature(enable = "avx2")]
 unsafe fn accumulate_avx2(u: &Upd, part: usize, acc: &mut [f32]) -> f32 {
     accumulate::<LANES>(u, part, acc, mul_add_lanes)
+}
+
+/// [`mul_add_lanes`] on 16 lanes as two 8-lane AVX registers (see [`mul_add_wide`]).
+///
+/// # Safety
+/// The CPU has AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn mul_add_wide_avx2(dst: &mut [f32; WIDE], w: &[f32; WIDE], a: &[f32; WIDE]) {
+    use std::arch::x86_64::*;
+    // SAFETY: each pointer is to 16 f32s, two unaligned 8-float loads and stores each.
+    unsafe {
+        for h in [0, 8] {
+            let p = _mm256_mul_ps(
+                _mm256_loadu_ps(w.as_ptr().add(h)),
+                _mm256_loadu_ps(a.as_ptr().add(h)),
+            );
+            let d = dst.as_mut_ptr().add(h);
+            _mm256_storeu_ps(d, _mm256_add_ps(_mm256_loadu_ps(d), p));
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn accumulate_avx2_wide(u: &Upd, part: usize, acc: &mut [f32]) -> f32 {
+    // SAFETY: this function has the feature `mul_add_wide_avx2` needs.
+    accumulate::<WIDE>(u, part, acc, |d, w, a| unsafe {
+        mul_add_wide_avx2(d, w, a)
+    })
 }
 
 /// Runs `block` over every block of N samples in parallel; padding lanes cost +∞.
@@ -648,6 +833,82 @@ unsafe fn rollout_block_avx2<const CODED: bool>(
     rollout_block_impl(ctx, b, act, cost, |idx| {
         lookup_scalar::<CODED, LANES>(ctx, idx)
     })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rollout_block_avx2_wide<const CODED: bool>(
+    ctx: &Ctx,
+    b: usize,
+    act: &mut [f32],
+    cost: &mut [f32; WIDE],
+) {
+    rollout_block_impl(ctx, b, act, cost, |idx| {
+        lookup_scalar::<CODED, WIDE>(ctx, idx)
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rollout_block_avx2_gather<const CODED: bool, const N: usize>(
+    ctx: &Ctx,
+    b: usize,
+    act: &mut [f32],
+    cost: &mut [f32; N],
+) {
+    // SAFETY: this function's features are those the gathers need, and every index the
+    // rollout makes is a cell of the padded map (see `rollout_block_impl`).
+    rollout_block_impl(ctx, b, act, cost, |idx| unsafe {
+        lookup_gather_avx2::<CODED, N>(ctx, idx)
+    })
+}
+
+/// As [`lookup_gather`] / [`lookup_gather_coded`] with 8-lane AVX2 gathers (`N` a multiple
+/// of 8): the result comes back in registers, not assembled from scalar loads.
+///
+/// # Safety
+/// The CPU has AVX2, and every index is below `(w + 2) · (h + 2)`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn lookup_gather_avx2<const CODED: bool, const N: usize>(
+    ctx: &Ctx,
+    idx: U<N>,
+) -> (F<N>, F<N>) {
+    use std::arch::x86_64::*;
+    debug_assert!(idx.0.iter().all(|&i| if CODED {
+        (i as usize) < ctx.coded.len()
+    } else {
+        i as usize + 4 <= ctx.map.len()
+    }));
+    let (mut tm, mut ts) = ([0.0f32; N], [0.0f32; N]);
+    let mut code = [0u32; N];
+    // SAFETY: 8 u32 lanes are 32 bytes, the width of each load and store; by the caller's
+    // guarantee each gathered read lies inside `coded`, or inside `map` (MAP_SLACK bytes
+    // follow the last cell) with each cell byte indexing a 256-entry half of the table.
+    unsafe {
+        for h in (0..N).step_by(8) {
+            let vi = _mm256_loadu_si256(idx.0.as_ptr().add(h).cast());
+            if CODED {
+                let raw = _mm256_i32gather_epi32::<4>(ctx.coded.as_ptr().cast(), vi);
+                _mm256_storeu_si256(code.as_mut_ptr().add(h).cast(), raw);
+            } else {
+                let raw = _mm256_i32gather_epi32::<1>(ctx.map.as_ptr().cast(), vi);
+                let cell = _mm256_and_si256(raw, _mm256_set1_epi32(0xff));
+                let lut = ctx.lut.as_ptr();
+                _mm256_storeu_ps(tm.as_mut_ptr().add(h), _mm256_i32gather_ps::<4>(lut, cell));
+                _mm256_storeu_ps(
+                    ts.as_mut_ptr().add(h),
+                    _mm256_i32gather_ps::<4>(lut.add(256), cell),
+                );
+            }
+        }
+    }
+    if CODED {
+        CellCode::decode(U(code))
+    } else {
+        (F(tm), F(ts))
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -868,7 +1129,7 @@ mod tests {
     use crate::planner::costmap::{INSCRIBED, UNKNOWN};
     use crate::planner::{cost, noise};
 
-    const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
+    const ALL: [Kernel; 6] = KERNELS;
 
     /// A map with every kind of cell (terrain ramps, inscribed, lethal, unknown) near the
     /// start, so rollouts cross cell edges, obstacles and the map's border.
@@ -1129,7 +1390,8 @@ mod tests {
         for k in ALL {
             assert_eq!(Kernel::from_name(k.name()), Some(k));
         }
-        assert!(Kernel::Portable.available() && Kernel::detect().available());
+        assert!(Kernel::Portable.available());
+        assert!(Kernel::candidates().iter().all(|k| k.available()));
         assert_eq!(Kernel::from_name("sse"), None);
     }
 }
