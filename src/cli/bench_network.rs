@@ -71,6 +71,9 @@ pub fn run(a: Args) -> Result<()> {
     if backend.name() == "cpu" {
         let how = &crate::cpu::gemm::kernel_choice().1;
         eprintln!("rsnet bench network: f32 GEMM kernel {}", how.summary());
+        if let Some(split) = crate::cpu::net::split_choice() {
+            eprintln!("rsnet bench network: batch split by {}", split.summary());
+        }
     }
     let gflop = shapes.flops_per_patch() * b as f64 / 1e9;
     let out = serde_json::json!({
@@ -108,6 +111,7 @@ pub fn run(a: Args) -> Result<()> {
         "avx512": crate::cpu::gemm::has_avx512(),
         // CPU only: the f32 GEMM kernel the autotuner chose and every candidate's time.
         "gemm_kernel": (backend.name() == "cpu").then(|| crate::cpu::gemm::kernel_choice().1.to_json()),
+        "batch_split": crate::cpu::net::split_choice().map(|c| c.to_json()),
         "peak_rss_mib": peak_rss_mib(),
     });
     println!("{out}");

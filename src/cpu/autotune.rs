@@ -181,11 +181,8 @@ mod tests {
             assert_eq!(choice.times.len(), 2);
             let t = |n: &str| choice.times.iter().find(|(m, _)| *m == n).unwrap().1;
             assert!(t("slow") > 2.0 * t("fast"), "{}", choice.summary());
-            assert!(
-                choice.summary().starts_with("fast (fast "),
-                "{}",
-                choice.summary()
-            );
+            let sum = choice.summary();
+            assert!(sum.starts_with("fast (") && sum.contains("slow "), "{sum}");
         }
     }
 

@@ -503,81 +503,145 @@ pub fn current_kernel() -> Kernel {
 fn tune_kernels(cands: &[(&'static str, Kernel)], forced: Option<&str>) -> super::autotune::Choice {
     use super::autotune::{pick, Candidate};
     if cands.len() == 1 || forced.is_some_and(|f| cands.iter().any(|&(n, _)| n == f)) {
-        return pick(
-            &mut cands
-                .iter()
-                .map(|&(n, _)| Candidate::new(n, || {}))
-                .collect::<Vec<_>>(),
-            std::time::Duration::ZERO,
-            forced,
-        );
+        return untimed(cands.iter().map(|&(n, _)| n), forced);
     }
-    // A dense layer's two GEMMs at the 64² input's block-1 size (16 × 16 pixels): the 3×3
-    // conv over the zero-bordered 128-channel bottleneck (nine taps, k = 1152, n = 32) and
-    // the 1×1 conv (k = 256 of a 256-wide row, n = 128).
-    let side = 16usize;
-    let wp = side + 2;
-    let m3 = side * wp;
-    let lda3 = 128usize;
-    let segs3: Vec<Seg> = (0..9)
-        .map(|t| Seg {
-            off: ((t / 3) * wp + t % 3) * lda3,
-            len: lda3,
-        })
-        .collect();
-    let mut seed = 7u32;
-    let mut rnd = move || {
-        seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-        (seed >> 8) as f32 / 16_777_216.0 - 0.5
-    };
-    let a3: Vec<f32> = (0..(m3 + 2 * wp + 2 + 2 * ROW_SLACK) * lda3)
-        .map(|_| rnd())
-        .collect();
-    let w3: Vec<f32> = (0..9 * lda3 * 32).map(|_| rnd()).collect();
-    let b3 = PackedB::new(9 * lda3, 32, &[0.0; 32], |k, j| w3[k * 32 + j]);
-    let (m1, k1) = (side * side, 256usize);
-    let a1: Vec<f32> = (0..(m1 + ROW_SLACK) * k1).map(|_| rnd()).collect();
-    let w1: Vec<f32> = (0..k1 * 128).map(|_| rnd()).collect();
-    let b1 = PackedB::new(k1, 128, &[0.0; 128], |k, j| w1[k * 128 + j]);
-    let mut c3 = vec![0.0f32; m3 * 32];
-    let mut c1 = vec![0.0f32; m1 * 128];
-    let (p3, p1) = (SendPtr(c3.as_mut_ptr()), SendPtr(c1.as_mut_ptr()));
-    let run = |k: Kernel| {
-        serial(|| unsafe {
-            gemm_on(
-                k,
-                m3,
-                &segs3,
-                ASource::InPlace {
-                    data: &a3,
-                    lda: lda3,
-                },
-                &b3,
-                true,
-                &|r| {
-                    let _ = &p3;
-                    p3.0.add(r * 32)
-                },
-            );
-            gemm_on(
-                k,
-                m1,
-                &[Seg { off: 0, len: k1 }],
-                ASource::InPlace { data: &a1, lda: k1 },
-                &b1,
-                true,
-                &|r| {
-                    let _ = &p1;
-                    p1.0.add(r * 128)
-                },
-            );
-        })
-    };
+    let p = RefCell::new(TuneProblem::new(None));
+    let p = &p;
     let mut c: Vec<Candidate> = cands
         .iter()
-        .map(|&(n, k)| Candidate::new(n, move || run(k)))
+        .map(|&(n, k)| Candidate::new(n, move || p.borrow_mut().run(Some(k))))
         .collect();
     pick(&mut c, std::time::Duration::from_millis(4), forced)
+}
+
+/// The choice among `names` that takes no timing: the one `forced` names, or the only one.
+fn untimed(
+    names: impl Iterator<Item = &'static str>,
+    forced: Option<&str>,
+) -> super::autotune::Choice {
+    use super::autotune::{pick, Candidate};
+    let mut c: Vec<Candidate> = names.map(|n| Candidate::new(n, || {})).collect();
+    pick(&mut c, std::time::Duration::ZERO, forced)
+}
+
+/// Which bf16 kernel of `cands` runs the network's GEMMs fastest: the one `forced` names
+/// when it is among them, else each timed (a few milliseconds) on the same two dense-layer
+/// GEMMs as [`kernel_choice`]'s, with the weights packed for it.
+pub(crate) fn tune_bf16(
+    cands: &[super::precision::Bf16Kernel],
+    forced: Option<&str>,
+) -> super::autotune::Choice {
+    use super::autotune::{pick, Candidate};
+    if cands.len() == 1 || forced.is_some_and(|f| cands.iter().any(|k| k.name() == f)) {
+        return untimed(cands.iter().map(|k| k.name()), forced);
+    }
+    let mut problems: Vec<TuneProblem> = cands.iter().map(|&k| TuneProblem::new(Some(k))).collect();
+    let mut c: Vec<Candidate> = cands
+        .iter()
+        .zip(problems.iter_mut())
+        .map(|(k, p)| Candidate::new(k.name(), move || p.run(None)))
+        .collect();
+    pick(&mut c, std::time::Duration::from_millis(4), forced)
+}
+
+/// A dense layer's two GEMMs at the 64² input's block-1 size (16 × 16 pixels), random data:
+/// the 3×3 conv over the zero-bordered 128-channel bottleneck (nine taps, k = 1152, n = 32)
+/// and the 1×1 conv (k = 256 of a 256-wide row, n = 128). What the kernel choices time.
+struct TuneProblem {
+    m3: usize,
+    segs3: Vec<Seg>,
+    a3: Vec<f32>,
+    b3: PackedB,
+    c3: Vec<f32>,
+    m1: usize,
+    a1: Vec<f32>,
+    b1: PackedB,
+    c1: Vec<f32>,
+}
+
+impl TuneProblem {
+    const LDA3: usize = 128;
+    const K1: usize = 256;
+
+    /// The problem, its weights packed for `bf16` when given.
+    fn new(bf16: Option<super::precision::Bf16Kernel>) -> TuneProblem {
+        let side = 16usize;
+        let wp = side + 2;
+        let m3 = side * wp;
+        let lda3 = Self::LDA3;
+        let segs3: Vec<Seg> = (0..9)
+            .map(|t| Seg {
+                off: ((t / 3) * wp + t % 3) * lda3,
+                len: lda3,
+            })
+            .collect();
+        let mut seed = 7u32;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / 16_777_216.0 - 0.5
+        };
+        let a3: Vec<f32> = (0..(m3 + 2 * wp + 2 + 2 * ROW_SLACK) * lda3)
+            .map(|_| rnd())
+            .collect();
+        let w3: Vec<f32> = (0..9 * lda3 * 32).map(|_| rnd()).collect();
+        let mut b3 = PackedB::new(9 * lda3, 32, &[0.0; 32], |k, j| w3[k * 32 + j]);
+        let (m1, k1) = (side * side, Self::K1);
+        let a1: Vec<f32> = (0..(m1 + ROW_SLACK) * k1).map(|_| rnd()).collect();
+        let w1: Vec<f32> = (0..k1 * 128).map(|_| rnd()).collect();
+        let mut b1 = PackedB::new(k1, 128, &[0.0; 128], |k, j| w1[k * 128 + j]);
+        if let Some(k) = bf16 {
+            b3.use_bf16(k);
+            b1.use_bf16(k);
+        }
+        TuneProblem {
+            m3,
+            segs3,
+            a3,
+            b3,
+            c3: vec![0.0; m3 * 32],
+            m1,
+            a1,
+            b1,
+            c1: vec![0.0; m1 * 128],
+        }
+    }
+
+    /// Both GEMMs on one thread (as images run), on the f32 `kernel`, or (None) on
+    /// whatever the weights are packed for.
+    fn run(&mut self, kernel: Option<Kernel>) {
+        let (p3, p1) = (SendPtr(self.c3.as_mut_ptr()), SendPtr(self.c1.as_mut_ptr()));
+        let (m3, m1, k1) = (self.m3, self.m1, Self::K1);
+        let out3 = move |r: usize| {
+            let _ = &p3;
+            unsafe { p3.0.add(r * 32) }
+        };
+        let out1 = move |r: usize| {
+            let _ = &p1;
+            unsafe { p1.0.add(r * 128) }
+        };
+        let a3 = ASource::InPlace {
+            data: &self.a3,
+            lda: Self::LDA3,
+        };
+        let a1 = ASource::InPlace {
+            data: &self.a1,
+            lda: k1,
+        };
+        let seg1 = [Seg { off: 0, len: k1 }];
+        // SAFETY: the buffers hold every row the GEMMs read (slack included) and write.
+        serial(|| unsafe {
+            match kernel {
+                Some(k) => {
+                    gemm_on(k, m3, &self.segs3, a3, &self.b3, true, &out3);
+                    gemm_on(k, m1, &seg1, a1, &self.b1, true, &out1);
+                }
+                None => {
+                    gemm(m3, &self.segs3, a3, &self.b3, true, &out3);
+                    gemm(m1, &seg1, a1, &self.b1, true, &out1);
+                }
+            }
+        })
+    }
 }
 
 /// Whether the AVX-512 kernel can run here (checked once; `RSNET_NO_AVX512` says no).

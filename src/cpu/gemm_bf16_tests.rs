@@ -121,9 +121,16 @@ fn avx512_bf16_gemm_matches_reference_on_odd_shapes() {
 }
 
 #[test]
-fn detect_prefers_amx_and_rounding_is_nearest_even() {
-    if Bf16Kernel::Amx.available() && std::env::var_os("RSNET_BF16_KERNEL").is_none() {
-        assert_eq!(Bf16Kernel::detect(), Some(Bf16Kernel::Amx));
+fn detect_picks_a_kernel_that_runs_and_rounding_is_nearest_even() {
+    // Which one is measured; that it is one this CPU runs, and none where none runs, is not.
+    let runs = [Bf16Kernel::Amx, Bf16Kernel::Avx512Bf16].map(|k| k.available());
+    match Bf16Kernel::detect() {
+        Some(k) => assert!(k.available(), "{k:?}"),
+        None => assert_eq!(runs, [false, false]),
+    }
+    if runs == [true, true] && std::env::var_os("RSNET_BF16_KERNEL").is_none() {
+        let (_, how) = Bf16Kernel::choice().unwrap();
+        assert_eq!(how.times.len(), 2, "{}", how.summary());
     }
     // 1 + 2⁻⁸ is halfway between two bf16 values: ties go to the even mantissa (1.0).
     assert_eq!(round(1.0 + 1.0 / 256.0), 1.0);

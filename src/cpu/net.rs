@@ -239,6 +239,15 @@ fn tap_segs(w: usize, lda: usize, chans: &[(usize, usize)]) -> Vec<Seg> {
     v
 }
 
+/// The batch split [`CpuNet::forward`] chose (see `CpuNet::split_by_image`).
+static SPLIT: std::sync::OnceLock<super::autotune::Choice> = std::sync::OnceLock::new();
+
+/// How batches of two or more images are split over the threads ("image" or "layer") and
+/// why, once the first such batch ran (None before).
+pub fn split_choice() -> Option<&'static super::autotune::Choice> {
+    SPLIT.get()
+}
+
 impl CpuNet {
     /// Packs folded weights for the CPU kernels (once, at load).
     pub fn new(f: &Folded) -> CpuNet {
@@ -371,7 +380,11 @@ impl CpuNet {
         // caches keep its own image's blocks). A remainder that cannot fill every thread,
         // and batch 1's latency, run an image at a time with each layer split over the threads.
         let lanes = rayon::current_num_threads().min(batch);
-        let by_image = if lanes >= 2 { batch / lanes * lanes } else { 0 };
+        let by_image = if lanes >= 2 && self.split_by_image(ws, input, lanes) {
+            batch / lanes * lanes
+        } else {
+            0
+        };
         if by_image > 0 {
             self.backbone_lanes(ws, input, by_image, lanes, taps.as_deref_mut());
         }
@@ -388,6 +401,45 @@ impl CpuNet {
             );
         }
         self.fully_connected(ws, batch)
+    }
+
+    /// Whether a batch runs an image per thread ("image") rather than each layer split over
+    /// the threads ("layer"; both compute the same numbers): `RSNET_CPU_SPLIT` when it names
+    /// one, else timed once per process at the first batch of two or more images, a few
+    /// milliseconds each on that batch's first `lanes` images (their results are
+    /// overwritten by the pass that follows). [`split_choice`] tells what was chosen.
+    fn split_by_image(&self, ws: &mut Workspace, input: &[f32], lanes: usize) -> bool {
+        use super::autotune::{pick, Candidate, Choice};
+        let choice = SPLIT.get_or_init(|| {
+            let forced = super::autotune::env_override("RSNET_CPU_SPLIT");
+            if forced
+                .as_deref()
+                .is_some_and(|f| f == "image" || f == "layer")
+            {
+                let f = forced.unwrap();
+                return Choice::fixed(
+                    usize::from(f == "layer"),
+                    if f == "layer" { "layer" } else { "image" },
+                    true,
+                );
+            }
+            let img = 3 * self.shapes.input * self.shapes.input;
+            ws.ensure_backbone(&self.shapes);
+            let ws = std::cell::RefCell::new(ws);
+            let mut c = [
+                Candidate::new("image", || {
+                    self.backbone_lanes(&mut ws.borrow_mut(), input, lanes, lanes, None)
+                }),
+                Candidate::new("layer", || {
+                    let mut ws = ws.borrow_mut();
+                    for n in 0..lanes {
+                        self.backbone(&mut ws, &input[n * img..(n + 1) * img], n, None);
+                    }
+                }),
+            ];
+            pick(&mut c, std::time::Duration::from_millis(4), None)
+        });
+        choice.index == 0
     }
 
     /// Images `0..images` of `input`, each run whole by one of `lanes` threads on its own

@@ -32,8 +32,9 @@ impl Precision {
     }
 }
 
-/// The bf16 GEMM strategy, best first. [`Bf16Kernel::detect`] picks the best one this CPU
-/// runs; `RSNET_BF16_KERNEL=avx512bf16` forces the second on an AMX machine (benchmarks).
+/// The bf16 GEMM strategy. [`Bf16Kernel::detect`] picks, among those this CPU runs, the
+/// one `RSNET_BF16_KERNEL` (`amx`, `avx512bf16`) names, else the fastest by timing
+/// (`super::autotune`); both compute the same products with f32 accumulation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Bf16Kernel {
     /// AMX tiles ([`super::gemm_amx`]): one `tdpbf16ps` is a 16×16×32 multiply-accumulate.
@@ -46,15 +47,31 @@ pub enum Bf16Kernel {
 }
 
 impl Bf16Kernel {
-    /// The best kernel this CPU can run, or None.
+    /// The kernel bf16 runs on here, or None where none runs: see [`Bf16Kernel::choice`].
     pub fn detect() -> Option<Bf16Kernel> {
-        let forced = std::env::var("RSNET_BF16_KERNEL").ok();
-        if forced.as_deref() != Some("avx512bf16") && Bf16Kernel::Amx.available() {
-            return Some(Bf16Kernel::Amx);
-        }
-        Bf16Kernel::Avx512Bf16
-            .available()
-            .then_some(Bf16Kernel::Avx512Bf16)
+        Bf16Kernel::choice().map(|(k, _)| *k)
+    }
+
+    /// The bf16 kernel and how it was chosen, made once per process: `RSNET_BF16_KERNEL`
+    /// when it names one that runs here, else the only one that runs, else the faster of
+    /// the two timed on the network's dense-layer GEMMs for a few milliseconds.
+    pub fn choice() -> Option<&'static (Bf16Kernel, super::autotune::Choice)> {
+        use std::sync::OnceLock;
+        static CHOICE: OnceLock<Option<(Bf16Kernel, super::autotune::Choice)>> = OnceLock::new();
+        CHOICE
+            .get_or_init(|| {
+                let cands: Vec<Bf16Kernel> = [Bf16Kernel::Amx, Bf16Kernel::Avx512Bf16]
+                    .into_iter()
+                    .filter(|k| k.available())
+                    .collect();
+                if cands.is_empty() {
+                    return None;
+                }
+                let forced = super::autotune::env_override("RSNET_BF16_KERNEL");
+                let how = super::gemm::tune_bf16(&cands, forced.as_deref());
+                Some((cands[how.index], how))
+            })
+            .as_ref()
     }
 
     /// Whether this kernel runs here.
