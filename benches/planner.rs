@@ -1,8 +1,8 @@
 //! Criterion benchmark of one Smooth-MPPI cycle (K = 1024, T = 100) on the benchmark problem
 //! (`rsnet bench planner` prints the same figure as JSON), on the kernel the CPU planner picks
-//! and on each other one this CPU runs. The GPU case runs when an adapter exists.
+//! (by timing them) and on each other one this CPU runs. The GPU case runs when an adapter exists.
 use criterion::{criterion_group, criterion_main, Criterion};
-use rsnet::planner::cpu::Kernel;
+use rsnet::planner::cpu::KERNELS;
 use rsnet::planner::gridworld::{bench_map, bench_start_goal};
 use rsnet::planner::{CpuPlanner, GpuPlanner, Planner, PlannerConfig};
 
@@ -15,7 +15,7 @@ fn cycle(c: &mut Criterion) {
         b.iter(|| cpu.plan(start, goal).expect("plan"))
     });
     // Every other rollout kernel this CPU runs (all plan the same; only the time differs).
-    for kernel in [Kernel::Avx512, Kernel::Avx2, Kernel::Portable] {
+    for kernel in KERNELS {
         if !kernel.available() || kernel == cpu.kernel() {
             continue;
         }
