@@ -188,9 +188,14 @@ fn the_module_graph_has_no_cycle() {
     let (ct, cs) = (cycles(&top), cycles(&sib));
     assert!(ct.is_empty(), "cycles between top-level modules: {ct:?}");
     // The one cycle left, by name: the f32 GEMM dispatches to the bf16 kernels, which take
-    // the f32 GEMM's packed operands (whose bf16 copy they own). Breaking it means moving
-    // the packed operand apart from both; a new cycle, or this one gone, fails here.
-    let known: Vec<Vec<String>> = vec![vec!["cpu/gemm".into(), "cpu/gemm_bf16".into()]];
+    // the f32 GEMM's packed operands (whose bf16 copy they own), and the bf16 kernel is
+    // chosen (`precision`) by timing the GEMM. Breaking it means moving the packed operand
+    // apart from both; a new cycle, or this one gone, fails here.
+    let known: Vec<Vec<String>> = vec![vec![
+        "cpu/gemm".into(),
+        "cpu/gemm_bf16".into(),
+        "cpu/precision".into(),
+    ]];
     assert_eq!(cs, known, "cycles between sibling files");
     // The graph is read at all: the library's root imports, and the CLI is imported by none.
     assert!(top.get("engine").is_some_and(|d| d.contains("backend")));
