@@ -3,12 +3,16 @@
 //! `--end`, bad messages reported by index and skipped, a corrupt MCAP chunk skipped, hostile
 //! sizes refused; `rsnet infer --bag` prints what `rsnet infer` prints for the same frames.
 
+mod common;
+
+use common::bags::{header, write_mcap};
+use common::rsnet;
 use rsnet::preprocess::Rgb8;
 use rsnet::ros::bag::Bag;
 use rsnet::ros::cdr::CdrWriter;
 use rsnet::ros::image_msg::{decode_image, Stamp};
 use rsnet::ros::{run_frames, FrameEvent, FrameOptions, FrameSource};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 const IMAGE: &str = "sensor_msgs/msg/Image";
@@ -16,12 +20,6 @@ const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
 
 /// A message to put in a bag: topic, type, log time (ns), CDR bytes.
 type Msg = (String, &'static str, u64, Vec<u8>);
-
-fn header(c: &mut CdrWriter, sec: i32, nanosec: u32, frame: &str) {
-    c.i32(sec);
-    c.u32(nanosec);
-    c.string(frame);
-}
 
 /// `sensor_msgs/msg/Image` of `rgb` in `encoding`, each row padded to `pad` extra bytes.
 fn image_msg(stamp: (i32, u32), img: &Rgb8, encoding: &str, pad: usize) -> Vec<u8> {
@@ -46,15 +44,14 @@ fn image_msg(stamp: (i32, u32), img: &Rgb8, encoding: &str, pad: usize) -> Vec<u
         }
         data.extend(std::iter::repeat_n(0xAB, pad));
     }
-    let mut c = CdrWriter::new();
-    header(&mut c, stamp.0, stamp.1, "camera");
-    c.u32(img.height as u32);
-    c.u32(img.width as u32);
-    c.string(encoding);
-    c.u8(0);
-    c.u32(step as u32);
-    c.bytes(&data);
-    c.finish()
+    common::bags::image_msg(
+        stamp,
+        "camera",
+        (img.width, img.height),
+        encoding,
+        step,
+        &data,
+    )
 }
 
 fn compressed_msg(stamp: (i32, u32), format: &str, bytes: &[u8]) -> Vec<u8> {
@@ -97,36 +94,6 @@ fn grey_of(img: &Rgb8) -> Rgb8 {
         .flat_map(|p| [p[0], p[0], p[0]])
         .collect();
     Rgb8::new(img.width, img.height, data).unwrap()
-}
-
-fn write_mcap(path: &Path, msgs: &[Msg], chunk_size: Option<u64>, zstd: bool) {
-    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .profile("ros2")
-        .chunk_size(chunk_size)
-        .compression(zstd.then_some(mcap::Compression::Zstd))
-        .create(f)
-        .unwrap();
-    let mut chans: HashMap<String, u16> = HashMap::new();
-    for (i, (topic, ty, t, data)) in msgs.iter().enumerate() {
-        let id = match chans.get(topic) {
-            Some(&id) => id,
-            None => {
-                let s = w.add_schema(ty, "ros2msg", b"").unwrap();
-                let id = w.add_channel(s, topic, "cdr", &BTreeMap::new()).unwrap();
-                chans.insert(topic.clone(), id);
-                id
-            }
-        };
-        let h = mcap::records::MessageHeader {
-            channel_id: id,
-            sequence: i as u32,
-            log_time: *t,
-            publish_time: *t,
-        };
-        w.write_to_known_channel(&h, data).unwrap();
-    }
-    w.finish().unwrap();
 }
 
 fn write_db3(path: &Path, msgs: &[Msg]) {
@@ -603,14 +570,6 @@ fn every_start_and_end_select_messages() {
         };
         assert_eq!(nanos(&both), vec![3, 5, 7], "{bag:?}");
     }
-}
-
-fn rsnet(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 /// Validation patches of the committed test subset.

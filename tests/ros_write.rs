@@ -3,24 +3,15 @@
 //! three topics with their ros2msg schemas, OccupancyGrid / Image / String messages stamped
 //! like the input and holding the folder's results.
 
+mod common;
+
+use common::bags::write_mcap;
+use common::{patch, rsnet};
 use rsnet::planner::map_image::cost_to_occupancy;
 use rsnet::planner::CostMap;
 use rsnet::ros::cdr::{CdrReader, CdrWriter};
 use rsnet::ros::image_msg::decode_image;
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn rsnet(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap()
-}
+use std::path::Path;
 
 fn ok(o: std::process::Output) -> Vec<serde_json::Value> {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -28,18 +19,6 @@ fn ok(o: std::process::Output) -> Vec<serde_json::Value> {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect()
-}
-
-fn patch(class: &str) -> PathBuf {
-    let idx = std::fs::read_to_string(root().join("data/test_subset/index.csv")).unwrap();
-    let line = idx
-        .lines()
-        .skip(1)
-        .find(|l| l.split(',').nth(1) == Some(class))
-        .unwrap();
-    root()
-        .join("data/test_subset")
-        .join(line.split(',').next().unwrap())
 }
 
 /// Grass on the left, sand on the right, 128 × 64.
@@ -53,21 +32,19 @@ fn scene() -> image::RgbImage {
 }
 
 fn header(c: &mut CdrWriter, sec: i32, nanosec: u32) {
-    c.i32(sec);
-    c.u32(nanosec);
-    c.string("camera_optical");
+    common::bags::header(c, sec, nanosec, "camera_optical");
 }
 
 fn image_msg(sec: i32, nanosec: u32, img: &image::RgbImage) -> Vec<u8> {
-    let mut c = CdrWriter::new();
-    header(&mut c, sec, nanosec);
-    c.u32(img.height());
-    c.u32(img.width());
-    c.string("rgb8");
-    c.u8(0);
-    c.u32(img.width() * 3);
-    c.bytes(img.as_raw());
-    c.finish()
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    common::bags::image_msg(
+        (sec, nanosec),
+        "camera_optical",
+        (w, h),
+        "rgb8",
+        w * 3,
+        img.as_raw(),
+    )
 }
 
 fn camera_info_msg(w: u32, h: u32, k: [f64; 4]) -> Vec<u8> {
@@ -95,23 +72,7 @@ fn camera_info_msg(w: u32, h: u32, k: [f64; 4]) -> Vec<u8> {
 }
 
 fn write_bag(path: &Path, msgs: &[(&str, &str, u64, Vec<u8>)]) {
-    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new().profile("ros2").create(f).unwrap();
-    let mut chans = BTreeMap::new();
-    for (topic, ty, t, data) in msgs {
-        let id = *chans.entry(topic.to_string()).or_insert_with(|| {
-            let s = w.add_schema(ty, "ros2msg", b"").unwrap();
-            w.add_channel(s, topic, "cdr", &BTreeMap::new()).unwrap()
-        });
-        let h = mcap::records::MessageHeader {
-            channel_id: id,
-            sequence: 0,
-            log_time: *t,
-            publish_time: *t,
-        };
-        w.write_to_known_channel(&h, data).unwrap();
-    }
-    w.finish().unwrap();
+    write_mcap(path, msgs, None, false);
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod bags;
+
 use rsnet::gpu::GpuContext;
 use std::sync::Arc;
 
