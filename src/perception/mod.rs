@@ -27,6 +27,7 @@ pub mod render;
 pub mod segmenter;
 pub mod segments;
 pub mod slic;
+pub mod terrain_map;
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};

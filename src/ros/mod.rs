@@ -11,6 +11,7 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod drive_sim;
 pub mod image_msg;
 pub mod mapping;
 mod mcap_check;
@@ -18,6 +19,7 @@ mod mcap_check;
 pub mod node;
 #[cfg(feature = "ros2")]
 pub mod ros2_msgs;
+pub mod tf;
 pub mod write;
 
 use crate::preprocess::Rgb8;
