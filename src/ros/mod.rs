@@ -11,6 +11,7 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod drive_map;
 pub mod drive_sim;
 pub mod image_msg;
 pub mod mapping;
