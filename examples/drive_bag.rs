@@ -51,6 +51,7 @@ fn main() -> rsnet::Result<()> {
         frame_stamps: (0..n as i64).map(|k| t0 + k * 1_000_000_000).collect(),
         odom_hz: 20.0,
         tf: true,
+        poses_until: None,
     };
     write_drive_bag(std::path::Path::new(out), &scene, &cam, &bag, |t| {
         circle(3.0, period, t)

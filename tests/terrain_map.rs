@@ -282,3 +282,99 @@ fn memory_stays_flat_over_ten_thousand_updates() {
     assert!(seen < 40.0 * 40.0, "{seen} m²");
     assert!(seen > 20.0 * 3.0, "{seen} m²");
 }
+
+fn rsnet(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn drive_json(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("drive/drive.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn map_bag_fuses_the_drive_from_tf_or_odometry_and_skips_frames_without_a_pose() {
+    use rsnet::ros::drive_sim::{write_drive_bag, DriveBag};
+    let labels = rsnet::weights::load_default().unwrap().meta.labels.unwrap();
+    let tiles = labels
+        .iter()
+        .map(|c| load_image(&common::subset_patches(c)[0]).unwrap())
+        .collect();
+    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("drive.mcap");
+    let t0 = 1_000_000_000_000i64;
+    // 5 frames a second apart with poses, a sixth 2 s after the poses end
+    let mut frame_stamps: Vec<i64> = (0..5).map(|k| t0 + k * 1_000_000_000).collect();
+    frame_stamps.push(t0 + 6_000_000_000);
+    let spec = DriveBag {
+        frame_stamps,
+        odom_hz: 20.0,
+        tf: true,
+        poses_until: Some(t0 + 4_000_000_000),
+    };
+    write_drive_bag(&bag, &scene, &camera(), &spec, |t| circle(3.0, 24.0, t)).unwrap();
+    let mut maps = Vec::new();
+    for poses in [["--tf"].as_slice(), &["--odom-topic", "/odom"]] {
+        let out = dir.path().join(poses[0].trim_start_matches('-'));
+        let mut args = vec![
+            "map",
+            "--backend",
+            "cpu",
+            "--bag",
+            bag.to_str().unwrap(),
+            "--topic",
+            "/camera/image_raw",
+            "--camera",
+            "500,500,320,240,1.0,50",
+            "--ground",
+            "2.5,2,0.05",
+            "--drive-map",
+            "24,0.1",
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(poses);
+        let o = rsnet(&args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{stderr}");
+        let j = drive_json(&out);
+        eprintln!("{poses:?}: {j}");
+        assert_eq!(j["frames_fused"], 5, "{j}");
+        assert_eq!(j["frames_skipped"], 1, "{j}");
+        let why = j["skipped"][0].as_str().unwrap();
+        assert!(
+            why.contains("message 5") && why.contains("not known yet"),
+            "{why}"
+        );
+        assert!(stderr.contains("not in the drive map"), "{stderr}");
+        for f in [
+            "costmap.yaml",
+            "costmap.png",
+            "layers.yaml",
+            "layer_age.npy",
+            "labels.png",
+        ] {
+            assert!(out.join("drive").join(f).is_file(), "{f}");
+        }
+        let m = rsnet::planner::CostMap::load(out.join("drive/costmap.yaml")).unwrap();
+        maps.push(m);
+    }
+    let tf = drive_json(&dir.path().join("tf"));
+    // /tf_static once, /tf at 20 Hz for 4 s
+    assert_eq!(tf["transforms_read"], 1 + 81, "{tf}");
+    let known = |m: &CostMap| m.data().iter().filter(|&&c| c != 255).count();
+    let (a, b) = (known(&maps[0]), known(&maps[1]));
+    assert!(a > 1000, "{a} cells");
+    // the same poses by two routes (the camera from /tf_static or --camera): the same map
+    let differ = maps[0]
+        .data()
+        .iter()
+        .zip(maps[1].data())
+        .filter(|(x, y)| x != y)
+        .count();
+    assert!(differ * 100 <= a, "{differ} of {a} / {b} cells differ");
+}

@@ -3,8 +3,10 @@
 use super::common::EngineArgs;
 use super::map::{PerceptionArgs, Plan, Session};
 use crate::error::{Error, Result};
+use crate::perception::terrain_map::TerrainMapOptions;
 use crate::planner::MapFormat;
 use crate::ros::bag::{Bag, BagEvent, TimeRange};
+use crate::ros::drive_map::{DriveMap, DriveOptions};
 use crate::ros::image_msg::{decode_camera_info, CameraIntrinsics};
 use crate::ros::mapping::{frame_dir_name, map_frame};
 use crate::ros::write::BagWriter;
@@ -74,6 +76,70 @@ pub struct BagMapArgs {
     /// Also write the results as an MCAP bag (/rsnet/costmap, /rsnet/labels, /rsnet/segments).
     #[arg(long, value_name = "OUT.mcap", requires = "bag")]
     pub write_bag: Option<PathBuf>,
+    #[command(flatten)]
+    /// The fused map of the whole drive.
+    pub drive: DriveArgs,
+}
+
+/// `rsnet map --bag`'s fused map of the drive (`crate::ros::drive_map`): written into
+/// `-o DIR/drive` when poses are given.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DriveArgs {
+    /// nav_msgs/msg/Odometry topic: the robot's pose for a fused map of the whole drive.
+    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    pub odom_topic: Option<String>,
+    /// Poses from the bag's /tf and /tf_static (odom-frame → base-frame, and the camera on
+    /// the robot by the images' frame_id) for a fused map of the whole drive.
+    #[arg(long, requires = "bag")]
+    pub tf: bool,
+    /// The fused map's fixed frame.
+    #[arg(long, value_name = "FRAME", default_value = "odom")]
+    pub odom_frame: String,
+    /// The robot frame (ground at z = 0).
+    #[arg(long, value_name = "FRAME", default_value = "base_link")]
+    pub base_frame: String,
+    /// Fused map: side (m) and resolution (m a cell).
+    #[arg(long, value_name = "SIZE,RES", default_value = "40,0.1")]
+    pub drive_map: String,
+    /// Fused map: weight old evidence keeps at each new observation of a cell (0 < d ≤ 1).
+    #[arg(long, value_name = "D", default_value_t = 0.9)]
+    pub decay: f32,
+}
+
+impl DriveArgs {
+    /// The drive map of `bag`, when poses are asked for.
+    fn open(&self, bag: &Path, classes: usize) -> Result<Option<DriveMap>> {
+        if self.odom_topic.is_none() && !self.tf {
+            return Ok(None);
+        }
+        let v: Vec<f32> = self
+            .drive_map
+            .split(',')
+            .map(|x| x.trim().parse::<f32>())
+            .collect::<std::result::Result<_, _>>()
+            .ok()
+            .filter(|v: &Vec<f32>| v.len() == 2)
+            .ok_or_else(|| {
+                Error::Input(format!(
+                    "--drive-map {:?}: expected SIZE,RES",
+                    self.drive_map
+                ))
+            })?;
+        let opts = DriveOptions {
+            odom_topic: self.odom_topic.clone(),
+            tf: self.tf,
+            odom_frame: self.odom_frame.clone(),
+            base_frame: self.base_frame.clone(),
+            map: TerrainMapOptions {
+                size_m: v[0],
+                resolution: v[1],
+                decay: self.decay,
+                ..TerrainMapOptions::default()
+            },
+            ..DriveOptions::default()
+        };
+        DriveMap::open(&Bag::open(bag)?, opts, classes).map(Some)
+    }
 }
 
 /// `--map-format` values.
@@ -273,6 +339,7 @@ pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> 
         None => None,
     };
     let mut session = Session::open(a, plan)?;
+    let mut drive = b.drive.open(&bag_path, session.labels.len())?;
     let out = &a.out;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let mut writer = match &b.write_bag {
@@ -301,6 +368,7 @@ pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> 
             let mapped = match session
                 .plan
                 .projection(&f.image, &what, intrinsics.as_ref())
+                .and_then(|p| DriveMap::place_camera(drive.as_ref(), p, &f.header))
             {
                 Ok(proj) => {
                     let frame_opts = session.frame_options(proj);
@@ -330,6 +398,12 @@ pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> 
             for w in &fm.frame.warnings {
                 bar.suspend(|| eprintln!("rsnet: warning: {what}: {w}"));
             }
+            if let Some(d) = drive.as_mut() {
+                if !d.add(&fm.frame, &f.header, &what)? {
+                    let why = d.skipped.last().map_or("", String::as_str);
+                    bar.suspend(|| eprintln!("rsnet: warning: not in the drive map: {why}"));
+                }
+            }
             let mut summary = fm.summary;
             summary["topic"] = json!(topic);
             summary["stamp"] = json!(f.header.stamp);
@@ -354,6 +428,10 @@ pub(crate) fn map_bag(a: &PerceptionArgs, b: &BagMapArgs, format: MapFormat) -> 
     bar.finish_and_clear();
     if let Some(w) = writer {
         w.finish()?;
+    }
+    if let Some(d) = &drive {
+        let s = d.write(&out.join("drive"), &session.rules, &session.labels, format)?;
+        eprintln!("rsnet: drive map: {s}");
     }
     t.finish("segmentation, inference and mapping")
 }

@@ -229,6 +229,18 @@ impl DriveMap {
         }
     }
 
+    /// [`DriveMap::projection`] of `drive`, when there is one; `projection` otherwise.
+    pub fn place_camera(
+        drive: Option<&DriveMap>,
+        projection: Projection,
+        header: &Header,
+    ) -> Result<Projection> {
+        match drive {
+            Some(d) => d.projection(projection, header),
+            None => Ok(projection),
+        }
+    }
+
     /// Fuses a processed frame at the robot's pose at its stamp; `Ok(false)` (and a line in
     /// [`DriveMap::skipped`]) when the pose is missing or outside the history.
     pub fn add(&mut self, frame: &FrameResult, header: &Header, what: &str) -> Result<bool> {

@@ -194,6 +194,8 @@ pub struct DriveBag {
     pub odom_hz: f64,
     /// Whether to write `/tf` and `/tf_static` (`base_link → camera`, the camera's pose).
     pub tf: bool,
+    /// Odometry and `/tf` stop at this stamp (ns) when given (later frames have no pose).
+    pub poses_until: Option<i64>,
 }
 
 /// Writes the drive of `pose(seconds since the first frame)` seen by `camera` over `scene`
@@ -236,7 +238,8 @@ pub fn write_drive_bag(
     }
     let dt = (1e9 / bag.odom_hz.max(1e-3)) as i64;
     let mut t = t0;
-    while t <= t1 + dt {
+    let end = bag.poses_until.unwrap_or(t1 + dt);
+    while t <= end {
         let p = pose((t - t0) as f64 * 1e-9);
         msgs.push((t, odom, None, encode_odometry(t, p)));
         if bag.tf {
