@@ -507,3 +507,226 @@ fn bad_node_arguments_are_clear_errors() {
     let (code, e) = run(&["--image-topic", "/cam", "--goal-topic", "/goal"], None);
     assert_eq!(code, Some(2), "{e}");
 }
+
+/// A late subscriber's QoS for the latched terrain map.
+fn latched() -> QosProfile {
+    qos(true, Durability::TransientLocal)
+}
+
+#[test]
+fn node_fuses_frames_placed_by_tf_into_a_terrain_map_in_odom() {
+    use rsnet::ros::drive_sim::{circle, matrix_to_quaternion, GroundScene};
+    let labels = rsnet::weights::load_default().unwrap().meta.labels.unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset");
+    let index = std::fs::read_to_string(root.join("index.csv")).unwrap();
+    let tiles = labels
+        .iter()
+        .map(|c| {
+            let f = index
+                .lines()
+                .find(|l| l.split(',').nth(1) == Some(c.as_str()))
+                .unwrap()
+                .split(',')
+                .next()
+                .unwrap();
+            rsnet::preprocess::load_image(&root.join(f)).unwrap()
+        })
+        .collect();
+    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7).unwrap();
+    let cam = rsnet::perception::camera::Camera::pinhole(
+        500.0,
+        500.0,
+        320.0,
+        240.0,
+        (640, 480),
+        1.0,
+        50f64.to_radians(),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let domain = 100 + ((std::process::id() + 61) % 120) as u16;
+    let stderr_file = dir.path().join("node.stderr");
+    // --camera is placed wrong on purpose (1.5 m up, pitched 10°: it would see the ground
+    // only beyond 2.1 m, a strip of the 2.5 m grid); /tf_static's pose (1 m, 50°) must win
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rsnet"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .arg("ros2")
+        .args([
+            "--backend",
+            "cpu",
+            "--camera",
+            "500,500,320,240,1.5,10",
+            "--ground",
+            "2.5,2,0.05",
+            "--image-topic",
+            "/drive_cam/image_raw",
+            "--tf",
+            "--terrain-map",
+            "24,0.1",
+            "--max-frames",
+            "4",
+            "--domain-id",
+        ])
+        .arg(domain.to_string())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&stderr_file).unwrap())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let lines = std::thread::spawn(move || {
+        std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(|l| l.ok())
+            .collect::<Vec<String>>()
+    });
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+    let node = ctx
+        .new_node(
+            NodeName::new("/", "rsnet_tf_peer").unwrap(),
+            NodeOptions::new().enable_rosout(false),
+        )
+        .unwrap();
+    let mut peer = Peer { node };
+    let image_pub: Publisher<msg::Image> = peer.publisher(
+        "/drive_cam/image_raw",
+        "sensor_msgs",
+        "Image",
+        qos(false, Durability::Volatile),
+    );
+    let tf_pub: Publisher<msg::TFMessage> = peer.publisher(
+        "/tf",
+        "tf2_msgs",
+        "TFMessage",
+        qos(true, Durability::Volatile),
+    );
+    let static_pub: Publisher<msg::TFMessage> =
+        peer.publisher("/tf_static", "tf2_msgs", "TFMessage", latched());
+    let map_sub: Subscription<msg::OccupancyGrid> =
+        peer.subscription("/rsnet/terrain_map", "nav_msgs", "OccupancyGrid", latched());
+    let spinner = peer.node.spinner().unwrap();
+    std::thread::spawn(move || pollster::block_on(spinner.spin()));
+
+    let q = matrix_to_quaternion(&cam.rotation);
+    let tf =
+        |sec: i32, parent: &str, child: &str, t: [f64; 3], q: [f64; 4]| msg::TransformStamped {
+            header: msg::Header {
+                stamp: msg::Time { sec, nanosec: 0 },
+                frame_id: parent.into(),
+            },
+            child_frame_id: child.into(),
+            transform: msg::Transform {
+                translation: msg::Vector3 {
+                    x: t[0],
+                    y: t[1],
+                    z: t[2],
+                },
+                rotation: Quaternion {
+                    x: q[0],
+                    y: q[1],
+                    z: q[2],
+                    w: q[3],
+                },
+            },
+        };
+    let camera_static = msg::TFMessage {
+        transforms: vec![tf(0, "base_link", "camera", cam.translation, q)],
+    };
+    let mut grids = Vec::new();
+    let start = Instant::now();
+    let mut k = 0i32;
+    let mut last = Instant::now() - Duration::from_secs(5);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > Duration::from_secs(150) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "the node did not finish in 150 s; {} maps received; its stderr:\n{}",
+                grids.len(),
+                std::fs::read_to_string(&stderr_file).unwrap_or_default()
+            );
+        }
+        let _ = static_pub.publish(camera_static.clone());
+        if last.elapsed() > Duration::from_millis(900) {
+            // the robot's pose at second k of the circle drive, then the frame it saw
+            let p = circle(3.0, 24.0, k as f64);
+            let yaw = [0.0, 0.0, (p.yaw / 2.0).sin(), (p.yaw / 2.0).cos()];
+            let _ = tf_pub.publish(msg::TFMessage {
+                transforms: vec![tf(100 + k, "odom", "base_link", [p.x, p.y, 0.0], yaw)],
+            });
+            std::thread::sleep(Duration::from_millis(50));
+            let img = scene.render(&cam, p).unwrap();
+            let h = msg::Header {
+                stamp: msg::Time {
+                    sec: 100 + k,
+                    nanosec: 0,
+                },
+                frame_id: "camera".into(),
+            };
+            let _ = image_pub.publish(msg::Image::rgb8(h, 640, 480, img.data));
+            k += 1;
+            last = Instant::now();
+        }
+        take_all(&map_sub, &mut grids);
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    take_all(&map_sub, &mut grids);
+    let stderr = std::fs::read_to_string(&stderr_file).unwrap();
+    assert!(status.success(), "{stderr}");
+    let lines: Vec<serde_json::Value> = lines
+        .join()
+        .unwrap()
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let frames: Vec<&serde_json::Value> = lines.iter().filter(|l| l["event"] == "frame").collect();
+    assert_eq!(frames.len(), 4, "{stderr}");
+    // every processed frame has its pose (TF at its stamp) and is fused, seen through the
+    // camera /tf_static places (through --camera's, under 100 cells)
+    let fused: Vec<&serde_json::Value> = frames
+        .iter()
+        .map(|f| &f["terrain_map"])
+        .filter(|t| t["cells_fused"].as_u64().is_some_and(|n| n > 300))
+        .collect();
+    eprintln!("{} frames sent; fused: {fused:?}", k);
+    assert!(fused.len() >= 3, "{frames:?}\n{stderr}");
+    // the pose the node used is the drive's at the frame's stamp
+    for f in &frames {
+        let t = &f["terrain_map"];
+        if let Some(p) = t["pose"].as_array() {
+            let sec = f["stamp"]["sec"].as_i64().unwrap() - 100;
+            let want = circle(3.0, 24.0, sec as f64);
+            assert!((p[0].as_f64().unwrap() - want.x).abs() < 1e-9, "{t}");
+            assert!((p[1].as_f64().unwrap() - want.y).abs() < 1e-9, "{t}");
+        }
+    }
+    // each grid received is in odom and holds what the node said it had fused by then (the
+    // last one may be lost as the node exits); OOD outliers are unknown in the grid
+    assert!(!grids.is_empty(), "no terrain map received; {stderr}");
+    let known_cells: Vec<u64> = frames
+        .iter()
+        .filter_map(|f| f["terrain_map"]["known_cells"].as_u64())
+        .collect();
+    let reported: Vec<u64> = frames
+        .iter()
+        .filter_map(|f| f["terrain_map"]["labelled_cells"].as_u64())
+        .collect();
+    for g in &grids {
+        assert_eq!(g.header.frame_id, "odom");
+        assert_eq!(
+            (g.info.width, g.info.height, g.info.resolution),
+            (240, 240, 0.1)
+        );
+        let known = g.data.iter().filter(|&&v| v >= 0).count() as u64;
+        assert!(
+            known_cells.contains(&known),
+            "{known} cells known in the grid of stamp {:?}; the node said {known_cells:?}",
+            g.header.stamp
+        );
+    }
+    // the map grows as the robot drives: it remembers
+    assert!(reported.windows(2).all(|w| w[1] > w[0]), "{reported:?}");
+}

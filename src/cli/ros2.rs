@@ -77,6 +77,14 @@ mod with_ros2 {
         /// Exit after this many frames (default: run until interrupted).
         #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
         max_frames: Option<u64>,
+        /// Subscribe /tf and /tf_static: the robot's pose (odom → base_link) and the camera's
+        /// on it (base_link → the images' frame_id, when the tree has it).
+        #[arg(long)]
+        tf: bool,
+        /// Fuse the frames into a rolling terrain map SIZE m across at RES m a cell in the
+        /// odom frame, publish it on /rsnet/terrain_map and plan in it (needs --tf or odometry).
+        #[arg(long, value_name = "SIZE,RES", num_args = 0..=1, default_missing_value = "40,0.1")]
+        terrain_map: Option<String>,
         /// Robot limits and critics; `--goal-tolerance` is also the distance (m) within
         /// which the command is zero.
         #[command(flatten)]
@@ -150,6 +158,24 @@ mod with_ros2 {
             planner,
             planner_backend: super::super::common::choice(a.p.engine.backend),
             max_frames: a.max_frames,
+            tf: a.tf,
+            terrain_map: match &a.terrain_map {
+                None => None,
+                Some(v) => {
+                    let f: Vec<f32> = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+                    let [size_m, resolution] = f[..] else {
+                        return Err(Error::Input(format!(
+                            "--terrain-map {v:?}: expected SIZE,RES"
+                        )));
+                    };
+                    Some(crate::perception::terrain_map::TerrainMapOptions {
+                        size_m,
+                        resolution,
+                        ..Default::default()
+                    })
+                }
+            },
+            ..NodeConfig::new(&a.image_topic)
         };
         // Cheap checks before the weights load.
         cfg.planner.validate()?;

@@ -19,7 +19,9 @@
 
 use super::bag::{Bag, BagEvent, TimeRange};
 use super::image_msg::Header;
-use super::tf::{decode_odometry, decode_tf_message, stamp_ns, TfBuffer, TfError, Transform};
+use super::tf::{
+    decode_odometry, decode_tf_message, stamp_ns, StampedTransform, TfBuffer, TfError, Transform,
+};
 use crate::error::{Error, Result};
 use crate::perception::camera::Camera;
 use crate::perception::ground::Projection;
@@ -69,21 +71,38 @@ pub struct Poses {
     pub counts: [usize; 2],
 }
 
-fn whole_history(tolerance_s: f64) -> TfBuffer {
-    // a whole drive: 10⁷ transforms an edge (~0.6 GB at most), no time limit
-    TfBuffer::new(f64::INFINITY, 10_000_000, tolerance_s)
-}
-
 impl Poses {
+    /// No poses yet, keeping `cache_s` seconds (at most `max_per_edge` transforms) of each
+    /// edge's history: what the live node fills as messages arrive.
+    pub fn new(cache_s: f64, max_per_edge: usize, tolerance_s: f64) -> Poses {
+        Poses {
+            tf: TfBuffer::new(cache_s, max_per_edge, tolerance_s),
+            odom: TfBuffer::new(cache_s, max_per_edge, tolerance_s),
+            bad: Vec::new(),
+            counts: [0, 0],
+        }
+    }
+
+    /// Adds a decoded `TFMessage` (`is_static`: from `/tf_static`).
+    pub fn add_tf(&mut self, ts: Vec<StampedTransform>, is_static: bool) {
+        self.counts[0] += ts.len();
+        self.tf.insert_all(ts, is_static);
+    }
+
+    /// Adds an odometry pose, as the edge `odom_frame → base_frame` of `opts`.
+    pub fn add_odometry(&mut self, mut t: StampedTransform, opts: &DriveOptions) {
+        self.counts[1] += 1;
+        // the map's frames, whatever the message names them
+        t.parent = opts.odom_frame.clone();
+        t.child = opts.base_frame.clone();
+        self.odom.insert(t, false);
+    }
+
     /// Reads `/tf`, `/tf_static` (when `opts.tf` and the bag has them) and the odometry
     /// topic (which must exist when named).
     pub fn read(bag: &Bag, opts: &DriveOptions) -> Result<Poses> {
-        let mut p = Poses {
-            tf: whole_history(opts.tolerance_s),
-            odom: whole_history(opts.tolerance_s),
-            bad: Vec::new(),
-            counts: [0, 0],
-        };
+        // a whole drive: 10⁷ transforms an edge (~0.6 GB at most), no time limit
+        let mut p = Poses::new(f64::INFINITY, 10_000_000, opts.tolerance_s);
         if opts.tf {
             let topics = bag.topics()?;
             for (topic, is_static) in [("/tf_static", true), ("/tf", false)] {
@@ -93,10 +112,7 @@ impl Poses {
                 bag.read(topic, TimeRange::default(), |ev| {
                     match ev {
                         BagEvent::Message(m) => match decode_tf_message(&m.data) {
-                            Ok(ts) => {
-                                p.counts[0] += ts.len();
-                                p.tf.insert_all(ts, is_static);
-                            }
+                            Ok(ts) => p.add_tf(ts, is_static),
                             Err(e) => p.bad.push(format!("{topic} message {}: {e}", m.index)),
                         },
                         BagEvent::Skipped(e) => p.bad.push(format!("{topic}: {e}")),
@@ -110,13 +126,7 @@ impl Poses {
             bag.read(topic, TimeRange::default(), |ev| {
                 match ev {
                     BagEvent::Message(m) => match decode_odometry(&m.data) {
-                        Ok(mut t) => {
-                            p.counts[1] += 1;
-                            // the map's frames, whatever the message names them
-                            t.parent = opts.odom_frame.clone();
-                            t.child = opts.base_frame.clone();
-                            p.odom.insert(t, false);
-                        }
+                        Ok(t) => p.add_odometry(t, opts),
                         Err(e) => p.bad.push(format!("{topic} message {}: {e}", m.index)),
                     },
                     BagEvent::Skipped(e) => p.bad.push(format!("{topic}: {e}")),
@@ -151,6 +161,31 @@ impl Poses {
     ) -> Option<std::result::Result<Transform, TfError>> {
         (!camera_frame.is_empty() && self.tf.has_frame(camera_frame))
             .then(|| self.tf.lookup(&opts.base_frame, camera_frame, stamp))
+    }
+}
+
+impl Poses {
+    /// `projection` with the camera placed by TF at the frame's stamp when TF has the
+    /// image's frame (an [`Error::Input`], for the frame to be skipped, when TF has the frame
+    /// but not at that stamp).
+    pub fn place_camera(
+        &self,
+        opts: &DriveOptions,
+        projection: Projection,
+        header: &Header,
+    ) -> Result<Projection> {
+        let Projection::Camera { camera, grid } = projection else {
+            return Ok(projection);
+        };
+        let stamp = stamp_ns(header.stamp.sec, header.stamp.nanosec);
+        match self.camera(opts, &header.frame_id, stamp) {
+            None => Ok(Projection::Camera { camera, grid }),
+            Some(Ok(t)) => Ok(Projection::Camera {
+                camera: Box::new(camera_at(&camera, &t, is_optical(&header.frame_id))?),
+                grid,
+            }),
+            Some(Err(e)) => Err(Error::Input(format!("camera pose: {e}"))),
+        }
     }
 }
 
@@ -211,22 +246,9 @@ impl DriveMap {
         })
     }
 
-    /// `projection` with the camera placed by TF at the frame's stamp when TF has the
-    /// image's frame (an error, for the frame to be skipped, when TF has the frame but not
-    /// at that stamp).
+    /// `projection` with the camera placed by TF ([`Poses::place_camera`]).
     pub fn projection(&self, projection: Projection, header: &Header) -> Result<Projection> {
-        let Projection::Camera { camera, grid } = projection else {
-            return Ok(projection);
-        };
-        let stamp = stamp_ns(header.stamp.sec, header.stamp.nanosec);
-        match self.poses.camera(&self.opts, &header.frame_id, stamp) {
-            None => Ok(Projection::Camera { camera, grid }),
-            Some(Ok(t)) => Ok(Projection::Camera {
-                camera: Box::new(camera_at(&camera, &t, is_optical(&header.frame_id))?),
-                grid,
-            }),
-            Some(Err(e)) => Err(Error::Input(format!("camera pose: {e}"))),
-        }
+        self.poses.place_camera(&self.opts, projection, header)
     }
 
     /// [`DriveMap::projection`] of `drive`, when there is one; `projection` otherwise.

@@ -12,6 +12,8 @@
 //! | out       | `/rsnet/costmap`       | `nav_msgs/msg/OccupancyGrid`      | reliable, transient local, keep last 1 |
 //! | out       | `/rsnet/labels`        | `sensor_msgs/msg/Image` (`rgb8`)  | reliable, keep last 1 |
 //! | out       | `/cmd_vel`             | `geometry_msgs/msg/Twist`         | reliable, keep last 1 |
+//! | in (`tf`) | `/tf`, `/tf_static`    | `tf2_msgs/msg/TFMessage`          | best effort, keep last 100; reliable, transient local, keep last 100 |
+//! | out (`terrain_map`) | `/rsnet/terrain_map` | `nav_msgs/msg/OccupancyGrid` (odometry frame) | reliable, transient local, keep last 1 |
 //!
 //! Best-effort subscriptions match both reliable and best-effort publishers (camera drivers
 //! publish sensor data best effort); the goal is reliable as RViz publishes it; the cost map
@@ -29,13 +31,24 @@
 //! the current odometry pose and the goal (which must be in the odometry's frame, e.g.
 //! `odom`) into the map's frame each control cycle. A goal off the grid is aimed at through
 //! its nearest point on the grid; within the goal tolerance the command is zero.
+//!
+//! With [`NodeConfig::terrain_map`] the node remembers: each frame's ground evidence is
+//! fused into a rolling [`TerrainMap`] in the odometry frame at the robot's pose at the
+//! frame's stamp (`odom → base` from `/tf` when [`NodeConfig::tf`] and the tree has it, else
+//! the odometry, interpolated from a 10 s history; see [`super::drive_map`]), the fused map
+//! is published (latched, in the odometry frame) and the planner plans in it. With `tf`, the
+//! camera's pose on the robot comes from `/tf` + `/tf_static` when they have the image's
+//! frame. A frame with no pose at its stamp is left out of the map with a warning.
 
+use super::drive_map::{DriveOptions, Poses};
 use super::image_msg::{CameraIntrinsics, ImageKind};
 use super::mapping::label_overlay;
 use super::ros2_msgs as msg;
+use super::tf::stamp_ns;
 use crate::backend::BackendChoice;
 use crate::engine::Engine;
 use crate::perception::pipeline::{self, FrameOptions};
+use crate::perception::terrain_map::{FrameEvidence, TerrainMap, TerrainMapOptions};
 use crate::planner::{self, CostMap, Planner, PlannerConfig, State};
 use crate::preprocess::Rgb8;
 use crate::{Error, Result};
@@ -101,6 +114,15 @@ pub struct NodeConfig {
     /// Stop after this many processed frames (and their control cycle); `None`: run until
     /// stopped.
     pub max_frames: Option<u64>,
+    /// Subscribe `/tf` and `/tf_static`.
+    pub tf: bool,
+    /// Fuse the frames into a rolling terrain map in the odometry frame, publish it and plan
+    /// in it (needs odometry or `tf`).
+    pub terrain_map: Option<TerrainMapOptions>,
+    /// Where the terrain map goes.
+    pub terrain_map_topic: String,
+    /// The odometry frame (the terrain map's) and the robot frame, as TF names them.
+    pub frames: (String, String),
 }
 
 impl NodeConfig {
@@ -125,9 +147,16 @@ impl NodeConfig {
             planner: PlannerConfig::default(),
             planner_backend: BackendChoice::Cpu,
             max_frames: None,
+            tf: false,
+            terrain_map: None,
+            terrain_map_topic: TERRAIN_MAP_TOPIC.into(),
+            frames: ("odom".into(), "base_link".into()),
         }
     }
 }
+
+/// Default terrain map topic.
+pub const TERRAIN_MAP_TOPIC: &str = "/rsnet/terrain_map";
 
 /// Default velocity command topic.
 pub const CMD_VEL_TOPIC: &str = "/cmd_vel";
@@ -366,6 +395,28 @@ const T_IMAGE: Token = Token(0);
 const T_INFO: Token = Token(1);
 const T_ODOM: Token = Token(2);
 const T_GOAL: Token = Token(3);
+const T_TF: Token = Token(4);
+const T_TF_STATIC: Token = Token(5);
+
+/// The terrain map the node fuses frames into, and where it goes.
+struct Fusion {
+    map: Option<TerrainMap>,
+    opts: TerrainMapOptions,
+    publisher: Publisher<msg::OccupancyGrid>,
+}
+
+/// Keep last `depth`, with `reliability` and `durability`.
+fn tf_qos(static_: bool) -> QosProfile {
+    let q = QosProfile::subscription_default().history(History::KeepLast { depth: 100 });
+    if static_ {
+        q.reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(100)),
+        })
+        .durability(Durability::TransientLocal)
+    } else {
+        q.reliability(Reliability::BestEffort)
+    }
+}
 
 /// Runs the node until `stop` is set (or [`NodeConfig::max_frames`] frames are done),
 /// reporting what it does to `report`.
@@ -388,6 +439,11 @@ pub fn run(
         )));
     }
     cfg.planner.validate()?;
+    if cfg.terrain_map.is_some() && !cfg.tf && cfg.odom_topic.is_none() {
+        return Err(Error::Input(
+            "a terrain map needs the robot's poses: odometry or /tf".into(),
+        ));
+    }
     let ctx = Context::with_options(ContextOptions::new().domain_id(cfg.domain_id))
         .map_err(|e| ros_err(&format!("DDS domain {}", cfg.domain_id), e))?;
     let node_name = NodeName::new("/", &cfg.name)
@@ -425,6 +481,39 @@ pub fn run(
         )?),
         None => None,
     };
+    let mut tf_subs: Vec<(Subscription<msg::TFMessage>, bool, &str)> = Vec::new();
+    if cfg.tf {
+        for (topic, st) in [("/tf", false), ("/tf_static", true)] {
+            tf_subs.push((
+                ros.subscribe(topic, "tf2_msgs", "TFMessage", tf_qos(st))?,
+                st,
+                topic,
+            ));
+        }
+    }
+    let mut fusion = match cfg.terrain_map {
+        Some(opts) => {
+            // checked now, not at the first frame
+            TerrainMap::new(opts, 1)?;
+            Some(Fusion {
+                map: None,
+                opts,
+                publisher: ros.publisher(
+                    &cfg.terrain_map_topic,
+                    "nav_msgs",
+                    "OccupancyGrid",
+                    reliable_qos(Durability::TransientLocal),
+                )?,
+            })
+        }
+        None => None,
+    };
+    let drive = DriveOptions {
+        odom_frame: cfg.frames.0.clone(),
+        base_frame: cfg.frames.1.clone(),
+        ..DriveOptions::default()
+    };
+    let mut poses = Poses::new(10.0, 1000, drive.tolerance_s);
     let grid_pub: Publisher<msg::OccupancyGrid> = ros.publisher(
         &cfg.costmap_topic,
         "nav_msgs",
@@ -493,6 +582,10 @@ pub fn run(
                     .map_err(|e| ros_err("registering a subscription", e))?;
             }
         }
+        for (s, st, _) in tf_subs.iter_mut() {
+            reg.register(s, if *st { T_TF_STATIC } else { T_TF }, Interest::READABLE)
+                .map_err(|e| ros_err("registering a TF subscription", e))?;
+        }
     }
     report(NodeEvent::Started(json!({
         "node": cfg.name, "domain_id": cfg.domain_id,
@@ -501,11 +594,13 @@ pub fn run(
             "camera_info": cfg.camera_info_topic.as_ref().map(|t| json!([t, "sensor_msgs/msg/CameraInfo", "best effort, keep last 1"])),
             "odom": cfg.odom_topic.as_ref().map(|t| json!([t, "nav_msgs/msg/Odometry", "best effort, keep last 1"])),
             "goal": cfg.goal_topic.as_ref().map(|t| json!([t, "geometry_msgs/msg/PoseStamped", "reliable, keep last 1"])),
+            "tf": cfg.tf.then(|| json!([["/tf", "tf2_msgs/msg/TFMessage", "best effort, keep last 100"], ["/tf_static", "tf2_msgs/msg/TFMessage", "reliable, transient local, keep last 100"]])),
         },
         "publishes": {
             "costmap": [cfg.costmap_topic, "nav_msgs/msg/OccupancyGrid", "reliable, transient local, keep last 1"],
             "labels": [cfg.labels_topic, "sensor_msgs/msg/Image", "reliable, keep last 1"],
             "cmd_vel": twist_pub.as_ref().map(|_| json!([cfg.cmd_vel_topic, "geometry_msgs/msg/Twist", "reliable, keep last 1"])),
+            "terrain_map": fusion.as_ref().map(|_| json!([cfg.terrain_map_topic, "nav_msgs/msg/OccupancyGrid", "reliable, transient local, keep last 1", cfg.frames.0])),
         },
     })));
 
@@ -540,17 +635,45 @@ pub fn run(
                     }
                 }
             }
+            for (s, st, topic) in &tf_subs {
+                for m in drain(s, topic, &mut stats.bad, &mut report) {
+                    match m.stamped() {
+                        Ok(ts) => poses.add_tf(ts, *st),
+                        Err(e) => {
+                            stats.bad += 1;
+                            report(NodeEvent::Warning(format!("{topic}: {e}; skipped")));
+                        }
+                    }
+                }
+            }
             if let Some(s) = &odom_sub {
                 let topic = cfg.odom_topic.as_deref().unwrap_or("");
-                if let Some(m) = drain(s, topic, &mut stats.bad, &mut report).pop() {
+                for m in drain(s, topic, &mut stats.bad, &mut report) {
                     let p = Pose2::of(&m.pose.pose);
-                    if [p.x, p.y, p.theta].iter().all(|v| v.is_finite()) {
-                        odom = Some((p, m.header.frame_id));
-                    } else {
-                        stats.bad += 1;
-                        report(NodeEvent::Warning(format!(
-                            "{topic}: the pose is not finite; skipped"
-                        )));
+                    let o = m.pose.pose.orientation;
+                    let t = super::tf::Transform::new(
+                        [p.x, p.y, m.pose.pose.position.z],
+                        [o.x, o.y, o.z, o.w],
+                    );
+                    match t.filter(|_| [p.x, p.y, p.theta].iter().all(|v| v.is_finite())) {
+                        Some(transform) => {
+                            poses.add_odometry(
+                                super::tf::StampedTransform {
+                                    parent: String::new(),
+                                    child: String::new(),
+                                    stamp: stamp_ns(m.header.stamp.sec, m.header.stamp.nanosec),
+                                    transform,
+                                },
+                                &drive,
+                            );
+                            odom = Some((p, m.header.frame_id));
+                        }
+                        None => {
+                            stats.bad += 1;
+                            report(NodeEvent::Warning(format!(
+                                "{topic}: the pose is not finite; skipped"
+                            )));
+                        }
                     }
                 }
             }
@@ -591,6 +714,11 @@ pub fn run(
             if let Some(f) = frames.pop() {
                 stats.dropped += frames.len() as u64;
                 let stamp = f.header().stamp;
+                let placed = Placement {
+                    poses: &poses,
+                    drive: &drive,
+                    tf: cfg.tf,
+                };
                 match process(
                     cfg,
                     perception,
@@ -598,17 +726,26 @@ pub fn run(
                     intrinsics.as_ref(),
                     &grid_pub,
                     &labels_pub,
+                    &placed,
+                    fusion.as_mut(),
                 ) {
-                    Ok((m, s)) => {
+                    Ok((m, in_odom, s)) => {
                         stats.frames += 1;
-                        let anchor = odom.as_ref().map_or(
-                            Pose2 {
-                                x: 0.0,
-                                y: 0.0,
-                                theta: 0.0,
-                            },
-                            |o| o.0,
-                        );
+                        if let Some(w) = s["terrain_map"]["skipped"].as_str() {
+                            report(NodeEvent::Warning(format!("not in the terrain map: {w}")));
+                        }
+                        let origin = Pose2 {
+                            x: 0.0,
+                            y: 0.0,
+                            theta: 0.0,
+                        };
+                        // the terrain map is in the odometry frame; a frame's map in the robot
+                        // frame at the newest odometry
+                        let anchor = if in_odom {
+                            origin
+                        } else {
+                            odom.as_ref().map_or(origin, |o| o.0)
+                        };
                         match planner.as_mut() {
                             Some(p) => p.set_costmap(&m)?,
                             None if twist_pub.is_some() => {
@@ -686,12 +823,24 @@ pub fn run(
     drop(info_sub);
     drop(odom_sub);
     drop(goal_sub);
+    drop(tf_subs);
+    drop(fusion);
     drop(ros);
     let _ = spin.join();
     result.map(|()| stats)
 }
 
-/// Decodes, maps and publishes one frame; returns its cost map and summary.
+/// What places a frame: the poses received, their frames, whether TF places the camera.
+struct Placement<'a> {
+    poses: &'a Poses,
+    drive: &'a DriveOptions,
+    tf: bool,
+}
+
+/// Decodes, maps and publishes one frame (and fuses it into the terrain map, publishing that
+/// too); returns the cost map to plan in, whether it is in the odometry frame (the terrain
+/// map) rather than the robot's at capture, and the summary.
+#[allow(clippy::too_many_arguments)]
 fn process(
     cfg: &NodeConfig,
     perception: &mut dyn FramePerception,
@@ -699,11 +848,20 @@ fn process(
     intrinsics: Option<&CameraIntrinsics>,
     grid_pub: &Publisher<msg::OccupancyGrid>,
     labels_pub: &Publisher<msg::Image>,
-) -> Result<(CostMap, serde_json::Value)> {
+    placed: &Placement,
+    fusion: Option<&mut Fusion>,
+) -> Result<(CostMap, bool, serde_json::Value)> {
     let t0 = Instant::now();
     let header = f.header().clone();
     let image = f.decode().map_err(|e| Error::Input(e.to_string()))?;
-    let opts = perception.frame_options(&image, intrinsics)?;
+    let mut opts = perception.frame_options(&image, intrinsics)?;
+    let image_header: super::image_msg::Header = header.clone().into();
+    if placed.tf {
+        opts.projection =
+            placed
+                .poses
+                .place_camera(placed.drive, opts.projection, &image_header)?;
+    }
     let frame = pipeline::process_frame(perception.engine(), &image, &opts, |_, _| {})?;
     let overlay = label_overlay(&image, &frame.maps);
     let mut grid_header = header.clone();
@@ -728,6 +886,47 @@ fn process(
         .iter()
         .filter(|s| s.label.is_some())
         .count();
+    let mut fused = serde_json::Value::Null;
+    let mut plan_map = None;
+    if let Some(fu) = fusion {
+        let t = Instant::now();
+        let stamp = stamp_ns(header.stamp.sec, header.stamp.nanosec);
+        fused = match placed.poses.robot(placed.drive, stamp) {
+            Err(e) => {
+                // the planner keeps the map it has
+                if let Some(tm) = &fu.map {
+                    plan_map = Some(tm.cost_map(&opts.rules)?);
+                }
+                json!({"skipped": e.to_string()})
+            }
+            Ok(pose) => {
+                let ev = FrameEvidence::from_frame(&frame)?;
+                let tm = match &mut fu.map {
+                    Some(m) => m,
+                    None => fu.map.insert(TerrainMap::new(fu.opts, ev_classes(&frame))?),
+                };
+                let cells = tm.update(&ev, pose, stamp)?;
+                let grid = tm.cost_map(&opts.rules)?;
+                let h = msg::Header {
+                    stamp: header.stamp,
+                    frame_id: placed.drive.odom_frame.clone(),
+                };
+                fu.publisher
+                    .publish(msg::OccupancyGrid::of_costmap(h, &grid))
+                    .map_err(|e| ros_err(&format!("publishing on {}", cfg.terrain_map_topic), e))?;
+                let s = json!({
+                    "pose": [pose.x, pose.y, pose.yaw], "cells_fused": cells,
+                    "labelled_cells": tm.labelled_cells(),
+                    "known_cells": grid.data().iter().filter(|&&c| c != crate::planner::costmap::UNKNOWN).count(),
+                    "origin": grid.origin(),
+                    "width": grid.width(), "height": grid.height(),
+                    "ms": t.elapsed().as_secs_f64() * 1e3,
+                });
+                plan_map = Some(grid);
+                s
+            }
+        };
+    }
     let summary = json!({
         "stamp": {"sec": header.stamp.sec, "nanosec": header.stamp.nanosec},
         "frame_id": header.frame_id,
@@ -740,6 +939,15 @@ fn process(
                  "resolution": frame.layers.cost.resolution(), "origin": frame.layers.cost.origin()},
         "ms": {"segment": frame.ms.segment, "infer": frame.ms.infer, "fuse": frame.ms.fuse,
                "project": frame.ms.project, "total": t0.elapsed().as_secs_f64() * 1e3},
+        "terrain_map": fused,
     });
-    Ok((frame.layers.cost, summary))
+    match plan_map {
+        Some(m) => Ok((m, true, summary)),
+        None => Ok((frame.layers.cost, false, summary)),
+    }
+}
+
+/// The classes of a frame's weights.
+fn ev_classes(frame: &pipeline::FrameResult) -> usize {
+    frame.maps.labels.as_ref().map_or(0, Vec::len)
 }

@@ -279,6 +279,63 @@ pub struct TwistWithCovariance {
     pub covariance: [f64; 36],
 }
 
+/// `geometry_msgs/msg/Transform`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    /// Translation (m).
+    pub translation: Vector3,
+    /// Rotation.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Stamp and the parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child's pose in the parent.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TFMessage {
+    /// The transforms.
+    pub transforms: Vec<TransformStamped>,
+}
+
+impl TFMessage {
+    /// The transforms as [`super::tf::StampedTransform`]s; one with an unnamed or self frame,
+    /// a non-finite value or a zero quaternion is an error naming it.
+    pub fn stamped(&self) -> Result<Vec<super::tf::StampedTransform>, CdrError> {
+        self.transforms
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let (v, q) = (t.transform.translation, t.transform.rotation);
+                let transform = super::tf::Transform::new([v.x, v.y, v.z], [q.x, q.y, q.z, q.w])
+                    .ok_or_else(|| {
+                        CdrError(format!("transforms[{i}]: not finite, or a zero quaternion"))
+                    })?;
+                let (parent, child) = (t.header.frame_id.clone(), t.child_frame_id.clone());
+                if parent.is_empty() || child.is_empty() || parent == child {
+                    return Err(CdrError(format!(
+                        "transforms[{i}]: frames {parent:?} → {child:?}: both must be named and differ"
+                    )));
+                }
+                Ok(super::tf::StampedTransform {
+                    parent,
+                    child,
+                    stamp: super::tf::stamp_ns(t.header.stamp.sec, t.header.stamp.nanosec),
+                    transform,
+                })
+            })
+            .collect()
+    }
+}
+
 /// `nav_msgs/msg/Odometry`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Odometry {
