@@ -438,10 +438,10 @@ impl TfBuffer {
 
     /// The transform `chain[n] → chain[0]` at `stamp`, composing the edges in between.
     fn up_to(&self, chain: &[String], n: usize, stamp: i64) -> Result<Transform, TfError> {
-        let mut acc = Transform::IDENTITY; // chain[i] → chain[0]
-        for i in 0..n {
-            let e = &self.edges[&chain[i]];
-            acc = self.edge_at(&chain[i], e, stamp)?.then(&acc);
+        let mut acc = Transform::IDENTITY; // the frame reached → chain[0]
+        for frame in &chain[..n] {
+            let e = &self.edges[frame];
+            acc = self.edge_at(frame, e, stamp)?.then(&acc);
         }
         Ok(acc)
     }
