@@ -319,6 +319,7 @@ fn map_bag(a: &PerceptionArgs, b: &super::ros::BagMapArgs, format: MapFormat) ->
             dir: a.out.clone(),
             format,
             write_bag: b.write_bag.clone(),
+            drive: b.drive.options()?,
         },
     )?;
     let mut engine = a.engine.open()?;

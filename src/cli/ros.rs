@@ -2,7 +2,9 @@
 
 use super::common::EngineArgs;
 use crate::error::{Error, Result};
+use crate::perception::terrain_map::TerrainMapOptions;
 use crate::planner::MapFormat;
+use crate::ros::drive_map::DriveOptions;
 use crate::ros::runs::{BagInfer, BagReport, BagSelection, BagStats};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -60,6 +62,70 @@ pub struct BagMapArgs {
     /// Also write the results as an MCAP bag (/rsnet/costmap, /rsnet/labels, /rsnet/segments).
     #[arg(long, value_name = "OUT.mcap", requires = "bag")]
     pub write_bag: Option<PathBuf>,
+    #[command(flatten)]
+    /// The fused map of the whole drive.
+    pub drive: DriveArgs,
+}
+
+/// `rsnet map --bag`'s fused map of the drive (`crate::ros::drive_map`): written into
+/// `-o DIR/drive` when poses are given.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DriveArgs {
+    /// nav_msgs/msg/Odometry topic: the robot's pose for a fused map of the whole drive.
+    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    pub odom_topic: Option<String>,
+    /// Poses from the bag's /tf and /tf_static (odom-frame → base-frame, and the camera on
+    /// the robot by the images' frame_id) for a fused map of the whole drive.
+    #[arg(long, requires = "bag")]
+    pub tf: bool,
+    /// The fused map's fixed frame.
+    #[arg(long, value_name = "FRAME", default_value = "odom")]
+    pub odom_frame: String,
+    /// The robot frame (ground at z = 0).
+    #[arg(long, value_name = "FRAME", default_value = "base_link")]
+    pub base_frame: String,
+    /// Fused map: side (m) and resolution (m a cell).
+    #[arg(long, value_name = "SIZE,RES", default_value = "40,0.1")]
+    pub drive_map: String,
+    /// Fused map: weight old evidence keeps at each new observation of a cell (0 < d ≤ 1).
+    #[arg(long, value_name = "D", default_value_t = 0.9)]
+    pub decay: f32,
+}
+
+impl DriveArgs {
+    /// The drive map's options, when poses are asked for.
+    pub(crate) fn options(&self) -> Result<Option<DriveOptions>> {
+        if self.odom_topic.is_none() && !self.tf {
+            return Ok(None);
+        }
+        let v: Vec<f32> = self
+            .drive_map
+            .split(',')
+            .map(|x| x.trim().parse::<f32>())
+            .collect::<std::result::Result<_, _>>()
+            .ok()
+            .filter(|v: &Vec<f32>| v.len() == 2)
+            .ok_or_else(|| {
+                Error::Input(format!(
+                    "--drive-map {:?}: expected SIZE,RES",
+                    self.drive_map
+                ))
+            })?;
+        let opts = DriveOptions {
+            odom_topic: self.odom_topic.clone(),
+            tf: self.tf,
+            odom_frame: self.odom_frame.clone(),
+            base_frame: self.base_frame.clone(),
+            map: TerrainMapOptions {
+                size_m: v[0],
+                resolution: v[1],
+                decay: self.decay,
+                ..TerrainMapOptions::default()
+            },
+            ..DriveOptions::default()
+        };
+        Ok(Some(opts))
+    }
 }
 
 /// `--map-format` values.
@@ -97,6 +163,9 @@ impl Terminal {
     /// Clears the bar, prints the run's timings, fails when messages were skipped.
     pub(crate) fn finish(self, stats: &BagStats, work: &str) -> Result<()> {
         self.bar.finish_and_clear();
+        if let Some(s) = &stats.drive {
+            eprintln!("rsnet: drive map: {s}");
+        }
         eprintln!("rsnet: {}", stats.summary(work));
         stats.check()
     }

@@ -28,6 +28,7 @@ pub mod segmenter;
 pub mod segments;
 pub mod session;
 pub mod slic;
+pub mod terrain_map;
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};

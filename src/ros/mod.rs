@@ -11,6 +11,8 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod drive_map;
+pub mod drive_sim;
 pub mod image_msg;
 pub mod mapping;
 mod mcap_check;
@@ -20,6 +22,7 @@ pub mod node;
 pub mod ros2_msgs;
 #[cfg(feature = "cli")]
 pub mod runs;
+pub mod tf;
 pub mod write;
 
 use crate::preprocess::Rgb8;

@@ -5,6 +5,7 @@
 //! an injected [`Engine`], telling a [`BagReport`] what happens; the CLI's report prints.
 
 use super::bag::{Bag, BagEvent, TimeRange};
+use super::drive_map::{DriveMap, DriveOptions};
 use super::image_msg::{decode_camera_info, CameraIntrinsics};
 use super::mapping::frame_dir_name;
 use super::write::BagWriter;
@@ -78,6 +79,8 @@ pub struct BagStats {
     pub work: Duration,
     /// Time waiting for decoded frames.
     pub waiting: Duration,
+    /// With a drive map: its summary (what `drive/drive.json` holds).
+    pub drive: Option<Value>,
 }
 
 impl BagStats {
@@ -88,6 +91,7 @@ impl BagStats {
             total: Duration::ZERO,
             work: Duration::ZERO,
             waiting: Duration::ZERO,
+            drive: None,
         }
     }
 
@@ -265,6 +269,9 @@ pub struct BagMapOutputs {
     pub format: MapFormat,
     /// Also write the results as an MCAP bag (/rsnet/costmap, /rsnet/labels, /rsnet/segments).
     pub write_bag: Option<PathBuf>,
+    /// Also fuse every frame into one map of the whole drive in the odometry frame (poses
+    /// from the bag's TF or odometry), written into `dir/drive` ([`super::drive_map`]).
+    pub drive: Option<DriveOptions>,
 }
 
 /// `map --bag`: each frame through the same path as `rsnet map IMAGE`, into one result
@@ -333,6 +340,14 @@ impl BagMapper {
             outputs,
         } = self;
         let session = MapSession::new(plan, engine.weights())?;
+        let mut drive = match &outputs.drive {
+            Some(o) => Some(DriveMap::open(
+                src.bag(),
+                o.clone(),
+                session.labels().len(),
+            )?),
+            None => None,
+        };
         let out = &outputs.dir;
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let mut writer = match &outputs.write_bag {
@@ -363,6 +378,7 @@ impl BagMapper {
                 let mapped = match session
                     .plan()
                     .projection(&f.image, &what, intrinsics.as_ref())
+                    .and_then(|p| DriveMap::place_camera(drive.as_ref(), p, &f.header))
                 {
                     Ok(proj) => {
                         let frame_opts = session.frame_options(proj);
@@ -385,6 +401,12 @@ impl BagMapper {
                 };
                 for w in &fm.frame.warnings {
                     report.warning(&format!("{what}: {w}"));
+                }
+                if let Some(d) = drive.as_mut() {
+                    if !d.add(&fm.frame, &f.header, &what)? {
+                        let why = d.skipped.last().map_or("", String::as_str);
+                        report.warning(&format!("not in the drive map: {why}"));
+                    }
                 }
                 let mut summary = fm.summary;
                 summary["topic"] = json!(topic);
@@ -409,6 +431,14 @@ impl BagMapper {
         })?;
         if let Some(w) = writer {
             w.finish()?;
+        }
+        if let Some(d) = &drive {
+            t.drive = Some(d.write(
+                &out.join("drive"),
+                session.rules(),
+                session.labels(),
+                outputs.format,
+            )?);
         }
         t.total = start.elapsed();
         Ok(t)
