@@ -338,6 +338,9 @@ fn map_bag_fuses_the_drive_from_tf_or_odometry_and_skips_frames_without_a_pose()
             out.to_str().unwrap(),
         ];
         args.extend_from_slice(poses);
+        let results = out.with_extension("mcap");
+        let results_arg = results.to_str().unwrap().to_string();
+        args.extend_from_slice(&["--write-bag", &results_arg]);
         let o = rsnet(&args);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "{stderr}");
@@ -361,6 +364,31 @@ fn map_bag_fuses_the_drive_from_tf_or_odometry_and_skips_frames_without_a_pose()
             assert!(out.join("drive").join(f).is_file(), "{f}");
         }
         let m = rsnet::planner::CostMap::load(out.join("drive/costmap.yaml")).unwrap();
+        // --write-bag holds the fused map once, in odom, stamped with the last fused frame
+        // (message 4, at t0 + 4 s), cell for cell the map the folder holds.
+        let written = rsnet::ros::bag::Bag::open(&results).unwrap();
+        let topic = rsnet::ros::write::TERRAIN_MAP_TOPIC;
+        assert_eq!(written.topic(topic).unwrap().count, Some(1));
+        let mut got = Vec::new();
+        written
+            .read(topic, rsnet::ros::bag::TimeRange::default(), |ev| {
+                if let rsnet::ros::bag::BagEvent::Message(m) = ev {
+                    got.push(m.data);
+                }
+                true
+            })
+            .unwrap();
+        let h = rsnet::ros::image_msg::Header {
+            stamp: rsnet::ros::image_msg::Stamp {
+                sec: (t0 / 1_000_000_000 + 4) as i32,
+                nanosec: 0,
+            },
+            frame_id: "odom".into(),
+        };
+        assert_eq!(
+            got,
+            vec![rsnet::ros::write::encode_occupancy_grid(&h, h.stamp, &m)]
+        );
         maps.push(m);
     }
     let tf = drive_json(&dir.path().join("tf"));

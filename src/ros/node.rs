@@ -183,7 +183,7 @@ impl NodeConfig {
 }
 
 /// Default terrain map topic.
-pub const TERRAIN_MAP_TOPIC: &str = "/rsnet/terrain_map";
+pub use super::write::TERRAIN_MAP_TOPIC;
 
 /// Default velocity command topic.
 pub const CMD_VEL_TOPIC: &str = "/cmd_vel";

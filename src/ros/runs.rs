@@ -359,6 +359,8 @@ impl BagMapper {
         let total = src.topic().count.unwrap_or(0);
         let backend = engine.backend().name();
         let mut names = std::collections::HashSet::new();
+        // The last frame fused into the drive map: the written map's stamp and log time.
+        let mut last_fused: Option<(super::image_msg::Header, u64)> = None;
         let start = Instant::now();
         let mut t = BagStats::new();
         let mut last = Instant::now();
@@ -403,7 +405,9 @@ impl BagMapper {
                     report.warning(&format!("{what}: {w}"));
                 }
                 if let Some(d) = drive.as_mut() {
-                    if !d.add(&fm.frame, &f.header, &what)? {
+                    if d.add(&fm.frame, &f.header, &what)? {
+                        last_fused = Some((f.header.clone(), f.log_time));
+                    } else {
                         let why = d.skipped.last().map_or("", String::as_str);
                         report.warning(&format!("not in the drive map: {why}"));
                     }
@@ -429,6 +433,18 @@ impl BagMapper {
             last = Instant::now();
             Ok(())
         })?;
+        if let (Some(w), Some(d), Some((h, log_time))) = (writer.as_mut(), &drive, &last_fused) {
+            // The whole drive's map, once, in the odometry frame, stamped with its last frame.
+            let frame_id = outputs
+                .drive
+                .as_ref()
+                .map_or("odom".to_string(), |o| o.odom_frame.clone());
+            let header = super::image_msg::Header {
+                stamp: h.stamp,
+                frame_id,
+            };
+            w.write_terrain_map(&header, *log_time, &d.map.layers(session.rules())?.cost)?;
+        }
         if let Some(w) = writer {
             w.finish()?;
         }

@@ -25,6 +25,9 @@ pub const COSTMAP_TOPIC: &str = "/rsnet/costmap";
 pub const LABELS_TOPIC: &str = "/rsnet/labels";
 /// Topic of the JSON summaries.
 pub const SEGMENTS_TOPIC: &str = "/rsnet/segments";
+/// The fused terrain map of a run (nav_msgs/msg/OccupancyGrid in the odometry frame): the
+/// node publishes it latched, `map --bag --write-bag` writes the drive's once at its end.
+pub const TERRAIN_MAP_TOPIC: &str = "/rsnet/terrain_map";
 
 const SEP: &str =
     "================================================================================\n";
@@ -120,6 +123,8 @@ pub struct BagWriter {
     path: PathBuf,
     tmp: PathBuf,
     channels: [u16; 3],
+    /// The terrain map's channel, added with its first message.
+    terrain: Option<u16>,
     sequence: u32,
 }
 
@@ -170,13 +175,18 @@ impl BagWriter {
             path,
             tmp,
             channels,
+            terrain: None,
             sequence: 0,
         })
     }
 
     fn put(&mut self, which: usize, log_time: u64, data: &[u8]) -> Result<()> {
+        self.put_on(self.channels[which], log_time, data)
+    }
+
+    fn put_on(&mut self, channel_id: u16, log_time: u64, data: &[u8]) -> Result<()> {
         let header = mcap::records::MessageHeader {
-            channel_id: self.channels[which],
+            channel_id,
             sequence: self.sequence,
             log_time,
             publish_time: log_time,
@@ -206,6 +216,30 @@ impl BagWriter {
             &encode_rgb8_image(h, labels.0, labels.1, labels.2),
         )?;
         self.put(2, log_time, &encode_string(summary_json))
+    }
+
+    /// Writes a fused terrain map on [`TERRAIN_MAP_TOPIC`] (its channel is added with the
+    /// first one, so a run without a fused map writes the three frame topics only).
+    pub fn write_terrain_map(&mut self, h: &Header, log_time: u64, map: &CostMap) -> Result<()> {
+        let id = match self.terrain {
+            Some(id) => id,
+            None => {
+                let w = self.writer.as_mut().expect("open until finish");
+                let schema = w
+                    .add_schema(
+                        "nav_msgs/msg/OccupancyGrid",
+                        "ros2msg",
+                        occupancy_grid_schema().as_bytes(),
+                    )
+                    .map_err(|e| werr(&self.path, e))?;
+                let id = w
+                    .add_channel(schema, TERRAIN_MAP_TOPIC, "cdr", &BTreeMap::new())
+                    .map_err(|e| werr(&self.path, e))?;
+                self.terrain = Some(id);
+                id
+            }
+        };
+        self.put_on(id, log_time, &encode_occupancy_grid(h, h.stamp, map))
     }
 
     /// Writes the summary and moves the file into place.
