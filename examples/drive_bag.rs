@@ -5,7 +5,6 @@
 //!
 //! `cargo run --release --example drive_bag -- OUT.mcap [N] [FIRST_FRAME.png]`
 
-use rsnet::perception::camera::Camera;
 use rsnet::ros::drive_sim::{circle, write_drive_bag, DriveBag, GroundScene};
 
 fn main() -> rsnet::Result<()> {
@@ -22,29 +21,8 @@ fn main() -> rsnet::Result<()> {
         .labels
         .ok_or_else(|| rsnet::Error::Other("the bundled weights have no labels".into()))?;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset");
-    let index =
-        std::fs::read_to_string(root.join("index.csv")).map_err(|e| rsnet::Error::io(&root, e))?;
-    let mut tiles = Vec::new();
-    for c in &labels {
-        // the first patch of the class in the subset's index order
-        let file = index
-            .lines()
-            .skip(1)
-            .find(|l| l.split(',').nth(1) == Some(c.as_str()))
-            .and_then(|l| l.split(',').next())
-            .ok_or_else(|| rsnet::Error::Other(format!("no {c} patch in the test subset")))?;
-        tiles.push(rsnet::preprocess::load_image(&root.join(file))?);
-    }
-    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7)?;
-    let cam = Camera::pinhole(
-        500.0,
-        500.0,
-        320.0,
-        240.0,
-        (640, 480),
-        1.0,
-        50f64.to_radians(),
-    )?;
+    let scene = GroundScene::of_subset(&root, &labels)?;
+    let cam = rsnet::ros::drive_sim::drive_camera()?;
     let t0: i64 = 1_700_000_000_000_000_000;
     let period = n as f64;
     let bag = DriveBag {

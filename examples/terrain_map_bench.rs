@@ -90,19 +90,7 @@ fn main() -> rsnet::Result<()> {
     let mut engine = Engine::new(rsnet::weights::load_default()?, BackendChoice::Cpu)?;
     let labels = engine.weights().meta.labels.clone().unwrap_or_default();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset");
-    let index =
-        std::fs::read_to_string(root.join("index.csv")).map_err(|e| rsnet::Error::io(&root, e))?;
-    let mut tiles = Vec::new();
-    for c in &labels {
-        let file = index
-            .lines()
-            .skip(1)
-            .find(|l| l.split(',').nth(1) == Some(c.as_str()))
-            .and_then(|l| l.split(',').next())
-            .ok_or_else(|| rsnet::Error::Other(format!("no {c} patch")))?;
-        tiles.push(rsnet::preprocess::load_image(&root.join(file))?);
-    }
-    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7)?;
+    let scene = GroundScene::of_subset(&root, &labels)?;
     let rules = CostRules::for_labels(&labels, &[])?;
     for (w, h, f) in [(640usize, 480usize, 500.0), (1280, 720, 900.0)] {
         let cam = Camera::pinhole(

@@ -518,31 +518,8 @@ fn node_fuses_frames_placed_by_tf_into_a_terrain_map_in_odom() {
     use rsnet::ros::drive_sim::{circle, matrix_to_quaternion, GroundScene};
     let labels = rsnet::weights::load_default().unwrap().meta.labels.unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/test_subset");
-    let index = std::fs::read_to_string(root.join("index.csv")).unwrap();
-    let tiles = labels
-        .iter()
-        .map(|c| {
-            let f = index
-                .lines()
-                .find(|l| l.split(',').nth(1) == Some(c.as_str()))
-                .unwrap()
-                .split(',')
-                .next()
-                .unwrap();
-            rsnet::preprocess::load_image(&root.join(f)).unwrap()
-        })
-        .collect();
-    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7).unwrap();
-    let cam = rsnet::perception::camera::Camera::pinhole(
-        500.0,
-        500.0,
-        320.0,
-        240.0,
-        (640, 480),
-        1.0,
-        50f64.to_radians(),
-    )
-    .unwrap();
+    let scene = GroundScene::of_subset(&root, &labels).unwrap();
+    let cam = rsnet::ros::drive_sim::drive_camera().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let domain = 100 + ((std::process::id() + 61) % 120) as u16;
     let stderr_file = dir.path().join("node.stderr");

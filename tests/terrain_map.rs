@@ -22,7 +22,6 @@ use rsnet::perception::terrain_map::{
 };
 use rsnet::perception::{CostRules, MapOptions};
 use rsnet::planner::costmap::CostMap;
-use rsnet::preprocess::load_image;
 use rsnet::ros::drive_sim::{circle, GroundScene};
 use std::time::Instant;
 
@@ -31,16 +30,11 @@ const FRAMES: usize = 24;
 const REVISIT: usize = 4;
 
 fn camera() -> Camera {
-    Camera::pinhole(
-        500.0,
-        500.0,
-        320.0,
-        240.0,
-        (640, 480),
-        1.0,
-        50f64.to_radians(),
-    )
-    .unwrap()
+    rsnet::ros::drive_sim::drive_camera().unwrap()
+}
+
+fn subset_scene(labels: &[String]) -> GroundScene {
+    GroundScene::of_subset(&common::root().join("data/test_subset"), labels).unwrap()
 }
 
 #[test]
@@ -48,11 +42,7 @@ fn a_fused_drive_is_more_accurate_and_covers_more_than_one_frame() {
     let mut engine =
         Engine::new(rsnet::weights::load_default().unwrap(), BackendChoice::Cpu).unwrap();
     let labels = engine.weights().meta.labels.clone().unwrap();
-    let tiles = labels
-        .iter()
-        .map(|c| load_image(&common::subset_patches(c)[0]).unwrap())
-        .collect();
-    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7).unwrap();
+    let scene = subset_scene(&labels);
     let cam = camera();
     let opts = FrameOptions {
         segments: Segments::Builtin(SegmenterOptions::default()),
@@ -299,11 +289,7 @@ fn drive_json(dir: &std::path::Path) -> serde_json::Value {
 fn map_bag_fuses_the_drive_from_tf_or_odometry_and_skips_frames_without_a_pose() {
     use rsnet::ros::drive_sim::{write_drive_bag, DriveBag};
     let labels = rsnet::weights::load_default().unwrap().meta.labels.unwrap();
-    let tiles = labels
-        .iter()
-        .map(|c| load_image(&common::subset_patches(c)[0]).unwrap())
-        .collect();
-    let scene = GroundScene::new(tiles, 0.003, 8.0, 2.0, 7).unwrap();
+    let scene = subset_scene(&labels);
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("drive.mcap");
     let t0 = 1_000_000_000_000i64;

@@ -38,7 +38,39 @@ fn unit(seed: u64, i: u64) -> f64 {
     ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
 }
 
+/// The synthetic drive's camera: 640×480, f = 500 px, 1 m up, pitched 50° down.
+pub fn drive_camera() -> Result<Camera> {
+    Camera::pinhole(
+        500.0,
+        500.0,
+        320.0,
+        240.0,
+        (640, 480),
+        1.0,
+        50f64.to_radians(),
+    )
+}
+
 impl GroundScene {
+    /// The synthetic drive's ground (the tests', the examples' and the docs' figures): the
+    /// first patch of each of `labels` in the test subset at `subset` (its `index.csv`
+    /// order), 3 mm texels, ±8 m, a seed every 2 m, seed 7.
+    pub fn of_subset(subset: &Path, labels: &[String]) -> Result<Self> {
+        let index = std::fs::read_to_string(subset.join("index.csv"))
+            .map_err(|e| Error::io(subset.join("index.csv"), e))?;
+        let mut tiles = Vec::with_capacity(labels.len());
+        for c in labels {
+            let file = index
+                .lines()
+                .skip(1)
+                .find(|l| l.split(',').nth(1) == Some(c.as_str()))
+                .and_then(|l| l.split(',').next())
+                .ok_or_else(|| Error::Other(format!("no {c} patch in {}", subset.display())))?;
+            tiles.push(crate::preprocess::load_image(&subset.join(file))?);
+        }
+        GroundScene::new(tiles, 0.003, 8.0, 2.0, 7)
+    }
+
     /// Seeds every `spacing` m over `[-half, half]²`, jittered by up to ±30 % of the spacing,
     /// classes laid diagonally so that lattice neighbours differ (with ≥ 3 tiles).
     pub fn new(tiles: Vec<Rgb8>, texel_m: f64, half: f64, spacing: f64, seed: u64) -> Result<Self> {
