@@ -588,11 +588,21 @@ impl CostRules {
     pub fn cost(&self, maps: &TerrainMaps, x: usize, y: usize) -> u8 {
         match maps.at(x, y) {
             None => self.unclassified,
-            Some(s) if s.outlier && self.outlier.is_some() => self.outlier.expect("checked"),
-            Some(s) => s
-                .label
-                .and_then(|l| self.class_costs.get(l).copied())
+            Some(s) => self.cost_of(s.label, s.outlier),
+        }
+    }
+
+    /// What ground of class `label` (None: unclassified) costs, an OOD outlier or not: the
+    /// one rule a frame's pixels and a fused map's cells share.
+    pub fn cost_of(&self, label: Option<usize>, outlier: bool) -> u8 {
+        match (self.outlier, label) {
+            (Some(c), _) if outlier => c,
+            (_, Some(l)) => self
+                .class_costs
+                .get(l)
+                .copied()
                 .unwrap_or(self.unclassified),
+            (_, None) => self.unclassified,
         }
     }
 }

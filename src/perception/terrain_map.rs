@@ -562,15 +562,7 @@ impl TerrainMap {
         for iy in 0..self.height {
             for ix in 0..self.width {
                 if let Some(l) = self.label(ix, iy) {
-                    let c = match rules.outlier {
-                        Some(oc) if self.is_outlier(ix, iy) => oc,
-                        _ => rules
-                            .class_costs
-                            .get(l)
-                            .copied()
-                            .unwrap_or(rules.unclassified),
-                    };
-                    m.set(ix, iy, c);
+                    m.set(ix, iy, rules.cost_of(Some(l), self.is_outlier(ix, iy)));
                 }
             }
         }
